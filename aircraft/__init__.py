@@ -1,0 +1,1 @@
+"""Plants behind one small interface (``aircraft.base``): the kinematic unicycle and JSBSim aircraft."""

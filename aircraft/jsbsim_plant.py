@@ -1,0 +1,593 @@
+"""JSBSim plant: N fixed-wing UAVs, one ``FGFDMExec`` each, flown by the inner-loop autopilot.
+
+Frame and units follow :mod:`aircraft.base`: local NED (horizontal part) about a home point, x = north
+[m], y = east [m], course over ground clockwise from north [rad], ``v`` = ground speed [m/s],
+``omega`` = course-over-ground rate [rad/s] (positive = right turn).
+
+The controller commands the ground-speed acceleration ``a`` and the course rate ``omega``. The autopilot
+(:mod:`aircraft.autopilot`) integrates ``a`` into a ground-speed reference and, by default, its throttle
+loop **tracks ground speed** (the controller's ``v``), the airspeed only being guarded against stall and
+overspeed; ``AutopilotGains.speed_loop_ground = False`` makes it hold the equivalent airspeed instead.
+What the aircraft fails to follow is reported by :meth:`JsbsimPlant.telemetry` as the paper's
+disturbance: ``v' - a_cmd`` and ``course' - omega_cmd``, measured over each :meth:`step`.
+
+The model is loaded from this project's own folder (``<repo>/aircraft/<name>/<name>.xml`` with
+``Engines/``), JSBSim writes no files and its console is kept quiet.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import jsbsim
+import numpy as np
+
+from aircraft.autopilot import FW110_GAINS, Autopilot, AutopilotGains, AutopilotInput, SurfaceCommands
+from aircraft.base import PlanarState, Plant, PlantError, PlantEvent, PlantTelemetry
+
+log = logging.getLogger(__name__)
+
+M_PER_FT = 0.3048
+KNOT_M_S = 0.514444
+WGS84_A_M = 6378137.0
+WGS84_F = 1.0 / 298.257223563
+
+PROJECT_ROOT = Path(__file__).resolve().parent.parent
+"""Folder that holds ``aircraft/`` (the JSBSim root directory of this project)."""
+
+THROTTLE_RAMP_S = 0.3
+"""In-air start: during the spin-up the throttle is ramped as thr * max(floor, (t / ramp)^2) to avoid the
+propeller reaction-torque kick of a propeller starting at 0 rpm (data sheet section 4)."""
+THROTTLE_RAMP_FLOOR = 1e-5
+PROPELLER_SPINUP_S = 1.0
+"""Length of the hidden propeller spin-up before the flight starts (the ramp, then trim throttle)."""
+
+TURBULENCE_TYPES = {"none": 0, "milspec": 3, "tustin": 4}
+"""JSBSim ``atmosphere/turb-type`` codes (MIL-F-8785C Dryden, discretised two ways)."""
+
+MILSPEC_W20_BY_SEVERITY_KT = {0: 0.0, 1: 15.0, 2: 15.0, 3: 15.0, 4: 30.0, 5: 30.0, 6: 45.0, 7: 45.0}
+"""Wind at 20 ft [kt] used when the config gives none. Below 1000 ft JSBSim's MIL-F-8785C model takes its
+intensity from this wind only (sigma_w = 0.1 W20); MIL-F-8785C calls 15 / 30 / 45 kt light / moderate /
+severe. The severity index (probability of exceedance, 0 = off) matters above 1000 ft."""
+
+AUTOPILOT_GAINS: dict[str, AutopilotGains] = {"fw110": FW110_GAINS}
+"""Default autopilot gains per aircraft model name."""
+
+EXTRAS_KEYS = (
+    *("altitude_m", "airspeed_m_s", "climb_rate_m_s", "roll_rad", "pitch_rad", "yaw_rad"),
+    *("p_rad_s", "q_rad_s", "r_rad_s", "sideslip_rad", "alpha_rad", "throttle", "lat_deg", "lon_deg"),
+    *("down_m", "velocity_down_m_s", "gust_north_m_s", "gust_east_m_s", "gust_down_m_s"),
+    *("bank_ref_rad", "airspeed_ref_m_s", "alive"),
+)
+"""Keys of :attr:`PlantTelemetry.extras`, in this order (SI units, rad; ``alive`` is 1.0 or 0.0)."""
+
+NAN_EVENT = "nan"
+STALL_EVENT = "stall"
+ALTITUDE_LOSS_EVENT = "altitude_loss"
+ENVELOPE_EVENT = "envelope"
+
+
+class JsbsimModelError(PlantError):
+    """The aircraft model (or one of its engine files) is missing or cannot be parsed/loaded."""
+
+
+@dataclass(frozen=True)
+class EnvelopeLimits:
+    """Thresholds of the plant's events (SI, rad)."""
+
+    stall_alpha_rad: float = math.radians(13.2)
+    """Angle of attack of CLmax of the fw110 (stall)."""
+    stall_airspeed_m_s: float = 10.0
+    """Airspeed below which a 'stall' event is raised whatever alpha says."""
+    min_airspeed_m_s: float = 12.0
+    max_airspeed_m_s: float = 32.0
+    max_bank_rad: float = math.radians(60.0)
+    max_pitch_rad: float = math.radians(30.0)
+    altitude_loss_m: float = 10.0
+    """An 'altitude_loss' event when the aircraft is this far below its held altitude."""
+
+
+@dataclass(frozen=True)
+class JsbsimPlantConfig:
+    """Everything a :class:`JsbsimPlant` needs; per-UAV tuples have one entry per UAV.
+
+    ``speed_m_s`` is the initial ground speed and ``course_rad`` the initial course over ground; the
+    aircraft starts level and trimmed at ``altitude_m`` above the home point (a scalar for all, or one
+    per UAV). Wind is the steady wind in NED [m/s] (the direction it blows towards). ``turbulence`` is
+    'none', 'milspec' or 'tustin'; ``turbulence_severity`` the MIL-F-8785C probability-of-exceedance
+    index 1..7 (0 = off); ``turbulence_w20_m_s`` the wind at 20 ft that sets the intensity at low
+    altitude (None = from the severity, see :data:`MILSPEC_W20_BY_SEVERITY_KT`). ``seed`` seeds every
+    instance differently but reproducibly (:meth:`instance_seeds`).
+    """
+
+    north_m: tuple[float, ...]
+    east_m: tuple[float, ...]
+    course_rad: tuple[float, ...]
+    speed_m_s: tuple[float, ...]
+    altitude_m: float | tuple[float, ...] = 100.0
+    aircraft: str = "fw110"
+    physics_dt_s: float = 0.0025
+    autopilot_rate_hz: float = 100.0
+    wind_north_m_s: float = 0.0
+    wind_east_m_s: float = 0.0
+    wind_down_m_s: float = 0.0
+    turbulence: str = "none"
+    turbulence_severity: int = 2
+    turbulence_w20_m_s: float | None = None
+    seed: int = 0
+    home_lat_deg: float = 47.397742
+    home_lon_deg: float = 8.545594
+    home_alt_m: float = 0.0
+    """Ground elevation at home above sea level [m]; altitudes are above it."""
+    gains: AutopilotGains | None = None
+    """None = :data:`AUTOPILOT_GAINS` of ``aircraft``."""
+    envelope: EnvelopeLimits = field(default_factory=EnvelopeLimits)
+
+    def __post_init__(self) -> None:
+        n = len(self.north_m)
+        if n == 0:
+            raise ValueError("JsbsimPlantConfig needs at least one UAV")
+        for name in ("east_m", "course_rad", "speed_m_s"):
+            if len(getattr(self, name)) != n:
+                raise ValueError(f"JsbsimPlantConfig.{name} needs {n} entries (one per UAV)")
+        if not isinstance(self.altitude_m, (int, float)) and len(self.altitude_m) != n:
+            raise ValueError(f"JsbsimPlantConfig.altitude_m needs one value or {n}")
+        if self.turbulence not in TURBULENCE_TYPES:
+            raise ValueError(f"turbulence must be one of {sorted(TURBULENCE_TYPES)}, not {self.turbulence!r}")
+        if self.turbulence_severity not in MILSPEC_W20_BY_SEVERITY_KT:
+            raise ValueError("turbulence_severity must be an integer 0..7")
+        if self.physics_dt_s <= 0.0 or self.autopilot_rate_hz <= 0.0:
+            raise ValueError("physics_dt_s and autopilot_rate_hz must be positive")
+        ratio = 1.0 / (self.autopilot_rate_hz * self.physics_dt_s)
+        if ratio < 1.0 - 1e-9 or abs(ratio - round(ratio)) > 1e-6:
+            raise ValueError("the autopilot period must be a whole number of physics steps")
+
+    @property
+    def n_uav(self) -> int:
+        return len(self.north_m)
+
+    def altitudes_m(self) -> tuple[float, ...]:
+        """Initial (and held) altitude of every UAV above home [m]."""
+        if isinstance(self.altitude_m, (int, float)):
+            return (float(self.altitude_m),) * self.n_uav
+        return tuple(float(h) for h in self.altitude_m)
+
+    def instance_seeds(self) -> tuple[int, ...]:
+        """One reproducible random seed per UAV, all different, derived from ``seed``."""
+        state = np.random.SeedSequence(self.seed).generate_state(self.n_uav, dtype=np.uint32)
+        return tuple(int(s) % (2**31 - 1) for s in state)
+
+    def w20_m_s(self) -> float:
+        """Wind at 20 ft that sets the turbulence intensity [m/s]."""
+        if self.turbulence_w20_m_s is not None:
+            return float(self.turbulence_w20_m_s)
+        return MILSPEC_W20_BY_SEVERITY_KT[self.turbulence_severity] * KNOT_M_S
+
+
+def _wrap(angle: np.ndarray | float) -> np.ndarray:
+    """Wrap to (-pi, pi]."""
+    return np.pi - np.mod(np.pi - np.asarray(angle, dtype=float), 2.0 * np.pi)
+
+
+class _LocalTangent:
+    """Flat-earth NED <-> geodetic about a home point (WGS84 radii of curvature at home)."""
+
+    def __init__(self, lat_deg: float, lon_deg: float) -> None:
+        self.lat0 = math.radians(lat_deg)
+        self.lon0 = math.radians(lon_deg)
+        e2 = WGS84_F * (2.0 - WGS84_F)
+        w = 1.0 - e2 * math.sin(self.lat0) ** 2
+        self.r_north = WGS84_A_M * (1.0 - e2) / w**1.5
+        self.r_east = WGS84_A_M / math.sqrt(w) * math.cos(self.lat0)
+
+    def to_geodetic_deg(self, north_m: float, east_m: float) -> tuple[float, float]:
+        return (
+            math.degrees(self.lat0 + north_m / self.r_north),
+            math.degrees(self.lon0 + east_m / self.r_east),
+        )
+
+    def to_ned_m(self, lat_deg: float, lon_deg: float) -> tuple[float, float]:
+        return (
+            (math.radians(lat_deg) - self.lat0) * self.r_north,
+            (math.radians(lon_deg) - self.lon0) * self.r_east,
+        )
+
+
+def check_model_files(root: Path, name: str) -> Path:
+    """Check that ``root/aircraft/<name>/<name>.xml`` and its engine files exist and parse.
+
+    Returns the model path; raises :class:`JsbsimModelError` naming the offending file.
+    """
+    model_dir = root / "aircraft" / name
+    model = model_dir / f"{name}.xml"
+    if not model.is_file():
+        raise JsbsimModelError(f"JSBSim model file not found: {model}")
+    try:
+        tree = ET.parse(model)
+    except ET.ParseError as err:
+        raise JsbsimModelError(f"JSBSim model file is not valid XML: {model}: {err}") from err
+    if tree.getroot().tag != "fdm_config":
+        raise JsbsimModelError(f"JSBSim model file has no <fdm_config> root: {model}")
+    for tag in ("engine", "thruster"):
+        for elem in tree.getroot().iter(tag):
+            ref = elem.get("file")
+            if not ref:
+                continue
+            path = model_dir / "Engines" / f"{ref}.xml"
+            if not path.is_file():
+                raise JsbsimModelError(f"JSBSim {tag} file not found: {path} (named in {model})")
+            try:
+                ET.parse(path)
+            except ET.ParseError as err:
+                raise JsbsimModelError(f"JSBSim {tag} file is not valid XML: {path}: {err}") from err
+    return model
+
+
+def _quiet_fdm(root: Path) -> jsbsim.FGFDMExec:
+    """An FGFDMExec built without JSBSim's start-up banner."""
+    base = jsbsim.FGJSBBase()
+    previous = base.debug_lvl
+    base.debug_lvl = 0
+    try:
+        fdm = jsbsim.FGFDMExec(str(root))
+    finally:
+        base.debug_lvl = previous
+    fdm.set_debug_level(0)
+    return fdm
+
+
+class JsbsimPlant(Plant):
+    """N JSBSim aircraft with their autopilots behind the :class:`~aircraft.base.Plant` interface.
+
+    ``step(a, omega, dt_s)`` needs ``dt_s`` to be a whole number of physics steps; the autopilot runs
+    every ``1 / autopilot_rate_hz`` seconds of plant time on a clock shared by all steps.
+    """
+
+    def __init__(self, config: JsbsimPlantConfig, root_dir: Path | str | None = None) -> None:
+        self.config = config
+        root = PROJECT_ROOT if root_dir is None else Path(root_dir)
+        model_path = check_model_files(root, config.aircraft)
+        gains = config.gains if config.gains is not None else AUTOPILOT_GAINS.get(config.aircraft)
+        if gains is None:
+            raise PlantError(
+                f"no autopilot gains for aircraft {config.aircraft!r}; pass JsbsimPlantConfig.gains"
+            )
+        self._n = config.n_uav
+        self._dt = float(config.physics_dt_s)
+        self._ap_every = round(1.0 / (config.autopilot_rate_hz * self._dt))
+        self._tangent = _LocalTangent(config.home_lat_deg, config.home_lon_deg)
+        self._alt_ref = config.altitudes_m()
+        self._tick = 0
+        self._time = 0.0
+        self._events: list[PlantEvent] = []
+        self._active: dict[tuple[int, str], bool] = {}
+        self._alive = np.ones(self._n, dtype=bool)
+        self._closed = False
+        self._fdms: list[jsbsim.FGFDMExec] = []
+        self._autopilots: list[Autopilot] = []
+        self._last_cmd: list[SurfaceCommands] = []
+        seeds = config.instance_seeds()
+        try:
+            for i in range(self._n):
+                self._fdms.append(self._build(i, root, model_path, seeds[i], gains))
+        except BaseException:
+            self.close()
+            raise
+        self._state = self._read_state()
+        self._disturbance = (np.full(self._n, np.nan), np.full(self._n, np.nan))
+        self._telemetry: PlantTelemetry | None = None
+        log.info(
+            "JSBSim plant: %d x %s, physics dt %.4f s, autopilot %.0f Hz, turbulence %s",
+            self._n,
+            config.aircraft,
+            self._dt,
+            config.autopilot_rate_hz,
+            config.turbulence,
+        )
+
+    # ---- construction ---------------------------------------------------------------------
+    def _build(
+        self, i: int, root: Path, model_path: Path, seed: int, gains: AutopilotGains
+    ) -> jsbsim.FGFDMExec:
+        cfg = self.config
+        fdm = _quiet_fdm(root)
+        try:
+            ok = fdm.load_model(cfg.aircraft)
+        except jsbsim.BaseError as err:
+            raise JsbsimModelError(f"JSBSim could not load model file {model_path}: {err}") from err
+        if not ok:
+            raise JsbsimModelError(
+                f"JSBSim could not load model file {model_path} (load_model returned False)"
+            )
+        fdm.set_dt(self._dt)
+
+        # initial ground velocity, air velocity and attitude (level, trimmed, no sideslip)
+        ap = Autopilot(gains, self._ap_every * self._dt)
+        v_n = cfg.speed_m_s[i] * math.cos(cfg.course_rad[i])
+        v_e = cfg.speed_m_s[i] * math.sin(cfg.course_rad[i])
+        air_n, air_e, air_d = v_n - cfg.wind_north_m_s, v_e - cfg.wind_east_m_s, -cfg.wind_down_m_s
+        airspeed = math.sqrt(air_n**2 + air_e**2 + air_d**2)
+        if airspeed < cfg.envelope.stall_airspeed_m_s:
+            raise PlantError(f"UAV {i}: initial airspeed {airspeed:.1f} m/s is below the stall speed")
+        heading = math.atan2(air_e, air_n)
+        gamma_air = math.asin(-air_d / airspeed)
+        lat, lon = self._tangent.to_geodetic_deg(cfg.north_m[i], cfg.east_m[i])
+        ic = {
+            "ic/lat-geod-deg": lat,
+            "ic/long-gc-deg": lon,
+            "ic/terrain-elevation-ft": cfg.home_alt_m / M_PER_FT,
+            "ic/h-sl-ft": (cfg.home_alt_m + self._alt_ref[i]) / M_PER_FT,
+            "ic/psi-true-rad": heading,
+            "ic/theta-rad": gamma_air + ap.trim_alpha_rad(airspeed),
+            "ic/phi-rad": 0.0,
+            "ic/vw-north-fps": cfg.wind_north_m_s / M_PER_FT,
+            "ic/vw-east-fps": cfg.wind_east_m_s / M_PER_FT,
+            "ic/vw-down-fps": cfg.wind_down_m_s / M_PER_FT,
+            "ic/vn-fps": v_n / M_PER_FT,
+            "ic/ve-fps": v_e / M_PER_FT,
+            "ic/vd-fps": 0.0,
+        }
+        trim = ap.trim_surfaces(airspeed)
+        # Spin the propeller up first (throttle ramp against the reaction-torque kick), then put the
+        # aircraft back at its initial condition: run_ic re-initialises the flight state but keeps the
+        # propeller turning, so the flight starts at trim rpm with trim throttle and no transient.
+        for name, value in ic.items():
+            fdm[name] = value
+        self._write(fdm, trim, throttle_scale=THROTTLE_RAMP_FLOOR)
+        if not fdm.run_ic():
+            raise PlantError(f"UAV {i}: JSBSim run_ic failed")
+        for k in range(round(PROPELLER_SPINUP_S / self._dt)):
+            frac = min(1.0, k * self._dt / THROTTLE_RAMP_S)
+            fdm["fcs/throttle-cmd-norm"] = trim.throttle * max(THROTTLE_RAMP_FLOOR, frac * frac)
+            fdm.run()
+        for name, value in ic.items():
+            fdm[name] = value
+        self._write(fdm, trim)
+        if not fdm.run_ic():
+            raise PlantError(f"UAV {i}: JSBSim run_ic failed")
+        fdm["simulation/randomseed"] = seed
+        fdm["atmosphere/randomseed"] = seed
+        fdm["atmosphere/wind-north-fps"] = cfg.wind_north_m_s / M_PER_FT
+        fdm["atmosphere/wind-east-fps"] = cfg.wind_east_m_s / M_PER_FT
+        fdm["atmosphere/wind-down-fps"] = cfg.wind_down_m_s / M_PER_FT
+        # turbulence only after run_ic (Tustin set before it gives NaN on the first step)
+        kind = TURBULENCE_TYPES[cfg.turbulence]
+        fdm["atmosphere/turb-type"] = kind
+        if kind:
+            fdm["atmosphere/turbulence/milspec/windspeed_at_20ft_AGL-fps"] = cfg.w20_m_s() / M_PER_FT
+            fdm["atmosphere/turbulence/milspec/severity"] = cfg.turbulence_severity
+        ap.reset(self._measure(fdm), altitude_ref_m=self._alt_ref[i])
+        self._autopilots.append(ap)
+        self._last_cmd.append(trim)
+        return fdm
+
+    # ---- I/O with one FGFDMExec -------------------------------------------------------------
+    @staticmethod
+    def _write(fdm: jsbsim.FGFDMExec, cmd: SurfaceCommands, throttle_scale: float = 1.0) -> None:
+        fdm["fcs/elevator-cmd-norm"] = cmd.elevator
+        fdm["fcs/aileron-cmd-norm"] = cmd.aileron
+        fdm["fcs/rudder-cmd-norm"] = cmd.rudder
+        fdm["fcs/throttle-cmd-norm"] = cmd.throttle * throttle_scale
+
+    def _measure(self, fdm: jsbsim.FGFDMExec) -> AutopilotInput:
+        v_n = fdm["velocities/v-north-fps"] * M_PER_FT
+        v_e = fdm["velocities/v-east-fps"] * M_PER_FT
+        return AutopilotInput(
+            airspeed_m_s=fdm["velocities/vt-fps"] * M_PER_FT,
+            ground_speed_m_s=math.hypot(v_n, v_e),
+            course_rad=math.atan2(v_e, v_n),
+            altitude_m=fdm["position/h-sl-ft"] * M_PER_FT - self.config.home_alt_m,
+            climb_rate_m_s=fdm["velocities/h-dot-fps"] * M_PER_FT,
+            roll_rad=fdm["attitude/phi-rad"],
+            pitch_rad=fdm["attitude/theta-rad"],
+            yaw_rad=fdm["attitude/psi-rad"],
+            p_rad_s=fdm["velocities/p-rad_sec"],
+            q_rad_s=fdm["velocities/q-rad_sec"],
+            r_rad_s=fdm["velocities/r-rad_sec"],
+            sideslip_rad=fdm["aero/beta-rad"],
+            wind_north_m_s=self.config.wind_north_m_s,
+            wind_east_m_s=self.config.wind_east_m_s,
+        )
+
+    # ---- Plant interface --------------------------------------------------------------------
+    @property
+    def n_uav(self) -> int:
+        return self._n
+
+    @property
+    def time_s(self) -> float:
+        return self._time
+
+    @property
+    def physics_dt_s(self) -> float:
+        return self._dt
+
+    @property
+    def autopilots(self) -> tuple[Autopilot, ...]:
+        """The autopilot of every UAV (read their ``status`` for internal references)."""
+        return tuple(self._autopilots)
+
+    def state(self) -> PlanarState:
+        s = self._state
+        return PlanarState(s.north_m.copy(), s.east_m.copy(), s.speed_m_s.copy(), s.course_rad.copy())
+
+    def step(self, a_cmd_m_s2: np.ndarray, omega_cmd_rad_s: np.ndarray, dt_s: float) -> None:
+        """Advance every UAV by ``dt_s`` [s] (whole physics steps) under (a, omega), each of shape (N,)."""
+        if self._closed:
+            raise PlantError("JsbsimPlant.step after close()")
+        a = np.broadcast_to(np.asarray(a_cmd_m_s2, dtype=float), (self._n,))
+        om = np.broadcast_to(np.asarray(omega_cmd_rad_s, dtype=float), (self._n,))
+        n_steps = round(dt_s / self._dt)
+        if n_steps < 1 or abs(n_steps * self._dt - dt_s) > 1e-9 * max(1.0, dt_s):
+            raise PlantError(f"step dt_s={dt_s} is not a whole number of physics steps of {self._dt} s")
+        if not (np.all(np.isfinite(a)) and np.all(np.isfinite(om))):
+            raise PlantError("non-finite (a, omega) command")
+        before = self._state
+        for i, fdm in enumerate(self._fdms):
+            if not self._alive[i]:
+                continue
+            ap = self._autopilots[i]
+            a_i = float(a[i])
+            om_i = float(om[i])
+            tick = self._tick
+            cmd = self._last_cmd[i]
+            for _ in range(n_steps):
+                if tick % self._ap_every == 0:
+                    cmd = ap.update(self._measure(fdm), a_i, om_i)
+                    self._write(fdm, cmd)
+                fdm.run()
+                tick += 1
+            self._last_cmd[i] = cmd
+        self._tick += n_steps
+        self._time = self._tick * self._dt
+        after = self._read_state(previous=before)
+        self._state = after
+        d_a = (after.speed_m_s - before.speed_m_s) / dt_s - a
+        d_om = _wrap(after.course_rad - before.course_rad) / dt_s - om
+        dead = ~self._alive
+        d_a[dead] = np.nan
+        d_om[dead] = np.nan
+        self._disturbance = (d_a, d_om)
+        self._telemetry = None
+        self._check_events()
+
+    def telemetry(self) -> PlantTelemetry:
+        """Disturbance over the last step (shape (N,), NaN before the first step) and extras.
+
+        extras (shape (N,) each): altitude_m, airspeed_m_s, climb_rate_m_s, roll_rad, pitch_rad, yaw_rad,
+        p_rad_s, q_rad_s, r_rad_s, sideslip_rad, alpha_rad, throttle, lat_deg, lon_deg, down_m,
+        velocity_down_m_s, gust_north_m_s, gust_east_m_s, gust_down_m_s, bank_ref_rad, airspeed_ref_m_s,
+        alive (1.0 / 0.0). Built on first call after a step (reading it costs about as much as a step).
+        """
+        if self._telemetry is None:
+            d_a, d_om = self._disturbance
+            self._telemetry = PlantTelemetry(d_a.copy(), d_om.copy(), self._read_extras())
+        return self._telemetry
+
+    def events(self) -> list[PlantEvent]:
+        out, self._events = self._events, []
+        return out
+
+    def close(self) -> None:
+        """Release the JSBSim instances; idempotent."""
+        if self._closed:
+            return
+        self._closed = True
+        self._fdms.clear()
+        self._autopilots.clear()
+
+    # ---- internals --------------------------------------------------------------------------
+    def _read_state(self, previous: PlanarState | None = None) -> PlanarState:
+        arr = np.empty((self._n, 4))
+        for i, fdm in enumerate(self._fdms):
+            north, east = self._tangent.to_ned_m(fdm["position/lat-geod-deg"], fdm["position/long-gc-deg"])
+            v_n = fdm["velocities/v-north-fps"] * M_PER_FT
+            v_e = fdm["velocities/v-east-fps"] * M_PER_FT
+            arr[i] = (north, east, math.hypot(v_n, v_e), math.atan2(v_e, v_n))
+            if not np.all(np.isfinite(arr[i])) or not math.isfinite(fdm["position/h-sl-ft"]):
+                if self._alive[i]:
+                    self._alive[i] = False
+                    self._events.append(
+                        PlantEvent(self._time, i, NAN_EVENT, "JSBSim state became NaN; UAV frozen")
+                    )
+                    log.error("UAV %d: JSBSim state became NaN at t=%.3f s; frozen", i, self._time)
+                if previous is not None:
+                    arr[i] = previous.as_array()[i]
+            elif not self._alive[i] and previous is not None:
+                arr[i] = previous.as_array()[i]
+        return PlanarState.from_array(arr)
+
+    def _read_extras(self) -> dict[str, np.ndarray]:
+        cfg = self.config
+        rows = []
+        for i, fdm in enumerate(self._fdms):
+            alt = fdm["position/h-sl-ft"] * M_PER_FT - cfg.home_alt_m
+            st = self._autopilots[i].status
+            rows.append(
+                (
+                    alt,
+                    fdm["velocities/vt-fps"] * M_PER_FT,
+                    fdm["velocities/h-dot-fps"] * M_PER_FT,
+                    fdm["attitude/phi-rad"],
+                    fdm["attitude/theta-rad"],
+                    fdm["attitude/psi-rad"],
+                    fdm["velocities/p-rad_sec"],
+                    fdm["velocities/q-rad_sec"],
+                    fdm["velocities/r-rad_sec"],
+                    fdm["aero/beta-rad"],
+                    fdm["aero/alpha-rad"],
+                    fdm["fcs/throttle-pos-norm"],
+                    fdm["position/lat-geod-deg"],
+                    fdm["position/long-gc-deg"],
+                    -alt,
+                    fdm["velocities/v-down-fps"] * M_PER_FT,
+                    fdm["atmosphere/total-wind-north-fps"] * M_PER_FT - cfg.wind_north_m_s,
+                    fdm["atmosphere/total-wind-east-fps"] * M_PER_FT - cfg.wind_east_m_s,
+                    fdm["atmosphere/total-wind-down-fps"] * M_PER_FT - cfg.wind_down_m_s,
+                    st.bank_ref_rad,
+                    st.airspeed_ref_m_s,
+                    1.0 if self._alive[i] else 0.0,
+                )
+            )
+        table = np.array(rows, dtype=float).T
+        return {key: table[k].copy() for k, key in enumerate(EXTRAS_KEYS)}
+
+    def _raise_once(self, i: int, kind: str, condition: bool, detail: str) -> None:
+        """Edge-triggered event: reported when ``condition`` becomes true, re-armed when it clears."""
+        key = (i, kind)
+        if condition and not self._active.get(key, False):
+            self._events.append(PlantEvent(self._time, i, kind, detail))
+            log.warning("UAV %d: %s at t=%.2f s (%s)", i, kind, self._time, detail)
+        self._active[key] = condition
+
+    def _check_events(self) -> None:
+        env = self.config.envelope
+        for i, fdm in enumerate(self._fdms):
+            if not self._alive[i]:
+                continue
+            alpha = fdm["aero/alpha-rad"]
+            va = fdm["velocities/vt-fps"] * M_PER_FT
+            alt = fdm["position/h-sl-ft"] * M_PER_FT - self.config.home_alt_m
+            roll = fdm["attitude/phi-rad"]
+            pitch = fdm["attitude/theta-rad"]
+            self._raise_once(
+                i,
+                STALL_EVENT,
+                alpha > env.stall_alpha_rad or va < env.stall_airspeed_m_s,
+                f"alpha {math.degrees(alpha):.1f} deg, airspeed {va:.1f} m/s",
+            )
+            self._raise_once(
+                i,
+                ALTITUDE_LOSS_EVENT,
+                alt < self._alt_ref[i] - env.altitude_loss_m,
+                f"altitude {alt:.1f} m, held {self._alt_ref[i]:.1f} m",
+            )
+            outside = (
+                va < env.min_airspeed_m_s
+                or va > env.max_airspeed_m_s
+                or abs(roll) > env.max_bank_rad
+                or abs(pitch) > env.max_pitch_rad
+            )
+            self._raise_once(
+                i,
+                ENVELOPE_EVENT,
+                outside,
+                f"airspeed {va:.1f} m/s, bank {math.degrees(roll):.0f} deg, "
+                f"pitch {math.degrees(pitch):.0f} deg",
+            )
+
+
+__all__ = [
+    "AUTOPILOT_GAINS",
+    "EXTRAS_KEYS",
+    "PROJECT_ROOT",
+    "EnvelopeLimits",
+    "JsbsimModelError",
+    "JsbsimPlant",
+    "JsbsimPlantConfig",
+    "check_model_files",
+]

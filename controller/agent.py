@@ -1,0 +1,161 @@
+"""One control step of the paper's method for N agents at once (N = 1 for a single distributed agent).
+
+Per agent i, at time t, from its own state, its inbox (graph neighbours' estimate messages) and what it senses:
+
+1. nominal command u_nom from the observer's current estimates (``controller.nominal``);
+2. rows: UAV-pair halves against the sensed UAVs, obstacle rows, the speed row (``controller.hocbf``);
+3. u = argmin |u - u_nom|^2 over those rows and the input box (``controller.qp``);
+4. the observer and the nominal filter advance to t + dt with the inbox.
+
+Agents share nothing but the inbox and the sensed states, so batching over N changes no result.
+Non-finite inputs never reach the output: a non-finite sensed body is dropped from the rows, a non-finite own
+state or nominal command is replaced by zero before the QP, and each case is flagged.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from controller.hocbf import INACTIVE_RHS, HocbfParams, barrier_geometry, barrier_rows, speed_row
+from controller.neighbours import Obstacles, SensedUavs
+from controller.nominal import NominalParams, nominal_step
+from controller.observer import Inbox, LeaderEstimate, ObserverParams, initial_estimate, observer_step
+from controller.qp import ExactQp, OsqpQp, QpParams, QpRows, QpSolution
+
+SOLVERS = ("exact", "osqp")
+
+
+class ControllerConfigError(ValueError):
+    """Controller parameters are out of range; the message names the field."""
+
+
+@dataclass(frozen=True)
+class ControllerParams:
+    """Everything one agent's controller needs; ``sensing_radius_m`` bounds the rows it builds."""
+
+    observer: ObserverParams
+    nominal: NominalParams
+    hocbf: HocbfParams
+    qp: QpParams
+    sensing_radius_m: float
+    solver: str = "exact"
+
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.sensing_radius_m) and self.sensing_radius_m > 0):
+            raise ControllerConfigError(f"sensing_radius_m must be a finite number > 0, got {self.sensing_radius_m}")
+        if self.solver not in SOLVERS:
+            raise ControllerConfigError(f"solver must be one of {SOLVERS}, got {self.solver!r}")
+
+
+@dataclass(frozen=True)
+class AgentState:
+    """Controller memory of N agents: leader estimates and the nominal filter state phi (N,)."""
+
+    estimate: LeaderEstimate
+    phi: np.ndarray
+
+
+@dataclass(frozen=True)
+class StepOutput:
+    """u (N, 2) = [a, omega] to send; u_nom (N, 2); the QP's bookkeeping; body-frame errors (N, 3);
+    ``qp_time_s`` from the injected clock (0 without one); ``nonfinite_input`` (N,) flags."""
+
+    u: np.ndarray
+    u_nom: np.ndarray
+    qp: QpSolution
+    body_error: np.ndarray
+    qp_time_s: float
+    nonfinite_input: np.ndarray
+
+
+class FormationController:
+    """The robust HOCBF-QP formation controller, built once from checked parameters.
+
+    ``offset_d_m`` (N, 2) are the paper's offsets d_i (slot = p_0 - d_i) of the agents this instance runs.
+    """
+
+    def __init__(self, params: ControllerParams, offset_d_m: np.ndarray) -> None:
+        self.params = params
+        self.offset_d_m = np.asarray(offset_d_m, dtype=float)
+        self._qp: ExactQp | OsqpQp = ExactQp(params.qp) if params.solver == "exact" else OsqpQp(params.qp)
+
+    def with_rows(self, hocbf: HocbfParams) -> FormationController:
+        """The same controller with other row parameters (e.g. disturbance bounds zero: non-robust)."""
+        return FormationController(replace(self.params, hocbf=hocbf), self.offset_d_m)
+
+    def initial_state(self, position_m: np.ndarray, speed_m_s: np.ndarray, course_rad: np.ndarray,
+                      t_s: float) -> AgentState:
+        """Observer started at zero formation-error estimate; filter at rest."""
+        est = initial_estimate(position_m, speed_m_s, course_rad, self.offset_d_m, t_s)
+        return AgentState(estimate=est, phi=np.zeros(speed_m_s.shape[0]))
+
+    def rows(self, position_m: np.ndarray, speed_m_s: np.ndarray, course_rad: np.ndarray,
+             sensed: SensedUavs, obstacles: Obstacles) -> QpRows:
+        """The QP rows of N agents: pair halves against the sensed UAVs, then obstacle rows; speed row."""
+        hp = self.params.hocbf
+        n, k, m = speed_m_s.shape[0], sensed.speed_m_s.shape[1], obstacles.m
+        sensed_ok = sensed.valid & np.isfinite(sensed.speed_m_s + sensed.course_rad) & np.isfinite(
+            sensed.position_m[..., 0] + sensed.position_m[..., 1]
+        )
+        # one body axis: K sensed UAVs (half of the pair's k5 term) then M obstacles (v = 0, full k5 term)
+        p_o = np.empty((n, k + m, 2))
+        p_o[:, :k] = np.where(sensed_ok[..., None], sensed.position_m, 0.0)
+        p_o[:, k:] = obstacles.centre_m[None]
+        v_o = np.zeros((n, k + m))
+        th_o = np.zeros((n, k + m))
+        v_o[:, :k] = np.where(sensed_ok, sensed.speed_m_s, 0.0)
+        th_o[:, :k] = np.where(sensed_ok, sensed.course_rad, 0.0)
+        safe = np.concatenate([np.full(k, hp.d_s_m), obstacles.safe_radius_m])
+        share = np.concatenate([np.full(k, 0.5), np.ones(m)])
+        valid = np.concatenate([sensed_ok, obstacles.sensed(position_m, self.params.sensing_radius_m)], axis=1)
+        geo = barrier_geometry(position_m, speed_m_s, course_rad, p_o, v_o, th_o, safe)
+        e, c = barrier_rows(geo, speed_m_s, v_o, hp, share)
+        e_s, c_s = speed_row(speed_m_s, hp)
+        return QpRows(
+            collision_e=np.where(valid[..., None], e, 0.0),
+            collision_c=np.where(valid, c, INACTIVE_RHS),
+            speed_e=e_s,
+            speed_c=c_s,
+        )
+
+    def step(
+        self,
+        state: AgentState,
+        position_m: np.ndarray,
+        speed_m_s: np.ndarray,
+        course_rad: np.ndarray,
+        inbox: Inbox,
+        sensed: SensedUavs,
+        obstacles: Obstacles,
+        t_s: float,
+        dt_s: float,
+        clock: Callable[[], float] | None = None,
+    ) -> tuple[AgentState, StepOutput]:
+        """One step of N agents: own position (N, 2), speed (N,), course (N,); returns the next memory and
+        the commands to hold over [t_s, t_s + dt_s]."""
+        own_ok = np.all(np.isfinite(position_m), axis=1) & np.isfinite(speed_m_s) & np.isfinite(course_rad)
+        pos = np.where(own_ok[:, None], position_m, 0.0)
+        spd = np.where(own_ok, speed_m_s, self.params.hocbf.v_centre_m_s)
+        crs = np.where(own_ok, course_rad, 0.0)
+        nom = nominal_step(pos, spd, crs, self.offset_d_m, state.estimate, state.phi, dt_s, self.params.nominal)
+        nom_ok = own_ok & np.all(np.isfinite(nom.u_nom), axis=1)
+        u_nom = np.where(nom_ok[:, None], nom.u_nom, 0.0)
+        rows = self.rows(pos, spd, crs, sensed, obstacles)
+        t0 = clock() if clock is not None else 0.0
+        sol = self._qp.solve(u_nom, rows)
+        qp_time = (clock() - t0) if clock is not None else 0.0
+        u = np.where(np.all(np.isfinite(sol.u), axis=1)[:, None], sol.u, 0.0)
+        est_next = observer_step(state.estimate, inbox, t_s, dt_s, self.params.observer)
+        phi_next = np.where(nom_ok, nom.phi_next, state.phi)
+        out = StepOutput(
+            u=u,
+            u_nom=u_nom,
+            qp=sol,
+            body_error=nom.body_error,
+            qp_time_s=qp_time,
+            nonfinite_input=~nom_ok,
+        )
+        return AgentState(estimate=est_next, phi=phi_next), out

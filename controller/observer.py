@@ -1,0 +1,195 @@
+"""Distributed finite-time observer of the virtual leader (the paper's section 4.1, DESIGN section 3).
+
+Each follower i keeps an estimate of the leader's position X_i [m] (2,), speed v0_i [m/s], acceleration
+a0_i [m/s^2], course th0_i [rad] and course rate w0_i [rad/s].  The paper writes the position part for the
+formation error e_i = p_0 - p_i - d_i; with X_i = hat e_i + p_i + d_i its equation
+
+    hat e_i' = hat v0 [cos, sin](hat th0) - v_i [cos, sin](theta_i)
+               - alpha sgn( sum_j a_ij [(hat e_i - hat e_j) + (p_i - p_j) + (d_i - d_j)] )
+
+is exactly X_i' = hat v0 [cos, sin](hat th0) - alpha sgn( sum_j a_ij (X_i - X_j) ), with X_0 = p_0 for the
+leader.  Speed and course use super-twisting consensus:
+
+    s_v = sum_j a_ij (v0_i - v0_j),  v0_i' = -b_v1 |s_v|^(1/2) sgn(s_v) + a0_i,  a0_i' = -b_v2 sgn(s_v)
+    s_t = sum_j a_ij wrap(th0_i - th0_j),  th0_i' = -b_t1 |s_t|^(1/2) sgn(s_t) + w0_i,  w0_i' = -b_t2 sgn(s_t)
+
+Discretisation: explicit Euler at ``substep_s``; the discontinuous sgn terms (the alpha term and the b_2 terms)
+may be replaced by the boundary layer sat(s / layer) (layer 0 gives the raw sign).  Neighbour messages carry
+the time they were made; between messages a neighbour's values are predicted forward with its own rate
+estimates (second order in position), which removes the bias a delayed message would otherwise cause.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from controller.geometry import sat_sign, wrap_angle
+from controller.graph import CommGraph
+
+
+class ObserverConfigError(ValueError):
+    """Observer parameters are out of range; the message names the field."""
+
+
+@dataclass(frozen=True)
+class ObserverParams:
+    """Gains of the observer; ``layer_*`` are boundary-layer widths (0 = raw sign) in the units of the sum."""
+
+    alpha_m_s: float = 2.0
+    b_v1: float = 1.5
+    b_v2: float = 1.1
+    b_theta1: float = 1.5
+    b_theta2: float = 1.1
+    layer_pos_m: float = 0.05
+    layer_v_m_s: float = 0.05
+    layer_theta_rad: float = 0.05
+    substep_s: float = 0.01
+
+    def __post_init__(self) -> None:
+        for name in ("alpha_m_s", "b_v1", "b_v2", "b_theta1", "b_theta2", "substep_s"):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value > 0):
+                raise ObserverConfigError(f"{name} must be a finite number > 0, got {value}")
+        for name in ("layer_pos_m", "layer_v_m_s", "layer_theta_rad"):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value >= 0):
+                raise ObserverConfigError(f"{name} must be a finite number >= 0, got {value}")
+
+
+@dataclass(frozen=True)
+class LeaderEstimate:
+    """Estimates of the leader by M nodes (followers' observers, or the leader's exact state).
+
+    ``position_m`` (M, 2); ``speed_m_s``, ``accel_m_s2``, ``course_rad``, ``course_rate_rad_s``,
+    ``stamp_s`` (M,); ``stamp_s`` is the time at which the values hold.
+    """
+
+    position_m: np.ndarray
+    speed_m_s: np.ndarray
+    accel_m_s2: np.ndarray
+    course_rad: np.ndarray
+    course_rate_rad_s: np.ndarray
+    stamp_s: np.ndarray
+
+    @property
+    def n(self) -> int:
+        return int(self.speed_m_s.shape[0])
+
+    def take(self, index: np.ndarray) -> LeaderEstimate:
+        """Rows picked by an integer index array of any shape (result fields get that shape)."""
+        return LeaderEstimate(
+            self.position_m[index],
+            self.speed_m_s[index],
+            self.accel_m_s2[index],
+            self.course_rad[index],
+            self.course_rate_rad_s[index],
+            self.stamp_s[index],
+        )
+
+    @staticmethod
+    def concat(parts: list[LeaderEstimate]) -> LeaderEstimate:
+        return LeaderEstimate(
+            np.concatenate([p.position_m for p in parts]),
+            np.concatenate([p.speed_m_s for p in parts]),
+            np.concatenate([p.accel_m_s2 for p in parts]),
+            np.concatenate([p.course_rad for p in parts]),
+            np.concatenate([p.course_rate_rad_s for p in parts]),
+            np.concatenate([p.stamp_s for p in parts]),
+        )
+
+
+@dataclass(frozen=True)
+class Inbox:
+    """What N followers heard: K message slots each.  ``weight`` (N, K) holds a_ij (0 = empty slot) and
+    ``msgs`` fields have shape (N, K[, 2])."""
+
+    weight: np.ndarray
+    msgs: LeaderEstimate
+
+
+class InboxRouter:
+    """Routes messages along a graph: built once, then ``route`` gives every follower its inbox."""
+
+    def __init__(self, graph: CommGraph) -> None:
+        n = graph.n
+        lists = [[*graph.neighbours(i).tolist(), *([n] if graph.leader_gain[i] > 0 else [])] for i in range(n)]
+        k = max(1, max(len(lst) for lst in lists))
+        self.index = np.full((n, k), n, dtype=int)  # index n is the leader
+        self.weight = np.zeros((n, k))
+        for i, lst in enumerate(lists):
+            self.index[i, : len(lst)] = lst
+            self.weight[i, : len(lst)] = [graph.adjacency[i, j] if j < n else graph.leader_gain[i] for j in lst]
+
+    def route(self, followers: LeaderEstimate, leader: LeaderEstimate) -> Inbox:
+        """Inbox of every follower from all followers' latest messages (N rows) and the leader's (1 row)."""
+        pool = LeaderEstimate.concat([followers, leader])
+        return Inbox(weight=self.weight, msgs=pool.take(self.index))
+
+
+def initial_estimate(position_m: np.ndarray, speed_m_s: np.ndarray, course_rad: np.ndarray,
+                     offset_d_m: np.ndarray, time_s: float) -> LeaderEstimate:
+    """Start with zero formation-error estimate (X = p + d), the own speed and course, zero rates."""
+    n = speed_m_s.shape[0]
+    return LeaderEstimate(
+        position_m + offset_d_m,
+        speed_m_s.astype(float).copy(),
+        np.zeros(n),
+        course_rad.astype(float).copy(),
+        np.zeros(n),
+        np.full(n, float(time_s)),
+    )
+
+
+def _root_sign(s: np.ndarray, layer: float) -> np.ndarray:
+    """|s|^(1/2) sgn(s); inside a boundary layer |s| < layer the line s / layer^(1/2) (continuous at the edge)."""
+    root = np.sqrt(np.abs(s)) * np.sign(s)
+    if layer <= 0.0:
+        return root
+    return np.where(np.abs(s) < layer, s / np.sqrt(layer), root)
+
+
+def _predict(msgs: LeaderEstimate, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Messages carried forward to times t_s (S,): position (S, N, K, 2), speed (S, N, K), course (S, N, K)."""
+    tau = t_s[:, None, None] - msgs.stamp_s[None]
+    v_mid = msgs.speed_m_s + 0.5 * msgs.accel_m_s2 * tau
+    th_mid = msgs.course_rad + 0.5 * msgs.course_rate_rad_s * tau
+    step = v_mid * tau
+    pos = np.empty((*tau.shape, 2))
+    pos[..., 0] = msgs.position_m[..., 0] + step * np.cos(th_mid)
+    pos[..., 1] = msgs.position_m[..., 1] + step * np.sin(th_mid)
+    return pos, msgs.speed_m_s + msgs.accel_m_s2 * tau, msgs.course_rad + msgs.course_rate_rad_s * tau
+
+
+def observer_step(est: LeaderEstimate, inbox: Inbox, t_s: float, dt_s: float,
+                  params: ObserverParams) -> LeaderEstimate:
+    """Advance N followers' estimates from t_s to t_s + dt_s (explicit Euler at ``params.substep_s``)."""
+    n_sub = max(1, int(np.ceil(dt_s / params.substep_s - 1e-9)))
+    h = dt_s / n_sub
+    w = inbox.weight
+    w_sum = w.sum(axis=1)
+    pos_j, v_j, th_j = _predict(inbox.msgs, t_s + h * np.arange(n_sub + 1))
+    # weighted sums of the neighbours' predicted values, per substep: (S, N, 2), (S, N)
+    sum_pos = np.einsum("nk,snkd->snd", w, pos_j)
+    sum_v = np.einsum("nk,snk->sn", w, v_j)
+    x = est.position_m.copy()
+    v0, a0 = est.speed_m_s.copy(), est.accel_m_s2.copy()
+    th0, w0 = est.course_rad.copy(), est.course_rate_rad_s.copy()
+    p = params
+    for s in range(n_sub):
+        s_v = w_sum * v0 - sum_v[s]
+        s_t = np.einsum("nk,nk->n", w, wrap_angle(th0[:, None] - th_j[s]))
+        # position: implicit Euler of X' = v0 dir(th0) - alpha sgn(w_sum (X - X_bar)), X_bar the weighted mean
+        # of the neighbours at the end of the substep; exact, no chattering, no boundary layer needed
+        x_bar = sum_pos[s + 1] / w_sum[:, None]
+        z = x - x_bar
+        z[:, 0] += h * v0 * np.cos(th0)
+        z[:, 1] += h * v0 * np.sin(th0)
+        x = x_bar + z - np.clip(z, -h * p.alpha_m_s, h * p.alpha_m_s)
+        v0_next = v0 + h * (a0 - p.b_v1 * _root_sign(s_v, p.layer_v_m_s))
+        a0 = a0 - h * p.b_v2 * sat_sign(s_v, p.layer_v_m_s)
+        th0_next = th0 + h * (w0 - p.b_theta1 * _root_sign(s_t, p.layer_theta_rad))
+        w0 = w0 - h * p.b_theta2 * sat_sign(s_t, p.layer_theta_rad)
+        v0, th0 = v0_next, wrap_angle(th0_next)
+    return LeaderEstimate(x, v0, a0, th0, w0, np.full(est.n, t_s + dt_s))

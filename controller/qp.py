@@ -1,0 +1,358 @@
+"""The per-UAV safety QP of the paper's section 6, solved exactly in 2-D and, as a reference, with OSQP.
+
+For each agent, with u = [a, omega]:
+
+    minimise   |u - u_nom|^2
+    subject to E_k u <= c_k        for the collision rows k (UAV pairs and obstacles)   (soft, see below)
+               e_s u <= c_s        the speed-CBF row                                    (hard)
+               |a| <= a_max, |omega| <= omega_max                                       (hard)
+
+This is the Euclidean projection of u_nom onto a convex polygon.  The exact solver enumerates the candidates
+of every active set (u_nom itself, its projection onto each row's line, each intersection of two rows' lines),
+keeps the feasible ones and takes the nearest: the optimum is always among them.  It is batched over agents.
+
+Priorities when the rows are jointly infeasible: the box is physics and the speed row keeps the aircraft out of
+a stall, so both stay hard.  If even the speed row cannot be met inside the box it is tightened to the box
+(full acceleration towards the centre speed; counted).  Then only the collision rows are relaxed, with slack
+s >= 0 at a heavy quadratic penalty rho:
+
+    minimise   |u - u_nom|^2 + rho |s|^2
+    subject to E_k u <= c_k + s_k, s >= 0, speed row, box
+
+solved by OSQP (one solver per row count, set up once and updated).  The result is finite whatever the input
+rows (non-finite rows are refused by the caller, see ``controller.agent``).
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass
+
+import numpy as np
+import osqp
+from scipy import sparse
+
+#: Relative tolerance of the exact solver's feasibility test.
+FEAS_TOL = 1e-9
+#: Rows whose squared norm is below this hold no constraint.
+MIN_ROW_NORM2 = 1e-18
+#: Two lines are treated as parallel when |det| < this times the product of their norms.
+PARALLEL_TOL = 1e-12
+#: OSQP accuracy for the reference and slack problems.
+OSQP_EPS = 1e-9
+OSQP_MAX_ITER = 20000
+#: Fixed rho-adaptation interval: OSQP's default adapts on measured time, which makes runs irreproducible.
+OSQP_RHO_INTERVAL = 25
+OSQP_SETTINGS = {
+    "eps_abs": OSQP_EPS,
+    "eps_rel": OSQP_EPS,
+    "max_iter": OSQP_MAX_ITER,
+    "adaptive_rho_interval": OSQP_RHO_INTERVAL,
+    "polishing": False,
+    "verbose": False,
+}
+#: A collision row counts as active at the solution when E u >= c - this.
+ACTIVE_TOL = 1e-6
+
+
+class QpConfigError(ValueError):
+    """QP parameters are out of range; the message names the field."""
+
+
+@dataclass(frozen=True)
+class QpParams:
+    """Input bounds [m/s^2, rad/s] and the slack penalty (dimensionless weight on squared row violation)."""
+
+    a_max_m_s2: float
+    omega_max_rad_s: float
+    slack_penalty: float = 1e4
+
+    def __post_init__(self) -> None:
+        for name in ("a_max_m_s2", "omega_max_rad_s", "slack_penalty"):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value > 0):
+                raise QpConfigError(f"{name} must be a finite number > 0, got {value}")
+
+
+@dataclass(frozen=True)
+class QpRows:
+    """The rows of N agents' QPs: collision rows E (N, K, 2), c (N, K) and speed row e_s (N, 2), c_s (N,)."""
+
+    collision_e: np.ndarray
+    collision_c: np.ndarray
+    speed_e: np.ndarray
+    speed_c: np.ndarray
+
+
+@dataclass(frozen=True)
+class QpSolution:
+    """Solved inputs u (N, 2) = [a, omega] and per-agent bookkeeping (each (N,))."""
+
+    u: np.ndarray
+    infeasible: np.ndarray  #: collision rows had to be relaxed
+    slack_max: np.ndarray  #: largest collision-row relaxation applied (0 when feasible)
+    speed_row_tightened: np.ndarray  #: speed row could not be met inside the box
+    active_rows: np.ndarray  #: collision rows active at the solution
+
+
+def box_rows(n: int, params: QpParams) -> tuple[np.ndarray, np.ndarray]:
+    """The four box rows as G (N, 4, 2), h (N, 4)."""
+    g = np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]])
+    h = np.array([params.a_max_m_s2, params.a_max_m_s2, params.omega_max_rad_s, params.omega_max_rad_s])
+    return np.broadcast_to(g, (n, 4, 2)), np.broadcast_to(h, (n, 4))
+
+
+def tighten_speed_row(rows: QpRows, params: QpParams) -> tuple[np.ndarray, np.ndarray]:
+    """Speed-row right-hand sides made feasible inside the box (N,), and where that changed them (N,)."""
+    reach = -np.abs(rows.speed_e[:, 0]) * params.a_max_m_s2  # smallest e_s u over the box
+    tightened = rows.speed_c < reach
+    return np.where(tightened, reach, rows.speed_c), tightened
+
+
+@functools.lru_cache(maxsize=64)
+def _pairs(m: int) -> tuple[np.ndarray, np.ndarray]:
+    return np.triu_indices(m, 1)
+
+
+def project_polygon(u_nom: np.ndarray, g: np.ndarray, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Exact projection of u_nom (N, 2) onto {u : g u <= h} with g (N, M, 2), h (N, M).
+
+    Returns u (N, 2) and a feasibility flag (N,); where the polygon is empty u is NaN.  Agents whose u_nom is
+    already feasible are answered without enumeration; rows that hold no constraint are packed out first.
+    """
+    tol = FEAS_TOL * (1.0 + np.abs(h))
+    nom_ok = np.all(g[..., 0] * u_nom[:, 0:1] + g[..., 1] * u_nom[:, 1:2] <= h + tol, axis=1)
+    if np.all(nom_ok):
+        return u_nom.copy(), nom_ok
+    u = u_nom.copy()
+    ok = nom_ok.copy()
+    idx = np.flatnonzero(~nom_ok)
+    u[idx], ok[idx] = _enumerate(u_nom[idx], g[idx], h[idx])
+    return u, ok
+
+
+def _enumerate(u_nom: np.ndarray, g: np.ndarray, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Active-set enumeration for agents whose u_nom is infeasible; shapes as in project_polygon."""
+    live = np.any(g != 0.0, axis=2)
+    m_live = int(live.sum(axis=1).max())
+    if m_live < h.shape[1]:
+        order = np.argsort(~live, axis=1, kind="stable")[:, :m_live]
+        g = np.take_along_axis(g, order[..., None], axis=1)
+        h = np.take_along_axis(h, order, axis=1)
+    n, m = h.shape
+    g0, g1 = g[..., 0], g[..., 1]
+    un0, un1 = u_nom[:, 0:1], u_nom[:, 1:2]
+    norm2 = g0 * g0 + g1 * g1
+    row_ok = norm2 > MIN_ROW_NORM2
+    t = (g0 * un0 + g1 * un1 - h) / np.where(row_ok, norm2, 1.0)
+    line0 = un0 - t * g0
+    line1 = un1 - t * g1
+    iu, ju = _pairs(m)
+    a0, a1, b0, b1 = g0[:, iu], g1[:, iu], g0[:, ju], g1[:, ju]
+    ha, hb = h[:, iu], h[:, ju]
+    det = a0 * b1 - a1 * b0
+    vert_ok = np.abs(det) > PARALLEL_TOL * np.sqrt(norm2[:, iu] * norm2[:, ju])
+    safe_det = np.where(vert_ok, det, 1.0)
+    vx0 = (ha * b1 - hb * a1) / safe_det
+    vx1 = (a0 * hb - b0 * ha) / safe_det
+    c0 = np.concatenate([un0, line0, vx0], axis=1)
+    c1 = np.concatenate([un1, line1, vx1], axis=1)
+    cand_ok = np.concatenate([np.ones((n, 1), dtype=bool), row_ok, vert_ok], axis=1)
+    lhs = c0[:, :, None] * g0[:, None, :] + c1[:, :, None] * g1[:, None, :]
+    tol = FEAS_TOL * (1.0 + np.abs(h))
+    feasible = cand_ok & np.all(lhs <= (h + tol)[:, None, :], axis=2)
+    dist = np.where(feasible, (c0 - un0) ** 2 + (c1 - un1) ** 2, np.inf)
+    best = np.argmin(dist, axis=1)
+    rows_idx = np.arange(n)
+    u = np.stack([c0[rows_idx, best], c1[rows_idx, best]], axis=1)
+    ok = np.isfinite(dist[rows_idx, best])
+    u[~ok] = np.nan
+    return u, ok
+
+
+class SlackSolver:
+    """Penalised-slack QP of one agent, solved with OSQP; one solver per collision-row count, set up once."""
+
+    def __init__(self, params: QpParams) -> None:
+        self._params = params
+        self._solvers: dict[int, osqp.OSQP] = {}
+
+    def solve(
+        self, u_nom: np.ndarray, coll_e: np.ndarray, coll_c: np.ndarray, speed_e: np.ndarray, speed_c: float
+    ) -> tuple[np.ndarray, float]:
+        """One agent: u_nom (2,), coll_e (K, 2), coll_c (K,), speed row; returns u (2,) and max slack."""
+        k = coll_c.shape[0]
+        solver = self._solvers.get(k)
+        a_data = _slack_matrix_data(coll_e, speed_e)
+        q = np.concatenate([-2.0 * u_nom, np.zeros(k)])
+        lower, upper = self._bounds(coll_c, speed_c)
+        if solver is None:
+            solver = osqp.OSQP()
+            p_mat = sparse.diags(
+                np.concatenate([[2.0, 2.0], np.full(k, 2.0 * self._params.slack_penalty)])
+            ).tocsc()
+            solver.setup(
+                P=p_mat,
+                q=q,
+                A=_slack_matrix(k, a_data),
+                l=lower,
+                u=upper,
+                **OSQP_SETTINGS,
+            )
+            self._solvers[k] = solver
+        else:
+            solver.update(q=q, l=lower, u=upper, Ax=a_data)
+        res = solver.solve(raise_error=False)
+        x = np.asarray(res.x, dtype=float)
+        if x.shape != (2 + k,) or not np.all(np.isfinite(x[:2])):
+            # OSQP gave up: the hard rows alone are always feasible (speed row tightened to the box), so
+            # fall back to the exact projection onto them, which ignores the collision rows.
+            g_hard, h_hard = self._hard_rows(speed_e, speed_c)
+            u, _ = project_polygon(u_nom[None, :], g_hard[None], h_hard[None])
+            slack = np.maximum(coll_e @ u[0] - coll_c, 0.0)
+            return u[0], float(slack.max(initial=0.0))
+        u = np.clip(
+            x[:2],
+            [-self._params.a_max_m_s2, -self._params.omega_max_rad_s],
+            [self._params.a_max_m_s2, self._params.omega_max_rad_s],
+        )
+        slack = np.maximum(coll_e @ u - coll_c, 0.0)
+        return u, float(slack.max(initial=0.0))
+
+    def _bounds(self, coll_c: np.ndarray, speed_c: float) -> tuple[np.ndarray, np.ndarray]:
+        k = coll_c.shape[0]
+        p = self._params
+        lower = np.concatenate(
+            [np.full(k, -np.inf), np.zeros(k), [-np.inf, -p.a_max_m_s2, -p.omega_max_rad_s]]
+        )
+        upper = np.concatenate([coll_c, np.full(k, np.inf), [speed_c, p.a_max_m_s2, p.omega_max_rad_s]])
+        return lower, upper
+
+    def _hard_rows(self, speed_e: np.ndarray, speed_c: float) -> tuple[np.ndarray, np.ndarray]:
+        g_box, h_box = box_rows(1, self._params)
+        return np.vstack([speed_e[None, :], g_box[0]]), np.concatenate([[speed_c], h_box[0]])
+
+
+def _slack_matrix(k: int, data: np.ndarray) -> sparse.csc_matrix:
+    """Constraint matrix of the slack QP.
+
+    Variables [a, omega, s_1..s_K]; rows [collision (K); s >= 0 (K); speed; box a; box omega].
+
+    Built by hand in CSC form so that no structural zero is dropped and ``Ax`` updates keep their order.
+    """
+    rows_a = [*range(k), 2 * k, 2 * k + 1]
+    rows_w = [*range(k), 2 * k, 2 * k + 2]
+    indices = [rows_a, rows_w] + [[r, k + r] for r in range(k)]
+    indptr = np.cumsum([0] + [len(col) for col in indices])
+    return sparse.csc_matrix((data, np.concatenate(indices).astype(int), indptr), shape=(2 * k + 3, 2 + k))
+
+
+def _slack_matrix_data(coll_e: np.ndarray, speed_e: np.ndarray) -> np.ndarray:
+    k = coll_e.shape[0]
+    col_a = np.concatenate([coll_e[:, 0], [speed_e[0], 1.0]])
+    col_w = np.concatenate([coll_e[:, 1], [speed_e[1], 1.0]])
+    slack_cols = np.tile([-1.0, 1.0], k)
+    return np.concatenate([col_a, col_w, slack_cols])
+
+
+class ExactQp:
+    """The exact batched solver with the penalised-slack fallback."""
+
+    def __init__(self, params: QpParams) -> None:
+        self.params = params
+        self._slack = SlackSolver(params)
+
+    def solve(self, u_nom: np.ndarray, rows: QpRows) -> QpSolution:
+        """Solve N agents' QPs; u_nom (N, 2)."""
+        p = self.params
+        speed_c, tightened = tighten_speed_row(rows, p)
+        e, c = rows.collision_e, rows.collision_c
+        # agents whose nominal command already satisfies every row keep it (the common case)
+        lhs = e[..., 0] * u_nom[:, 0:1] + e[..., 1] * u_nom[:, 1:2]
+        keep = (
+            np.all(lhs <= c + FEAS_TOL * (1.0 + np.abs(c)), axis=1)
+            & (rows.speed_e[:, 0] * u_nom[:, 0] <= speed_c + FEAS_TOL * (1.0 + np.abs(speed_c)))
+            & (np.abs(u_nom[:, 0]) <= p.a_max_m_s2)
+            & (np.abs(u_nom[:, 1]) <= p.omega_max_rad_s)
+        )
+        u = u_nom.copy()
+        ok = keep.copy()
+        idx = np.flatnonzero(~keep)
+        if idx.size:
+            g_box, h_box = box_rows(idx.size, p)
+            g = np.concatenate([e[idx], rows.speed_e[idx, None, :], g_box], axis=1)
+            h = np.concatenate([c[idx], speed_c[idx, None], h_box], axis=1)
+            u[idx], ok[idx] = _enumerate(u_nom[idx], g, h)
+        return _finish(self._slack, u_nom, rows, speed_c, tightened, u, ok)
+
+
+class OsqpQp:
+    """Reference path: one OSQP solver per agent, set up on the first call and updated afterwards."""
+
+    def __init__(self, params: QpParams) -> None:
+        self.params = params
+        self._slack = SlackSolver(params)
+        self._solvers: list[osqp.OSQP] = []
+        self._k = -1
+
+    def solve(self, u_nom: np.ndarray, rows: QpRows) -> QpSolution:
+        """Solve N agents' QPs one by one; u_nom (N, 2)."""
+        n, k = rows.collision_c.shape
+        speed_c, tightened = tighten_speed_row(rows, self.params)
+        if k != self._k or len(self._solvers) != n:
+            self._solvers = [self._setup(k) for _ in range(n)]
+            self._k = k
+        u = np.full((n, 2), np.nan)
+        ok = np.zeros(n, dtype=bool)
+        box = [self.params.a_max_m_s2, self.params.omega_max_rad_s]
+        lower = np.concatenate([np.full(k + 1, -np.inf), np.negative(box)])
+        for i, solver in enumerate(self._solvers):
+            col_a = np.concatenate([rows.collision_e[i, :, 0], [rows.speed_e[i, 0], 1.0]])
+            col_w = np.concatenate([rows.collision_e[i, :, 1], [rows.speed_e[i, 1], 1.0]])
+            upper = np.concatenate([rows.collision_c[i], [speed_c[i]], box])
+            solver.update(q=-2.0 * u_nom[i], l=lower, u=upper, Ax=np.concatenate([col_a, col_w]))
+            res = solver.solve(raise_error=False)
+            if res.info.status_val in (osqp.SolverStatus.OSQP_SOLVED, osqp.SolverStatus.OSQP_SOLVED_INACCURATE):
+                u[i] = res.x
+                ok[i] = True
+        return _finish(self._slack, u_nom, rows, speed_c, tightened, u, ok)
+
+    def _setup(self, k: int) -> osqp.OSQP:
+        rows_a = [*range(k + 1), k + 1]
+        rows_w = [*range(k + 1), k + 2]
+        indptr = np.array([0, k + 2, 2 * k + 4])
+        data = np.ones(2 * k + 4)
+        a_mat = sparse.csc_matrix((data, np.array(rows_a + rows_w), indptr), shape=(k + 3, 2))
+        solver = osqp.OSQP()
+        p = self.params
+        solver.setup(
+            P=sparse.diags([2.0, 2.0]).tocsc(),
+            q=np.zeros(2),
+            A=a_mat,
+            l=np.concatenate([np.full(k + 1, -np.inf), [-p.a_max_m_s2, -p.omega_max_rad_s]]),
+            u=np.concatenate([np.full(k + 1, np.inf), [p.a_max_m_s2, p.omega_max_rad_s]]),
+            **OSQP_SETTINGS,
+        )
+        return solver
+
+
+def _finish(
+    slack_solver: SlackSolver,
+    u_nom: np.ndarray,
+    rows: QpRows,
+    speed_c: np.ndarray,
+    tightened: np.ndarray,
+    u: np.ndarray,
+    ok: np.ndarray,
+) -> QpSolution:
+    """Relax the agents whose rows were infeasible and count what is active."""
+    slack_max = np.zeros(u.shape[0])
+    for i in np.flatnonzero(~ok):
+        u[i], slack_max[i] = slack_solver.solve(
+            u_nom[i], rows.collision_e[i], rows.collision_c[i], rows.speed_e[i], float(speed_c[i])
+        )
+    e = rows.collision_e
+    lhs = e[..., 0] * u[:, 0:1] + e[..., 1] * u[:, 1:2]
+    row_live = (e[..., 0] != 0.0) | (e[..., 1] != 0.0)
+    active = np.count_nonzero(row_live & (lhs >= rows.collision_c - ACTIVE_TOL), axis=1)
+    return QpSolution(u=u, infeasible=~ok, slack_max=slack_max, speed_row_tightened=tightened, active_rows=active)

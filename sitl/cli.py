@@ -1,0 +1,110 @@
+"""Command line: ``sitl run SCENARIO [--out DIR]``.
+
+Exit codes: 0 when the run completed (whatever its metrics), 2 with one line on stderr for bad input,
+130 when interrupted (the part flown is still summarised).
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+from pathlib import Path
+from typing import Any
+
+from sitl.metrics import summarize, write_json_atomic
+from sitl.run import run_scenario
+from sitl.scenario import load_scenario
+from sitl.schema import ScenarioError
+
+EXIT_BAD_INPUT = 2
+EXIT_INTERRUPTED = 130
+#: How many progress updates a run prints.
+PROGRESS_STEPS = 20
+
+
+class _Progress:
+    """A one-line progress bar on stderr (only when it is a terminal, else a few plain lines)."""
+
+    def __init__(self, label: str, enabled: bool) -> None:
+        self.label, self.enabled, self._last = label, enabled, -1
+        self._tty = sys.stderr.isatty()
+
+    def __call__(self, done: int, total: int) -> None:
+        if not self.enabled:
+            return
+        step = done * PROGRESS_STEPS // max(total, 1)
+        if step == self._last:
+            return
+        self._last = step
+        bar = "#" * step + "." * (PROGRESS_STEPS - step)
+        end = "\r" if self._tty and done < total else "\n"
+        if self._tty or step % 5 == 0:
+            sys.stderr.write(f"{self.label} [{bar}] {100 * done // max(total, 1):3d}%{end}")
+            sys.stderr.flush()
+
+
+def _table(summary: dict[str, Any]) -> str:
+    rows = [
+        ("scenario", summary["scenario"]),
+        ("method / plant", f"{summary['method']} / {summary['plant']}"),
+        ("sim time / wall time", f"{summary['sim_time_s']:.1f} s / {summary['wall_time_s']:.2f} s"),
+        ("min separation (D_s)", f"{summary['min_separation_m']:.3f} m ({summary['d_s_m']} m)"),
+        ("min obstacle clearance", f"{summary['min_obstacle_clearance_m']} m"),
+        ("collisions", summary["collisions"]),
+        ("max |a| / a_max", f"{summary['max_abs_a_cmd']:.3f} / {summary['a_max']}"),
+        ("max |omega| / omega_max", f"{summary['max_abs_omega_cmd']:.3f} / {summary['omega_max']}"),
+        ("speed range", f"{summary['speed_min_m_s']:.3f} .. {summary['speed_max_m_s']:.3f} m/s"),
+        ("input / speed violations", f"{summary['input_violations']} / {summary['speed_violations']}"),
+        ("formation error (final, last 5 s)",
+         f"{summary['final_formation_error_m']:.4f} m, {summary['mean_formation_error_last_5s_m']:.4f} m"),
+        ("observer converged", f"{summary['observer_converged_s']} s"),
+        ("QP solve p50 / p99", f"{summary['qp_solve_us_p50']:.1f} / {summary['qp_solve_us_p99']:.1f} us per agent"),
+        ("QP infeasible agent-ticks", f"{summary['qp_infeasible_count']} of {summary['agent_ticks']}"),
+    ]
+    width = max(len(k) for k, _ in rows)
+    return "\n".join(f"  {k.ljust(width)}  {v}" for k, v in rows)
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    scenario = load_scenario(args.scenario)
+    out = Path(args.out) if args.out else Path("runs") / scenario.name
+    progress = _Progress(scenario.name, not args.quiet)
+    try:
+        log = run_scenario(scenario, progress=progress)
+    except KeyboardInterrupt as exc:
+        partial = getattr(exc, "run_log", None)
+        if partial is not None:
+            write_json_atomic(out / "summary.json", summarize(scenario, partial))
+        sys.stderr.write(f"interrupted; the part flown is summarised in {out / 'summary.json'}\n")
+        return EXIT_INTERRUPTED
+    summary = summarize(scenario, log)
+    write_json_atomic(out / "summary.json", summary)
+    sys.stdout.write(_table(summary) + "\n")
+    sys.stdout.write(f"wrote {out / 'summary.json'}\n")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="sitl", description="Formation-flight SITL for fixed-wing UAV swarms")
+    sub = parser.add_subparsers(dest="command", required=True)
+    run = sub.add_parser("run", help="fly one scenario and write DIR/summary.json")
+    run.add_argument("scenario", help="scenario TOML file")
+    run.add_argument("--out", help="output folder (default runs/<scenario name>/)")
+    run.add_argument("--quiet", action="store_true", help="no progress bar")
+    run.set_defaults(func=cmd_run)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.func(args))
+    except ScenarioError as exc:
+        sys.stderr.write(f"error: {exc}\n")
+        return EXIT_BAD_INPUT
+
+
+if __name__ == "__main__":
+    sys.exit(main())

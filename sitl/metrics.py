@@ -1,0 +1,127 @@
+"""Metrics of a run and the ``summary.json`` that other tools read (DESIGN section 5)."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from sitl.run import RunLog
+from sitl.scenario import Scenario
+
+#: Tolerance of the bound checks (numerical round-off, not a margin).
+BOUND_TOL = 1e-9
+#: Window over which the formation error is averaged at the end of a run [s].
+FORMATION_WINDOW_S = 5.0
+
+
+def pairwise_separation(position_m: np.ndarray) -> np.ndarray:
+    """Horizontal distances of all UAV pairs per sample: (T, N, 2) -> (T, P) with P = N (N-1) / 2."""
+    n = position_m.shape[1]
+    iu, ju = np.triu_indices(n, 1)
+    d = position_m[:, iu, :] - position_m[:, ju, :]
+    return np.hypot(d[..., 0], d[..., 1])
+
+
+def obstacle_clearance(position_m: np.ndarray, centres_m: np.ndarray, safe_radius_m: np.ndarray) -> np.ndarray:
+    """|p_i - p_O| - D_sO per sample: (T, N, 2) -> (T, N, M)."""
+    d = position_m[:, :, None, :] - centres_m[None, None, :, :]
+    return np.hypot(d[..., 0], d[..., 1]) - safe_radius_m[None, None, :]
+
+
+def violation_episodes(margin: np.ndarray) -> int:
+    """Number of entries into violation (margin < 0) along axis 0, summed over the other axes."""
+    bad = margin.reshape(margin.shape[0], -1) < 0
+    starts = bad[0].astype(int) + np.sum(bad[1:] & ~bad[:-1], axis=0)
+    return int(np.sum(starts))
+
+
+def converged_time(t_s: np.ndarray, err: np.ndarray, tol: float) -> float | None:
+    """Earliest time after which every column of err (T, ...) stays below tol; None if never."""
+    ok = np.all(err.reshape(err.shape[0], -1) < tol, axis=1)
+    if not ok[-1]:
+        return None
+    bad = np.flatnonzero(~ok)
+    return float(t_s[0] if bad.size == 0 else t_s[bad[-1] + 1])
+
+
+def _finite_or_none(x: float) -> float | None:
+    return None if not math.isfinite(x) else float(x)
+
+
+def summarize(s: Scenario, log: RunLog, method: str | None = None, plant: str | None = None) -> dict[str, Any]:
+    """The summary dict of DESIGN section 5, plus a few fields this stack adds."""
+    k = log.ticks_done
+    pos = log.position_m[: k + 1]
+    t = log.time_s[: k + 1]
+    n = pos.shape[1]
+    sep = pairwise_separation(pos) if n > 1 else np.full((k + 1, 1), np.inf)
+    obst = s.obstacles()
+    clear = obstacle_clearance(pos, obst.centre_m, obst.safe_radius_m) if obst.m else np.full((k + 1, 1), np.inf)
+    a_cmd, w_cmd = log.a_cmd[:k], log.omega_cmd[:k]
+    speed = log.speed_m_s[: k + 1]
+    after = t >= s.transient_s
+    lo, hi = s.bounds.v_min_m_s, s.bounds.v_max_m_s
+    form_err = np.hypot(*(pos - log.slot_m[: k + 1]).transpose(2, 0, 1))
+    window = t >= t[-1] - FORMATION_WINDOW_S
+    obs_err = np.stack([log.obs_err_pos_m[:k], log.obs_err_speed_m_s[:k], log.obs_err_course_rad[:k]], axis=-1)
+    qp_us = log.qp_time_s[:k] / max(n, 1) * 1e6
+    rows_active = log.active_rows[:k] > 0
+    summary: dict[str, Any] = {
+        "scenario": s.name,
+        "method": method or s.method,
+        "plant": plant or s.plant,
+        "seed": s.seed,
+        "completed": k == s.n_ticks,
+        "n_uav": n,
+        "control_dt_s": s.control_dt_s,
+        "sim_time_s": float(t[-1]),
+        "wall_time_s": float(log.wall_time_s),
+        "real_time_factor": _finite_or_none(float(t[-1]) / log.wall_time_s) if log.wall_time_s > 0 else None,
+        "min_separation_m": _finite_or_none(float(sep.min())),
+        "d_s_m": s.safety.d_s_m,
+        "min_obstacle_clearance_m": _finite_or_none(float(clear.min())),
+        "collisions": violation_episodes(sep - s.safety.d_s_m) + violation_episodes(clear),
+        "max_abs_a_cmd": float(np.max(np.abs(a_cmd))) if k else 0.0,
+        "max_abs_omega_cmd": float(np.max(np.abs(w_cmd))) if k else 0.0,
+        "a_max": s.bounds.a_max_m_s2,
+        "omega_max": s.bounds.omega_max_rad_s,
+        "input_violations": int(
+            np.sum(np.abs(a_cmd) > s.bounds.a_max_m_s2 + BOUND_TOL)
+            + np.sum(np.abs(w_cmd) > s.bounds.omega_max_rad_s + BOUND_TOL)
+        ),
+        "speed_min_m_s": float(speed.min()),
+        "speed_max_m_s": float(speed.max()),
+        "speed_bounds_m_s": [lo, hi],
+        "transient_s": s.transient_s,
+        "speed_violations": int(np.sum((speed[after] < lo - BOUND_TOL) | (speed[after] > hi + BOUND_TOL))),
+        "final_formation_error_m": float(form_err[-1].mean()),
+        "mean_formation_error_last_5s_m": float(form_err[window].mean()),
+        "observer_converged_s": converged_time(t[:k], obs_err, s.observer.converged_tol) if k else None,
+        "observer_tol": s.observer.converged_tol,
+        "qp_solve_us_p50": float(np.percentile(qp_us, 50)) if k else 0.0,
+        "qp_solve_us_p99": float(np.percentile(qp_us, 99)) if k else 0.0,
+        "qp_infeasible_count": int(np.sum(log.infeasible[:k])),
+        "agent_ticks": int(k * n),
+        "rows_active_fraction": float(rows_active.mean()) if k else 0.0,
+        "rows_active_s": float(np.any(rows_active, axis=1).sum() * s.control_dt_s),
+        "max_slack": float(log.slack[:k].max()) if k else 0.0,
+        "nonfinite_inputs": int(np.sum(log.nonfinite_input[:k])),
+        "disturbance_bounds_assumed": {
+            "da_max_m_s2": s.disturbance_bounds.da_max_m_s2,
+            "dw_max_rad_s": s.disturbance_bounds.dw_max_rad_s,
+        },
+    }
+    return summary
+
+
+def write_json_atomic(path: Path, data: dict[str, Any]) -> None:
+    """Write JSON to ``path`` via a temporary file in the same folder, so no half-written file is left."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(data, indent=2, sort_keys=False) + "\n", encoding="utf-8")
+    os.replace(tmp, path)

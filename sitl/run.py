@@ -1,0 +1,179 @@
+"""The in-process run loop: leader, N agents and a plant wired tick by tick (no math of its own).
+
+Per control tick k (t = k dt): read the plant, let the swarm link deliver the estimate messages made
+``delay_ticks`` ticks ago, sense the UAVs within the sensing radius, step every agent, hold the commands
+over [t, t + dt] in the plant.  Everything a run produces is kept in a :class:`RunLog` of arrays.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from aircraft.base import Plant
+from aircraft.kinematic import UnicyclePlant
+from controller.agent import FormationController
+from controller.geometry import wrap_angle
+from controller.neighbours import sense_uavs
+from controller.observer import InboxRouter, LeaderEstimate
+from sitl.leader import LeaderTrajectory
+from sitl.scenario import Scenario
+
+ProgressFn = Callable[[int, int], None]
+
+
+@dataclass
+class RunLog:
+    """Arrays of one run; T = number of ticks, N = UAVs.  States have T + 1 rows (the last is the end).
+
+    Shapes: ``time_s`` (T+1,), ``position_m`` (T+1, N, 2), ``speed_m_s`` / ``course_rad`` (T+1, N),
+    ``leader`` (T+1, 6) (north, east, speed, course, a0, omega0), ``slot_m`` (T+1, N, 2); per tick (T, N):
+    ``a_cmd`` / ``omega_cmd`` (sent), ``a_nom`` / ``omega_nom``, ``infeasible``, ``active_rows``,
+    ``slack``, ``disturbance_a`` / ``disturbance_omega`` (applied or measured), ``obs_err_pos_m``,
+    ``obs_err_speed_m_s``, ``obs_err_course_rad``; ``qp_time_s`` (T,) for the whole batch.
+    """
+
+    time_s: np.ndarray
+    position_m: np.ndarray
+    speed_m_s: np.ndarray
+    course_rad: np.ndarray
+    leader: np.ndarray
+    slot_m: np.ndarray
+    a_cmd: np.ndarray
+    omega_cmd: np.ndarray
+    a_nom: np.ndarray
+    omega_nom: np.ndarray
+    infeasible: np.ndarray
+    active_rows: np.ndarray
+    slack: np.ndarray
+    disturbance_a: np.ndarray
+    disturbance_omega: np.ndarray
+    obs_err_pos_m: np.ndarray
+    obs_err_speed_m_s: np.ndarray
+    obs_err_course_rad: np.ndarray
+    qp_time_s: np.ndarray
+    nonfinite_input: np.ndarray
+    wall_time_s: float = 0.0
+    ticks_done: int = 0
+
+    @staticmethod
+    def allocate(n_ticks: int, n_uav: int) -> RunLog:
+        t1, n = n_ticks + 1, n_uav
+        tick = {name: np.zeros((n_ticks, n)) for name in (
+            "a_cmd", "omega_cmd", "a_nom", "omega_nom", "slack", "disturbance_a", "disturbance_omega",
+            "obs_err_pos_m", "obs_err_speed_m_s", "obs_err_course_rad")}
+        return RunLog(
+            time_s=np.zeros(t1),
+            position_m=np.zeros((t1, n, 2)),
+            speed_m_s=np.zeros((t1, n)),
+            course_rad=np.zeros((t1, n)),
+            leader=np.zeros((t1, 6)),
+            slot_m=np.zeros((t1, n, 2)),
+            infeasible=np.zeros((n_ticks, n), dtype=bool),
+            active_rows=np.zeros((n_ticks, n), dtype=int),
+            qp_time_s=np.zeros(n_ticks),
+            nonfinite_input=np.zeros((n_ticks, n), dtype=bool),
+            **tick,
+        )
+
+    def truncated(self) -> RunLog:
+        """The part actually flown (for an interrupted run)."""
+        k = self.ticks_done
+        out = {}
+        for name, value in self.__dict__.items():
+            if isinstance(value, np.ndarray):
+                rows = k + 1 if value.shape[0] == self.time_s.shape[0] else k
+                out[name] = value[:rows]
+            else:
+                out[name] = value
+        return RunLog(**out)
+
+
+def build_plant(s: Scenario) -> Plant:
+    """The plant a scenario names (the kinematic unicycle here)."""
+    return UnicyclePlant(s.initial_state(), s.disturbance_model(), substeps=s.kinematic.substeps)
+
+
+def leader_message(leader_row: np.ndarray, t_s: float) -> LeaderEstimate:
+    """The leader's exact state as a one-row estimate message."""
+    r = leader_row
+    return LeaderEstimate(
+        r[None, 0:2].copy(), r[2:3].copy(), r[4:5].copy(), r[3:4].copy(), r[5:6].copy(), np.array([t_s])
+    )
+
+
+def run_scenario(
+    s: Scenario,
+    plant: Plant | None = None,
+    controller: FormationController | None = None,
+    progress: ProgressFn | None = None,
+    clock: Callable[[], float] = time.perf_counter,
+) -> RunLog:
+    """Fly scenario ``s``; returns the log (truncated to what was flown if interrupted by KeyboardInterrupt,
+    which is re-raised after the log is attached to the exception as ``run_log``)."""
+    n, n_ticks, dt = s.n_uav, s.n_ticks, s.control_dt_s
+    own_plant = plant is None
+    plant = build_plant(s) if plant is None else plant
+    ctrl = controller if controller is not None else FormationController(s.controller_params(), s.offsets_d_m())
+    leader = LeaderTrajectory(s.leader, s.duration_s, dt)
+    router = InboxRouter(s.comm_graph())
+    obstacles = s.obstacles()
+    slot = -ctrl.offset_d_m
+    sensing = ctrl.params.sensing_radius_m
+    log = RunLog.allocate(n_ticks, n)
+    st = plant.state()
+    state = ctrl.initial_state(st.position_m(), st.speed_m_s, st.course_rad, 0.0)
+    delay = s.swarm_link.delay_ticks
+    history: deque[LeaderEstimate] = deque(maxlen=delay + 1)
+    wall0 = clock()
+    try:
+        for k in range(n_ticks + 1):
+            t = k * dt
+            st = plant.state()
+            pos = st.position_m()
+            lead = leader.state_at_index(k)
+            log.time_s[k] = t
+            log.position_m[k] = pos
+            log.speed_m_s[k] = st.speed_m_s
+            log.course_rad[k] = st.course_rad
+            log.leader[k] = lead
+            log.slot_m[k] = lead[None, :2] + slot
+            if k == n_ticks:
+                break
+            est = state.estimate
+            log.obs_err_pos_m[k] = np.hypot(*(est.position_m - lead[None, :2]).T)
+            log.obs_err_speed_m_s[k] = np.abs(est.speed_m_s - lead[2])
+            log.obs_err_course_rad[k] = np.abs(wrap_angle(est.course_rad - lead[3]))
+            history.append(est)  # the swarm link: what was sent `delay` ticks ago arrives now
+            src = max(k - delay, 0)
+            inbox = router.route(history[0], leader_message(leader.state_at_index(src), src * dt))
+            sensed = sense_uavs(pos, st.speed_m_s, st.course_rad, sensing)
+            state, out = ctrl.step(state, pos, st.speed_m_s, st.course_rad, inbox, sensed, obstacles, t, dt, clock)
+            plant.step(out.u[:, 0], out.u[:, 1], dt)
+            tel = plant.telemetry()
+            log.a_cmd[k], log.omega_cmd[k] = out.u[:, 0], out.u[:, 1]
+            log.a_nom[k], log.omega_nom[k] = out.u_nom[:, 0], out.u_nom[:, 1]
+            log.infeasible[k] = out.qp.infeasible
+            log.active_rows[k] = out.qp.active_rows
+            log.slack[k] = out.qp.slack_max
+            log.qp_time_s[k] = out.qp_time_s
+            log.nonfinite_input[k] = out.nonfinite_input
+            if tel is not None:
+                log.disturbance_a[k] = tel.disturbance_a_m_s2
+                log.disturbance_omega[k] = tel.disturbance_omega_rad_s
+            log.ticks_done = k + 1
+            if progress is not None:
+                progress(k + 1, n_ticks)
+    except KeyboardInterrupt as exc:
+        log.wall_time_s = clock() - wall0
+        exc.run_log = log.truncated()  # type: ignore[attr-defined]
+        raise
+    finally:
+        if own_plant:
+            plant.close()
+    log.wall_time_s = clock() - wall0
+    return log

@@ -1,0 +1,420 @@
+"""Scenario files: one TOML file describes one run, seed included, and is loaded strictly.
+
+Every table below maps to a frozen dataclass; :func:`load_scenario` rejects unknown keys, wrong types and
+impossible values with one :class:`~sitl.schema.ScenarioError` naming the field.  Units are in the key names.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from aircraft.disturbance import Disturbance, NoDisturbance, RandomDisturbance, SinusoidDisturbance
+from controller.agent import ControllerParams
+from controller.geometry import wrap_angle
+from controller.graph import CommGraph, GraphError
+from controller.hocbf import HocbfParams, barrier_geometry, psi_bar_1
+from controller.neighbours import Obstacles
+from controller.nominal import NominalParams
+from controller.observer import ObserverParams
+from controller.qp import QpParams
+from sitl.schema import ScenarioError, load_table
+
+log = logging.getLogger(__name__)
+
+PLANTS = ("kinematic",)
+METHODS = ("robust_hocbf", "hocbf_nonrobust")
+DISTURBANCES = ("none", "sinusoid", "random")
+
+
+@dataclass(frozen=True)
+class BoundsSpec:
+    a_max_m_s2: float
+    omega_max_rad_s: float
+    v_min_m_s: float
+    v_max_m_s: float
+
+
+@dataclass(frozen=True)
+class SafetySpec:
+    d_s_m: float
+    sensing_radius_m: float
+
+
+@dataclass(frozen=True)
+class HocbfSpec:
+    k4: float
+    k5: float
+    k6: float
+    slack_penalty: float = 1e4
+    solver: str = "exact"
+
+
+@dataclass(frozen=True)
+class DisturbanceBoundSpec:
+    """The disturbance bounds the controller assumes (rows and nominal law)."""
+
+    da_max_m_s2: float
+    dw_max_rad_s: float
+
+
+@dataclass(frozen=True)
+class NominalSpec:
+    alpha1_m_s: float
+    k3: float
+    eps_a_m_s2: float
+    eps_w_rad_s: float
+    layer_s_m_s: float = 0.05
+    layer_theta: float = 0.05
+
+
+@dataclass(frozen=True)
+class ObserverSpec:
+    alpha_m_s: float = 2.0
+    b_v1: float = 1.5
+    b_v2: float = 1.1
+    b_theta1: float = 1.5
+    b_theta2: float = 1.1
+    layer_pos_m: float = 0.05
+    layer_v_m_s: float = 0.05
+    layer_theta_rad: float = 0.05
+    substep_s: float = 0.01
+    converged_tol: float = 0.01
+
+
+@dataclass(frozen=True)
+class DisturbanceSpec:
+    """What the plant applies (``model`` one of none, sinusoid, random)."""
+
+    model: str = "none"
+    a_amp_m_s2: float = 0.0
+    omega_amp_rad_s: float = 0.0
+    rate_rad_s: float = 1.0
+    hold_s: float = 0.5
+
+
+@dataclass(frozen=True)
+class SegmentSpec:
+    duration_s: float
+    a_m_s2: float = 0.0
+    omega_rad_s: float = 0.0
+
+
+@dataclass(frozen=True)
+class LeaderSpec:
+    start_ned_m: tuple[float, float]
+    speed_m_s: float
+    course_deg: float
+    segments: tuple[SegmentSpec, ...]
+
+
+@dataclass(frozen=True)
+class GraphSpec:
+    """Edges (i, j) between nodes, 0 = leader, 1..N followers; ``undirected`` follower edges go both ways.
+    An edge with the leader always means the follower hears the leader."""
+
+    edges: tuple[tuple[int, int], ...]
+    undirected: bool = True
+
+
+@dataclass(frozen=True)
+class UavSpec:
+    """``slot_ned_m`` is the desired position relative to the leader (the paper's d_i is its negative)."""
+
+    id: int
+    slot_ned_m: tuple[float, float]
+    start_ned_m: tuple[float, float]
+    speed_m_s: float
+    course_deg: float
+
+
+@dataclass(frozen=True)
+class ObstacleSpec:
+    centre_ned_m: tuple[float, float]
+    radius_m: float
+    margin_m: float = 0.0
+
+
+@dataclass(frozen=True)
+class SwarmLinkSpec:
+    """Estimate messages between agents arrive ``delay_ticks`` control ticks after they are made."""
+
+    delay_ticks: int = 1
+
+
+@dataclass(frozen=True)
+class KinematicSpec:
+    substeps: int = 1
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str
+    seed: int
+    duration_s: float
+    control_dt_s: float
+    bounds: BoundsSpec
+    safety: SafetySpec
+    hocbf: HocbfSpec
+    disturbance_bounds: DisturbanceBoundSpec
+    nominal: NominalSpec
+    leader: LeaderSpec
+    graph: GraphSpec
+    uav: tuple[UavSpec, ...]
+    description: str = ""
+    plant: str = "kinematic"
+    method: str = "robust_hocbf"
+    observer: ObserverSpec = field(default_factory=ObserverSpec)
+    disturbance: DisturbanceSpec = field(default_factory=DisturbanceSpec)
+    obstacle: tuple[ObstacleSpec, ...] = ()
+    swarm_link: SwarmLinkSpec = field(default_factory=SwarmLinkSpec)
+    kinematic: KinematicSpec = field(default_factory=KinematicSpec)
+    transient_s: float = 5.0
+
+    # ---- derived objects -------------------------------------------------------------------------
+    @property
+    def n_uav(self) -> int:
+        return len(self.uav)
+
+    @property
+    def n_ticks(self) -> int:
+        return round(self.duration_s / self.control_dt_s)
+
+    def comm_graph(self) -> CommGraph:
+        return CommGraph.from_edges(self.n_uav, [tuple(e) for e in self.graph.edges], self.graph.undirected)
+
+    def offsets_d_m(self) -> np.ndarray:
+        """The paper's d_i (N, 2): minus the slot offsets."""
+        return -np.array([u.slot_ned_m for u in self.uav], dtype=float)
+
+    def initial_state(self) -> np.ndarray:
+        """(N, 4): north, east, speed, course [rad]."""
+        return np.array(
+            [[*u.start_ned_m, u.speed_m_s, math.radians(u.course_deg)] for u in self.uav], dtype=float
+        )
+
+    def obstacles(self) -> Obstacles:
+        if not self.obstacle:
+            return Obstacles(np.zeros((0, 2)), np.zeros(0))
+        return Obstacles(
+            np.array([o.centre_ned_m for o in self.obstacle], dtype=float),
+            np.array([o.radius_m + o.margin_m for o in self.obstacle], dtype=float),
+        )
+
+    def hocbf_params(self, robust: bool = True) -> HocbfParams:
+        db = self.disturbance_bounds
+        return HocbfParams(
+            d_s_m=self.safety.d_s_m,
+            k4=self.hocbf.k4,
+            k5=self.hocbf.k5,
+            k6=self.hocbf.k6,
+            v_min_m_s=self.bounds.v_min_m_s,
+            v_max_m_s=self.bounds.v_max_m_s,
+            da_max_m_s2=db.da_max_m_s2 if robust else 0.0,
+            dw_max_rad_s=db.dw_max_rad_s if robust else 0.0,
+        )
+
+    def controller_params(self) -> ControllerParams:
+        n, o, db = self.nominal, self.observer, self.disturbance_bounds
+        return ControllerParams(
+            observer=ObserverParams(
+                alpha_m_s=o.alpha_m_s,
+                b_v1=o.b_v1,
+                b_v2=o.b_v2,
+                b_theta1=o.b_theta1,
+                b_theta2=o.b_theta2,
+                layer_pos_m=o.layer_pos_m,
+                layer_v_m_s=o.layer_v_m_s,
+                layer_theta_rad=o.layer_theta_rad,
+                substep_s=o.substep_s,
+            ),
+            nominal=NominalParams(
+                alpha1_m_s=n.alpha1_m_s,
+                k3=n.k3,
+                eps_a_m_s2=n.eps_a_m_s2,
+                eps_w_rad_s=n.eps_w_rad_s,
+                da_max_m_s2=db.da_max_m_s2,
+                dw_max_rad_s=db.dw_max_rad_s,
+                layer_s_m_s=n.layer_s_m_s,
+                layer_theta=n.layer_theta,
+            ),
+            hocbf=self.hocbf_params(robust=self.method != "hocbf_nonrobust"),
+            qp=QpParams(
+                a_max_m_s2=self.bounds.a_max_m_s2,
+                omega_max_rad_s=self.bounds.omega_max_rad_s,
+                slack_penalty=self.hocbf.slack_penalty,
+            ),
+            sensing_radius_m=self.safety.sensing_radius_m,
+            solver=self.hocbf.solver,
+        )
+
+    def disturbance_model(self) -> Disturbance:
+        d = self.disturbance
+        if d.model == "none":
+            return NoDisturbance()
+        if d.model == "sinusoid":
+            return SinusoidDisturbance(d.a_amp_m_s2, d.omega_amp_rad_s, d.rate_rad_s)
+        return RandomDisturbance(d.a_amp_m_s2, d.omega_amp_rad_s, d.hold_s, self.n_uav, self.seed)
+
+
+def _positive(value: float, path: str, allow_zero: bool = False) -> None:
+    if value < 0 or (value == 0 and not allow_zero):
+        raise ScenarioError(f"{path}: must be {'>= 0' if allow_zero else '> 0'}, got {value}")
+
+
+def _one_of(value: str, allowed: tuple[str, ...], path: str) -> None:
+    if value not in allowed:
+        raise ScenarioError(f"{path}: must be one of {', '.join(allowed)}; got {value!r}")
+
+
+def validate(s: Scenario) -> None:
+    """Semantic checks beyond types; raises ScenarioError naming the field."""
+    _one_of(s.plant, PLANTS, "plant")
+    _one_of(s.method, METHODS, "method")
+    _one_of(s.hocbf.solver, ("exact", "osqp"), "hocbf.solver")
+    _one_of(s.disturbance.model, DISTURBANCES, "disturbance.model")
+    if not s.name.strip():
+        raise ScenarioError("name: must not be empty")
+    _positive(s.duration_s, "duration_s")
+    _positive(s.control_dt_s, "control_dt_s")
+    if s.control_dt_s > s.duration_s:
+        raise ScenarioError(f"control_dt_s: {s.control_dt_s} is longer than duration_s {s.duration_s}")
+    _positive(s.transient_s, "transient_s", allow_zero=True)
+    for name in ("a_max_m_s2", "omega_max_rad_s", "v_min_m_s", "v_max_m_s"):
+        _positive(getattr(s.bounds, name), f"bounds.{name}")
+    if s.bounds.v_min_m_s >= s.bounds.v_max_m_s:
+        raise ScenarioError(
+            f"bounds.v_min_m_s: {s.bounds.v_min_m_s} must be below bounds.v_max_m_s {s.bounds.v_max_m_s}"
+        )
+    _positive(s.safety.d_s_m, "safety.d_s_m")
+    _positive(s.safety.sensing_radius_m, "safety.sensing_radius_m")
+    for name in ("k4", "k5", "k6", "slack_penalty"):
+        _positive(getattr(s.hocbf, name), f"hocbf.{name}")
+    for name in ("da_max_m_s2", "dw_max_rad_s"):
+        _positive(getattr(s.disturbance_bounds, name), f"disturbance_bounds.{name}", allow_zero=True)
+    if s.disturbance_bounds.da_max_m_s2 >= s.bounds.a_max_m_s2:
+        raise ScenarioError("disturbance_bounds.da_max_m_s2: must be below bounds.a_max_m_s2, or no input is left")
+    for name in ("alpha1_m_s", "k3"):
+        _positive(getattr(s.nominal, name), f"nominal.{name}")
+    for name in ("eps_a_m_s2", "eps_w_rad_s", "layer_s_m_s", "layer_theta"):
+        _positive(getattr(s.nominal, name), f"nominal.{name}", allow_zero=True)
+    for name in ("alpha_m_s", "b_v1", "b_v2", "b_theta1", "b_theta2", "substep_s", "converged_tol"):
+        _positive(getattr(s.observer, name), f"observer.{name}")
+    for name in ("layer_pos_m", "layer_v_m_s", "layer_theta_rad"):
+        _positive(getattr(s.observer, name), f"observer.{name}", allow_zero=True)
+    d = s.disturbance
+    _positive(d.a_amp_m_s2, "disturbance.a_amp_m_s2", allow_zero=True)
+    _positive(d.omega_amp_rad_s, "disturbance.omega_amp_rad_s", allow_zero=True)
+    _positive(d.rate_rad_s, "disturbance.rate_rad_s")
+    _positive(d.hold_s, "disturbance.hold_s")
+    if s.swarm_link.delay_ticks < 0:
+        raise ScenarioError(f"swarm_link.delay_ticks: must be >= 0, got {s.swarm_link.delay_ticks}")
+    if s.kinematic.substeps < 1:
+        raise ScenarioError(f"kinematic.substeps: must be >= 1, got {s.kinematic.substeps}")
+    _validate_uavs(s)
+    _validate_leader(s)
+    for k, o in enumerate(s.obstacle):
+        _positive(o.radius_m, f"obstacle[{k}].radius_m")
+        _positive(o.margin_m, f"obstacle[{k}].margin_m", allow_zero=True)
+    try:
+        s.comm_graph().check_spanning_tree()
+    except GraphError as exc:
+        raise ScenarioError(f"graph.edges: {exc}") from exc
+    _check_initial_safety(s)
+
+
+def _validate_uavs(s: Scenario) -> None:
+    if not s.uav:
+        raise ScenarioError("uav: at least one [[uav]] table is needed")
+    ids = [u.id for u in s.uav]
+    if sorted(ids) != list(range(1, len(ids) + 1)) or ids != sorted(ids):
+        raise ScenarioError(f"uav.id: ids must be 1..{len(ids)} in order, got {ids}")
+    for k, u in enumerate(s.uav):
+        if not s.bounds.v_min_m_s <= u.speed_m_s <= s.bounds.v_max_m_s:
+            raise ScenarioError(
+                f"uav[{k}].speed_m_s: {u.speed_m_s} is outside [{s.bounds.v_min_m_s}, {s.bounds.v_max_m_s}]"
+            )
+
+
+def _validate_leader(s: Scenario) -> None:
+    lo = s.bounds.v_min_m_s + s.nominal.alpha1_m_s
+    hi = s.bounds.v_max_m_s - s.nominal.alpha1_m_s
+    if not s.leader.segments:
+        raise ScenarioError("leader.segments: at least one segment is needed")
+    v = s.leader.speed_m_s
+    if not lo <= v <= hi:
+        raise ScenarioError(f"leader.speed_m_s: {v} is outside [{lo}, {hi}] (speed bounds less nominal.alpha1_m_s)")
+    for k, seg in enumerate(s.leader.segments):
+        path = f"leader.segments[{k}]"
+        _positive(seg.duration_s, f"{path}.duration_s")
+        if abs(seg.a_m_s2) > s.bounds.a_max_m_s2:
+            raise ScenarioError(f"{path}.a_m_s2: |{seg.a_m_s2}| exceeds bounds.a_max_m_s2 {s.bounds.a_max_m_s2}")
+        if abs(seg.omega_rad_s) > s.bounds.omega_max_rad_s:
+            raise ScenarioError(
+                f"{path}.omega_rad_s: |{seg.omega_rad_s}| exceeds bounds.omega_max_rad_s {s.bounds.omega_max_rad_s}"
+            )
+        v += seg.a_m_s2 * seg.duration_s
+        if not lo - 1e-9 <= v <= hi + 1e-9:
+            raise ScenarioError(f"{path}.a_m_s2: the leader's speed reaches {v:.3f}, outside [{lo}, {hi}]")
+
+
+def _check_initial_safety(s: Scenario) -> None:
+    """h(0) > 0 is required (error); psi_bar_1(0) > 0 is needed by the guarantee (warning)."""
+    x0 = s.initial_state()
+    pos, spd, crs = x0[:, :2], x0[:, 2], x0[:, 3]
+    obst = s.obstacles()
+    if obst.m:
+        clear = obst.clearance_m(pos)
+        i, k = np.unravel_index(np.argmin(clear), clear.shape)
+        if clear[i, k] <= 0:
+            raise ScenarioError(
+                f"uav[{i}].start_ned_m: starts inside obstacle[{k}]'s safety circle (clearance {clear[i, k]:.2f} m)"
+            )
+        geo = barrier_geometry(
+            pos, spd, crs, np.broadcast_to(obst.centre_m, (len(spd), obst.m, 2)),
+            np.zeros((len(spd), obst.m)), np.zeros((len(spd), obst.m)), obst.safe_radius_m[None, :],
+        )
+        psi = psi_bar_1(geo, spd, np.zeros((len(spd), obst.m)), s.hocbf.k4)
+        for i, k in zip(*np.nonzero(psi <= 0), strict=True):
+            log.warning(
+                "uav[%d] vs obstacle[%d]: psi_bar_1(0) = %.3f <= 0, outside the guaranteed set", i, k, psi[i, k]
+            )
+    n = len(spd)
+    for i in range(n):
+        for j in range(i + 1, n):
+            r = float(np.hypot(*(pos[i] - pos[j])))
+            if r <= s.safety.d_s_m:
+                raise ScenarioError(
+                    f"uav[{j}].start_ned_m: starts {r:.2f} m from uav[{i}], inside safety.d_s_m {s.safety.d_s_m}"
+                )
+            geo = barrier_geometry(pos[i:i + 1], spd[i:i + 1], crs[i:i + 1], pos[None, j:j + 1],
+                                   spd[None, j:j + 1], crs[None, j:j + 1], s.safety.d_s_m)
+            psi = float(psi_bar_1(geo, spd[i:i + 1], spd[None, j:j + 1], s.hocbf.k4)[0, 0])
+            if psi <= 0:
+                log.warning("uav[%d] vs uav[%d]: psi_bar_1(0) = %.3f <= 0, outside the guaranteed set", i, j, psi)
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Read, type-check and validate a scenario file; raises ScenarioError with the field named."""
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ScenarioError(f"{p}: cannot read the scenario file ({exc.strerror})") from exc
+    try:
+        table = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{p}: not valid TOML ({exc})") from exc
+    scenario = load_table(Scenario, table)
+    validate(scenario)
+    return scenario
+
+
+def leader_initial(s: Scenario) -> np.ndarray:
+    """Leader state at t = 0, (4,): north, east, speed, course [rad]."""
+    return np.array([*s.leader.start_ned_m, s.leader.speed_m_s, float(wrap_angle(math.radians(s.leader.course_deg)))])

@@ -1,0 +1,107 @@
+"""Strict loading of nested TOML tables into frozen dataclasses.
+
+Each dataclass field's annotation is the schema: ``float`` (an int is accepted), ``int`` (a bool is not),
+``bool``, ``str``, ``tuple[float, ...]`` / ``tuple[float, float]``, ``tuple[Sub, ...]`` (an array of tables), a
+nested dataclass (a table), and ``X | None``.  An unknown key, a missing required key or a wrong type raises
+one :class:`ScenarioError` that names the field by its dotted path.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import types
+import typing
+from typing import Any, TypeVar
+
+T = TypeVar("T")
+
+
+class ScenarioError(ValueError):
+    """A scenario file is malformed; the message names the field and says what is expected."""
+
+
+def _type_name(tp: Any) -> str:
+    if tp is float:
+        return "a number"
+    if tp is int:
+        return "an integer"
+    if tp is bool:
+        return "true or false"
+    if tp is str:
+        return "a string"
+    if dataclasses.is_dataclass(tp):
+        return "a table"
+    return str(tp)
+
+
+def _convert(value: Any, tp: Any, path: str) -> Any:
+    origin = typing.get_origin(tp)
+    args = typing.get_args(tp)
+    if origin in (typing.Union, types.UnionType):
+        if value is None and type(None) in args:
+            return None
+        inner = [a for a in args if a is not type(None)]
+        return _convert(value, inner[0], path)
+    if tp is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ScenarioError(f"{path}: expected a number, got {value!r}")
+        if not math.isfinite(float(value)):
+            raise ScenarioError(f"{path}: must be finite, got {value!r}")
+        return float(value)
+    if tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ScenarioError(f"{path}: expected an integer, got {value!r}")
+        return int(value)
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise ScenarioError(f"{path}: expected true or false, got {value!r}")
+        return value
+    if tp is str:
+        if not isinstance(value, str):
+            raise ScenarioError(f"{path}: expected a string, got {value!r}")
+        return value
+    if origin is tuple:
+        if not isinstance(value, list):
+            raise ScenarioError(f"{path}: expected an array, got {value!r}")
+        if len(args) == 2 and args[1] is Ellipsis:
+            return tuple(_convert(v, args[0], f"{path}[{k}]") for k, v in enumerate(value))
+        if len(value) != len(args):
+            raise ScenarioError(f"{path}: expected an array of {len(args)} items, got {len(value)}")
+        return tuple(_convert(v, a, f"{path}[{k}]") for k, (v, a) in enumerate(zip(value, args, strict=True)))
+    if dataclasses.is_dataclass(tp):
+        if not isinstance(value, dict):
+            raise ScenarioError(f"{path}: expected a table, got {value!r}")
+        return load_table(tp, value, path)
+    raise TypeError(f"schema type {tp!r} at {path} is not supported")  # a programming error, not user input
+
+
+def load_table(cls: type[T], table: dict[str, Any], path: str = "") -> T:
+    """Build dataclass ``cls`` from ``table``; ``path`` prefixes field names in error messages."""
+    hints = typing.get_type_hints(cls)
+    fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
+    unknown = sorted(set(table) - set(fields))
+    if unknown:
+        where = f"[{path}]" if path else "the top level"
+        raise ScenarioError(
+            f"{_join(path, unknown[0])}: unknown key in {where}; allowed keys: {', '.join(sorted(fields))}"
+        )
+    kwargs: dict[str, Any] = {}
+    for name, f in fields.items():
+        sub = _join(path, name)
+        if name not in table:
+            no_default = f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING
+            if no_default:
+                raise ScenarioError(f"{sub}: missing required key ({_type_name(hints[name])})")
+            continue
+        kwargs[name] = _convert(table[name], hints[name], sub)
+    try:
+        return cls(**kwargs)
+    except ScenarioError:
+        raise
+    except ValueError as exc:
+        raise ScenarioError(f"{path or 'scenario'}: {exc}") from exc
+
+
+def _join(path: str, name: str) -> str:
+    return f"{path}.{name}" if path else name

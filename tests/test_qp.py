@@ -1,0 +1,115 @@
+"""The exact 2-D QP against OSQP, and the slack path for infeasible rows."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from controller.qp import ExactQp, OsqpQp, QpParams, QpRows, project_polygon
+
+PARAMS = QpParams(a_max_m_s2=6.0, omega_max_rad_s=3.0)
+N_PROBLEMS = 10_000
+N_SPARE = 100
+K_ROWS = 6
+
+
+def random_feasible_problems(rng: np.random.Generator, n: int, k: int) -> tuple[np.ndarray, QpRows]:
+    """Feasible problems of every kind: rows through a random interior point, some duplicated, some
+    parallel, some loose (u_nom feasible), some empty slots; u_nom inside and outside the box."""
+    u0 = np.column_stack([rng.uniform(-5, 5, n), rng.uniform(-2.5, 2.5, n)])
+    e = rng.normal(size=(n, k, 2))
+    c = np.einsum("nkd,nd->nk", e, u0) + rng.exponential(1.0, (n, k)) * (rng.random((n, k)) < 0.7)
+    dup = rng.random(n) < 0.15
+    e[dup, 1], c[dup, 1] = e[dup, 0], c[dup, 0]
+    par = rng.random(n) < 0.15
+    e[par, 2] = 2.5 * e[par, 3]
+    c[par, 2] = 2.5 * c[par, 3] + rng.exponential(0.5, par.sum())
+    empty = rng.random((n, k)) < 0.1
+    e[empty], c[empty] = 0.0, 1e30
+    speed_e = np.column_stack([rng.uniform(-1.25, 1.25, n), np.zeros(n)])
+    speed_c = speed_e[:, 0] * u0[:, 0] + rng.exponential(1.0, n)
+    scale = rng.choice([0.3, 3.0, 10.0], n)
+    u_nom = u0 + scale[:, None] * rng.normal(size=(n, 2))
+    return u_nom, QpRows(e, c, speed_e, speed_c)
+
+
+def test_exact_matches_osqp_on_random_problems():
+    rng = np.random.default_rng(0)
+    u_nom, rows = random_feasible_problems(rng, N_PROBLEMS + N_SPARE, K_ROWS)
+    exact = ExactQp(PARAMS).solve(u_nom, rows)
+    ref = OsqpQp(PARAMS).solve(u_nom, rows)
+    assert not exact.infeasible.any()
+    # OSQP (ADMM) fails to converge on a few slivers between nearly parallel rows; those are left out of
+    # the comparison (and checked by brute force below), at least N_PROBLEMS are compared
+    solved = ~ref.infeasible
+    assert solved.sum() >= N_PROBLEMS
+    np.testing.assert_allclose(exact.u[solved], ref.u[solved], atol=1e-6)
+    # the sample covers each kind of solution: interior (u = u_nom), one active row, a vertex
+    n_active = exact.active_rows + (np.abs(np.abs(exact.u) - [6.0, 3.0]) < 1e-9).sum(axis=1)
+    assert np.mean(np.all(exact.u == u_nom, axis=1)) > 0.05
+    assert np.mean(n_active == 1) > 0.1
+    assert np.mean(n_active >= 2) > 0.1
+
+
+def test_exact_solution_is_feasible_and_no_feasible_point_is_nearer():
+    rng = np.random.default_rng(1)
+    u_nom, rows = random_feasible_problems(rng, 500, 4)
+    sol = ExactQp(PARAMS).solve(u_nom, rows)
+    lhs = np.einsum("nkd,nd->nk", rows.collision_e, sol.u)
+    assert np.all(lhs <= rows.collision_c + 1e-7)
+    assert np.all(np.abs(sol.u[:, 0]) <= 6.0 + 1e-12) and np.all(np.abs(sol.u[:, 1]) <= 3.0 + 1e-12)
+    # brute force: feasible grid points are never nearer to u_nom than the solution
+    a, w = np.meshgrid(np.linspace(-6, 6, 121), np.linspace(-3, 3, 61))
+    grid = np.column_stack([a.ravel(), w.ravel()])
+    for i in range(50):
+        feas = np.all(grid @ rows.collision_e[i].T <= rows.collision_c[i], axis=1)
+        feas &= grid @ rows.speed_e[i] <= rows.speed_c[i]
+        if feas.any():
+            best = np.min(np.sum((grid[feas] - u_nom[i]) ** 2, axis=1))
+            assert np.sum((sol.u[i] - u_nom[i]) ** 2) <= best + 1e-9
+
+
+def test_batching_changes_nothing():
+    rng = np.random.default_rng(2)
+    u_nom, rows = random_feasible_problems(rng, 64, K_ROWS)
+    qp = ExactQp(PARAMS)
+    batch = qp.solve(u_nom, rows).u
+    for i in range(64):
+        one = QpRows(rows.collision_e[i:i + 1], rows.collision_c[i:i + 1], rows.speed_e[i:i + 1], rows.speed_c[i:i + 1])
+        np.testing.assert_array_equal(qp.solve(u_nom[i:i + 1], one).u[0], batch[i])
+
+
+@pytest.mark.parametrize("solver_cls", [ExactQp, OsqpQp])
+def test_infeasible_rows_take_the_slack_path(solver_cls):
+    # a >= 2 and a <= -2 at once: no input satisfies both collision rows
+    e = np.array([[[-1.0, 0.0], [1.0, 0.0], [0.0, 1.0]]])
+    c = np.array([[-2.0, -2.0, 1.0]])
+    rows = QpRows(e, c, np.array([[0.5, 0.0]]), np.array([5.0]))
+    sol = solver_cls(PARAMS).solve(np.array([[0.3, 2.0]]), rows)
+    assert sol.infeasible.tolist() == [True]
+    assert np.all(np.isfinite(sol.u))
+    np.testing.assert_allclose(sol.u[0, 0], 0.0, atol=1e-4)  # the two relaxations balance
+    assert sol.u[0, 1] <= 1.0 + 2.0 / PARAMS.slack_penalty  # the satisfiable row is met to within 1/rho
+    assert sol.slack_max[0] == pytest.approx(2.0, abs=1e-3)
+    # the box stays hard
+    assert abs(sol.u[0, 0]) <= 6.0 and abs(sol.u[0, 1]) <= 3.0
+
+
+def test_speed_row_stays_hard_and_is_tightened_to_the_box():
+    # speed far above the centre: the row asks for a <= -8, beyond the box; a = -a_max is the answer
+    rows = QpRows(np.zeros((1, 1, 2)), np.array([[1e30]]), np.array([[2.0, 0.0]]), np.array([-16.0]))
+    sol = ExactQp(PARAMS).solve(np.array([[1.0, 0.5]]), rows)
+    assert sol.speed_row_tightened.tolist() == [True]
+    np.testing.assert_allclose(sol.u[0], [-6.0, 0.5], atol=1e-12)
+    # a collision row that conflicts with the speed row is the one relaxed
+    rows = QpRows(np.array([[[-1.0, 0.0]]]), np.array([[-1.0]]), np.array([[1.0, 0.0]]), np.array([-1.0]))
+    sol = ExactQp(PARAMS).solve(np.array([[0.0, 0.0]]), rows)
+    assert sol.infeasible.tolist() == [True]
+    assert sol.u[0, 0] <= -1.0 + 1e-6
+
+
+def test_empty_polygon_gives_nan_and_flag_from_projection():
+    g = np.array([[[1.0, 0.0], [-1.0, 0.0]]])
+    h = np.array([[-1.0, -1.0]])
+    u, ok = project_polygon(np.zeros((1, 2)), g, h)
+    assert not ok[0] and np.all(np.isnan(u))
