@@ -16,6 +16,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, replace
+from typing import Protocol
 
 import numpy as np
 
@@ -52,10 +53,12 @@ class ControllerParams:
 
 @dataclass(frozen=True)
 class AgentState:
-    """Controller memory of N agents: leader estimates and the nominal filter state phi (N,)."""
+    """Controller memory of N agents: leader estimates, the nominal filter state phi (N,), and whatever a
+    method keeps besides (``extra``, e.g. an MPC's previous plan)."""
 
     estimate: LeaderEstimate
     phi: np.ndarray
+    extra: object = None
 
 
 @dataclass(frozen=True)
@@ -69,6 +72,27 @@ class StepOutput:
     body_error: np.ndarray
     qp_time_s: float
     nonfinite_input: np.ndarray
+
+
+class AgentController(Protocol):
+    """What the run loop needs of any method (the paper's, or a baseline): memory in, commands out."""
+
+    def initial_state(self, position_m: np.ndarray, speed_m_s: np.ndarray, course_rad: np.ndarray,
+                      t_s: float) -> AgentState: ...
+
+    def step(
+        self,
+        state: AgentState,
+        position_m: np.ndarray,
+        speed_m_s: np.ndarray,
+        course_rad: np.ndarray,
+        inbox: Inbox,
+        sensed: SensedUavs,
+        obstacles: Obstacles,
+        t_s: float,
+        dt_s: float,
+        clock: Callable[[], float] | None = None,
+    ) -> tuple[AgentState, StepOutput]: ...
 
 
 class FormationController:

@@ -16,7 +16,7 @@ import numpy as np
 
 from aircraft.base import Plant
 from aircraft.kinematic import UnicyclePlant
-from controller.agent import FormationController
+from controller.agent import AgentController, FormationController
 from controller.geometry import wrap_angle
 from controller.neighbours import sense_uavs
 from controller.observer import InboxRouter, LeaderEstimate
@@ -109,7 +109,7 @@ def leader_message(leader_row: np.ndarray, t_s: float) -> LeaderEstimate:
 def run_scenario(
     s: Scenario,
     plant: Plant | None = None,
-    controller: FormationController | None = None,
+    controller: AgentController | None = None,
     progress: ProgressFn | None = None,
     clock: Callable[[], float] = time.perf_counter,
 ) -> RunLog:
@@ -122,8 +122,8 @@ def run_scenario(
     leader = LeaderTrajectory(s.leader, s.duration_s, dt)
     router = InboxRouter(s.comm_graph())
     obstacles = s.obstacles()
-    slot = -ctrl.offset_d_m
-    sensing = ctrl.params.sensing_radius_m
+    slot = -s.offsets_d_m()
+    sensing = s.safety.sensing_radius_m
     log = RunLog.allocate(n_ticks, n)
     st = plant.state()
     state = ctrl.initial_state(st.position_m(), st.speed_m_s, st.course_rad, 0.0)
