@@ -40,13 +40,36 @@ def violation_episodes(margin: np.ndarray) -> int:
     return int(np.sum(starts))
 
 
-def converged_time(t_s: np.ndarray, err: np.ndarray, tol: float) -> float | None:
+def first_below(t_s: np.ndarray, err: np.ndarray, tol: float) -> float | None:
+    """First time at which every column of err (T, ...) is below tol; None if never."""
+    ok = np.all(err.reshape(err.shape[0], -1) < tol, axis=1)
+    return float(t_s[np.argmax(ok)]) if ok.any() else None
+
+
+def settled_time(t_s: np.ndarray, err: np.ndarray, tol: float) -> float | None:
     """Earliest time after which every column of err (T, ...) stays below tol; None if never."""
     ok = np.all(err.reshape(err.shape[0], -1) < tol, axis=1)
     if not ok[-1]:
         return None
     bad = np.flatnonzero(~ok)
     return float(t_s[0] if bad.size == 0 else t_s[bad[-1] + 1])
+
+
+def _observer_fields(t_s: np.ndarray, obs_err: np.ndarray, tol: float) -> dict[str, Any]:
+    """Convergence of the observer errors obs_err (T, N, 3): position, speed, course."""
+    first = first_below(t_s, obs_err, tol) if t_s.size else None
+    after = t_s >= first if first is not None else np.zeros(t_s.shape, dtype=bool)
+    peak = obs_err[after].reshape(-1, 3).max(axis=0) if after.any() else np.full(3, np.nan)
+    return {
+        "observer_converged_s": first,
+        "observer_settled_s": settled_time(t_s, obs_err, tol) if t_s.size else None,
+        "observer_tol": tol,
+        "observer_error_max_after_converged": {
+            "position_m": _finite_or_none(float(peak[0])),
+            "speed_m_s": _finite_or_none(float(peak[1])),
+            "course_rad": _finite_or_none(float(peak[2])),
+        },
+    }
 
 
 def _finite_or_none(x: float) -> float | None:
@@ -101,8 +124,7 @@ def summarize(s: Scenario, log: RunLog, method: str | None = None, plant: str | 
         "speed_violations": int(np.sum((speed[after] < lo - BOUND_TOL) | (speed[after] > hi + BOUND_TOL))),
         "final_formation_error_m": float(form_err[-1].mean()),
         "mean_formation_error_last_5s_m": float(form_err[window].mean()),
-        "observer_converged_s": converged_time(t[:k], obs_err, s.observer.converged_tol) if k else None,
-        "observer_tol": s.observer.converged_tol,
+        **_observer_fields(t[:k], obs_err, s.observer.converged_tol),
         "qp_solve_us_p50": float(np.percentile(qp_us, 50)) if k else 0.0,
         "qp_solve_us_p99": float(np.percentile(qp_us, 99)) if k else 0.0,
         "qp_infeasible_count": int(np.sum(log.infeasible[:k])),

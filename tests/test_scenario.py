@@ -1,0 +1,126 @@
+"""Strict scenario loading: one error naming the field, exit code 2, nothing written."""
+
+from __future__ import annotations
+
+import re
+import subprocess
+import sys
+import tomllib
+from pathlib import Path
+
+import pytest
+from tomlgen import toml_dumps
+
+from sitl.scenario import load_scenario
+from sitl.schema import ScenarioError
+
+ROOT = Path(__file__).resolve().parent.parent
+PAPER = ROOT / "scenarios" / "paper_5uav.toml"
+
+
+def base() -> dict:
+    return tomllib.loads(PAPER.read_text())
+
+
+def set_path(d: dict, path: str, v) -> dict:
+    keys = re.findall(r"[^.\[\]]+", path)
+    cur = d
+    for k in keys[:-1]:
+        cur = cur[int(k)] if k.isdigit() else cur[k]
+    last = keys[-1]
+    if v is DELETE:
+        del cur[int(last) if last.isdigit() else last]
+    elif last.isdigit():
+        cur[int(last)] = v
+    else:
+        cur[last] = v
+    return d
+
+
+DELETE = object()
+
+# (variant, value, text the single error line must contain)
+BAD = [
+    ("bogus_key", 1, "bogus_key: unknown key"),
+    ("hocbf.k_typo", 1.0, "hocbf.k_typo: unknown key"),
+    ("hocbf.k4", -1.0, "hocbf.k4: must be > 0"),
+    ("hocbf.k4", "one", "hocbf.k4: expected a number"),
+    ("seed", 1.5, "seed: expected an integer"),
+    ("seed", True, "seed: expected an integer"),
+    ("duration_s", 0.0, "duration_s: must be > 0"),
+    ("control_dt_s", 1000.0, "control_dt_s"),
+    ("bounds.v_min_m_s", 5.0, "bounds.v_min_m_s"),
+    ("bounds.a_max_m_s2", -6.0, "bounds.a_max_m_s2"),
+    ("safety.d_s_m", 0.0, "safety.d_s_m"),
+    ("safety", DELETE, "safety: missing required key"),
+    ("obstacle.0.radius_m", -3.0, "obstacle[0].radius_m"),
+    ("obstacle.0.centre_ned_m", [1.0], "obstacle[0].centre_ned_m: expected an array of 2"),
+    ("graph.edges", [[0, 1], [1, 2], [1, 3], [2, 4]], "graph.edges: the graph has no directed spanning tree"),
+    ("graph.edges", [[0, 9]], "graph.edges"),
+    ("uav.0.start_ned_m", [33.4, 21.2], "uav[0].start_ned_m: starts inside obstacle[0]"),
+    ("uav.1.start_ned_m", [-7.5, -5.0], "inside safety.d_s_m"),
+    ("uav.0.speed_m_s", 9.0, "uav[0].speed_m_s"),
+    ("uav.0.id", 7, "uav.id"),
+    ("method", "magic", "method: must be one of"),
+    ("plant", "blimp", "plant: must be one of"),
+    ("disturbance.model", "gale", "disturbance.model: must be one of"),
+    ("leader.speed_m_s", 2.9, "leader.speed_m_s"),
+    ("leader.segments.0.omega_rad_s", 9.0, "leader.segments[0].omega_rad_s"),
+    ("leader.segments.0.a_m_s2", 1.0, "leader.segments[0].a_m_s2"),
+    ("leader.segments", [], "leader.segments"),
+    ("disturbance_bounds.da_max_m_s2", 7.0, "disturbance_bounds.da_max_m_s2"),
+    ("observer.substep_s", 0.0, "observer.substep_s"),
+    ("swarm_link.delay_ticks", -1, "swarm_link.delay_ticks"),
+    ("hocbf.solver", "cvx", "hocbf.solver"),
+    ("name", "", "name"),
+]
+
+
+@pytest.mark.parametrize(("path", "value", "expected"), BAD, ids=[f"{p}={v!r}"[:60] for p, v, _ in BAD])
+def test_bad_scenario_is_one_error_naming_the_field(tmp_path, path, value, expected):
+    f = tmp_path / "bad.toml"
+    f.write_text(toml_dumps(set_path(base(), path, value)))
+    with pytest.raises(ScenarioError) as exc:
+        load_scenario(f)
+    assert expected in str(exc.value)
+    assert "\n" not in str(exc.value)
+
+
+def test_round_trip_of_the_reference_scenario(tmp_path):
+    f = tmp_path / "same.toml"
+    f.write_text(toml_dumps(base()))
+    assert load_scenario(f) == load_scenario(PAPER)
+
+
+def test_not_toml_and_missing_file(tmp_path):
+    f = tmp_path / "broken.toml"
+    f.write_text("name = [unclosed\n")
+    with pytest.raises(ScenarioError, match="not valid TOML"):
+        load_scenario(f)
+    with pytest.raises(ScenarioError, match="cannot read"):
+        load_scenario(tmp_path / "absent.toml")
+
+
+def test_cli_bad_scenario_exit_2_one_line_nothing_written(tmp_path):
+    f = tmp_path / "bad.toml"
+    f.write_text(toml_dumps(set_path(base(), "hocbf.k4", -1.0)))
+    out = tmp_path / "out"
+    proc = subprocess.run([sys.executable, "-m", "sitl.cli", "run", str(f), "--out", str(out)],
+                          capture_output=True, text=True, cwd=ROOT, timeout=120)
+    assert proc.returncode == 2
+    assert proc.stderr.strip().count("\n") == 0 and "hocbf.k4" in proc.stderr
+    assert not out.exists()
+
+
+def test_warning_for_initial_state_outside_the_guaranteed_set(tmp_path, caplog):
+    # two UAVs 2.5 m apart on parallel headings: h > 0 but psi_bar_1 < 0 at v = 1.5 (needs r > 3.7 m)
+    d = base()
+    d["uav"][0]["start_ned_m"] = [-6.0, -6.0]
+    d["uav"][2]["start_ned_m"] = [-8.5, -6.0]
+    d["uav"][0]["speed_m_s"] = d["uav"][2]["speed_m_s"] = 1.5
+    d["uav"][0]["course_deg"] = d["uav"][2]["course_deg"] = 90.0
+    f = tmp_path / "close.toml"
+    f.write_text(toml_dumps(d))
+    with caplog.at_level("WARNING"):
+        load_scenario(f)
+    assert any("psi_bar_1(0)" in r.message for r in caplog.records)
