@@ -45,7 +45,12 @@ class UnicyclePlant(Plant):
 
     def _rhs(self, t: float, x: np.ndarray, a: np.ndarray, w: np.ndarray) -> np.ndarray:
         da, dw = self._dist(t, x)
-        return np.stack([x[:, 2] * np.cos(x[:, 3]), x[:, 2] * np.sin(x[:, 3]), a + da, w + dw], axis=1)
+        out = np.empty_like(x)
+        out[:, 0] = x[:, 2] * np.cos(x[:, 3])
+        out[:, 1] = x[:, 2] * np.sin(x[:, 3])
+        out[:, 2] = a + da
+        out[:, 3] = w + dw
+        return out
 
     def step(self, a_cmd_m_s2: np.ndarray, omega_cmd_rad_s: np.ndarray, dt_s: float) -> None:
         a = np.asarray(a_cmd_m_s2, dtype=float)

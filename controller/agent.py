@@ -64,7 +64,10 @@ class AgentState:
 @dataclass(frozen=True)
 class StepOutput:
     """u (N, 2) = [a, omega] to send; u_nom (N, 2); the QP's bookkeeping; body-frame errors (N, 3);
-    ``qp_time_s`` from the injected clock (0 without one); ``nonfinite_input`` (N,) flags."""
+    ``qp_time_s`` from the injected clock (0 without one); ``nonfinite_input`` (N,) flags.
+
+    ``u_raw`` (N, 2) is what the method's law commanded before any actuator limit (None: the same as ``u``;
+    a baseline without a QP, such as the potential field, sends ``u`` clipped to the box but reports this)."""
 
     u: np.ndarray
     u_nom: np.ndarray
@@ -72,6 +75,7 @@ class StepOutput:
     body_error: np.ndarray
     qp_time_s: float
     nonfinite_input: np.ndarray
+    u_raw: np.ndarray | None = None
 
 
 class AgentController(Protocol):
@@ -160,13 +164,15 @@ class FormationController:
     ) -> tuple[AgentState, StepOutput]:
         """One step of N agents: own position (N, 2), speed (N,), course (N,); returns the next memory and
         the commands to hold over [t_s, t_s + dt_s]."""
-        own_ok = np.all(np.isfinite(position_m), axis=1) & np.isfinite(speed_m_s) & np.isfinite(course_rad)
-        pos = np.where(own_ok[:, None], position_m, 0.0)
-        spd = np.where(own_ok, speed_m_s, self.params.hocbf.v_centre_m_s)
-        crs = np.where(own_ok, course_rad, 0.0)
+        own_ok = np.isfinite(position_m[:, 0] + position_m[:, 1] + speed_m_s + course_rad)
+        pos, spd, crs = position_m, speed_m_s, course_rad
+        if not own_ok.all():
+            pos = np.where(own_ok[:, None], position_m, 0.0)
+            spd = np.where(own_ok, speed_m_s, self.params.hocbf.v_centre_m_s)
+            crs = np.where(own_ok, course_rad, 0.0)
         nom = nominal_step(pos, spd, crs, self.offset_d_m, state.estimate, state.phi, dt_s, self.params.nominal)
-        nom_ok = own_ok & np.all(np.isfinite(nom.u_nom), axis=1)
-        u_nom = np.where(nom_ok[:, None], nom.u_nom, 0.0)
+        nom_ok = own_ok & np.isfinite(nom.u_nom[:, 0] + nom.u_nom[:, 1])
+        u_nom = nom.u_nom if nom_ok.all() else np.where(nom_ok[:, None], nom.u_nom, 0.0)
         rows = self.rows(pos, spd, crs, sensed, obstacles)
         t0 = clock() if clock is not None else 0.0
         sol = self._qp.solve(u_nom, rows)

@@ -21,11 +21,12 @@ estimates (second order in position), which removes the bias a delayed message w
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
 
-from controller.geometry import sat_sign, wrap_angle
+from controller.geometry import wrap_angle
 from controller.graph import CommGraph
 
 
@@ -142,12 +143,16 @@ def initial_estimate(position_m: np.ndarray, speed_m_s: np.ndarray, course_rad: 
     )
 
 
-def _root_sign(s: np.ndarray, layer: float) -> np.ndarray:
-    """|s|^(1/2) sgn(s); inside a boundary layer |s| < layer the line s / layer^(1/2) (continuous at the edge)."""
-    root = np.sqrt(np.abs(s)) * np.sign(s)
-    if layer <= 0.0:
-        return root
-    return np.where(np.abs(s) < layer, s / np.sqrt(layer), root)
+@functools.lru_cache(maxsize=32)
+def _channel_gains(p: ObserverParams) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Gains of the (speed, course) super-twisting channels as arrays (2,): b1, b2, layer, layer or 1.
+
+    Inside the boundary layer |s| < layer the root term |s|^(1/2) sgn(s) becomes the line s / layer^(1/2),
+    which meets the root at the layer's edge, and sgn(s) becomes s / layer; a layer of 0 keeps the raw terms.
+    """
+    layer = np.array([p.layer_v_m_s, p.layer_theta_rad])
+    return (np.array([p.b_v1, p.b_theta1]), np.array([p.b_v2, p.b_theta2]), layer,
+            np.where(layer > 0, layer, 1.0))
 
 
 def _predict(msgs: LeaderEstimate, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -164,32 +169,52 @@ def _predict(msgs: LeaderEstimate, t_s: np.ndarray) -> tuple[np.ndarray, np.ndar
 
 def observer_step(est: LeaderEstimate, inbox: Inbox, t_s: float, dt_s: float,
                   params: ObserverParams) -> LeaderEstimate:
-    """Advance N followers' estimates from t_s to t_s + dt_s (explicit Euler at ``params.substep_s``)."""
-    n_sub = max(1, int(np.ceil(dt_s / params.substep_s - 1e-9)))
+    """Advance N followers' estimates from t_s to t_s + dt_s (explicit Euler at ``params.substep_s``).
+
+    A message with a non-finite field is not heard; a follower whose inbox is then empty (all weights 0)
+    dead-reckons its estimate with its own rate estimates.
+    """
+    p = params
+    n_sub = max(1, int(np.ceil(dt_s / p.substep_s - 1e-9)))
     h = dt_s / n_sub
-    w = inbox.weight
+    m = inbox.msgs
+    finite = np.isfinite(m.position_m[..., 0] + m.position_m[..., 1] + m.speed_m_s + m.accel_m_s2 + m.course_rad
+                         + m.course_rate_rad_s + m.stamp_s)
+    w = np.where(finite, inbox.weight, 0.0)  # a non-finite message is not heard
     w_sum = w.sum(axis=1)
-    pos_j, v_j, th_j = _predict(inbox.msgs, t_s + h * np.arange(n_sub + 1))
-    # weighted sums of the neighbours' predicted values, per substep: (S, N, 2), (S, N)
-    sum_pos = np.einsum("nk,snkd->snd", w, pos_j)
+    heard = w_sum > 0
+    if not finite.all():
+        m = LeaderEstimate(*(np.where(finite[..., None] if f.ndim == 3 else finite, f, 0.0) for f in (
+            m.position_m, m.speed_m_s, m.accel_m_s2, m.course_rad, m.course_rate_rad_s, m.stamp_s)))
+    pos_j, v_j, th_j = _predict(m, t_s + h * np.arange(n_sub + 1))
+    # weighted means of the neighbours' predicted positions (S+1, N, 2) and weighted speed sums (S+1, N)
+    mean_pos = np.einsum("nk,snkd->snd", w, pos_j) / np.where(heard, w_sum, 1.0)[None, :, None]
     sum_v = np.einsum("nk,snk->sn", w, v_j)
     x = est.position_m.copy()
-    v0, a0 = est.speed_m_s.copy(), est.accel_m_s2.copy()
-    th0, w0 = est.course_rad.copy(), est.course_rate_rad_s.copy()
-    p = params
+    # the two super-twisting channels side by side: column 0 speed, column 1 course
+    y = np.stack([est.speed_m_s, est.course_rad], axis=1)
+    r = np.stack([est.accel_m_s2, est.course_rate_rad_s], axis=1)
+    b1, b2, layer, safe_layer = _channel_gains(p)
+    step_max = h * p.alpha_m_s
+    sig = np.empty_like(y)
+    drift = np.empty_like(x)
+    all_heard = bool(heard.all())
     for s in range(n_sub):
-        s_v = w_sum * v0 - sum_v[s]
-        s_t = np.einsum("nk,nk->n", w, wrap_angle(th0[:, None] - th_j[s]))
+        sig[:, 0] = w_sum * y[:, 0] - sum_v[s]
+        sig[:, 1] = np.einsum("nk,nk->n", w, wrap_angle(y[:, 1:2] - th_j[s]))
         # position: implicit Euler of X' = v0 dir(th0) - alpha sgn(w_sum (X - X_bar)), X_bar the weighted mean
-        # of the neighbours at the end of the substep; exact, no chattering, no boundary layer needed
-        x_bar = sum_pos[s + 1] / w_sum[:, None]
-        z = x - x_bar
-        z[:, 0] += h * v0 * np.cos(th0)
-        z[:, 1] += h * v0 * np.sin(th0)
-        x = x_bar + z - np.clip(z, -h * p.alpha_m_s, h * p.alpha_m_s)
-        v0_next = v0 + h * (a0 - p.b_v1 * _root_sign(s_v, p.layer_v_m_s))
-        a0 = a0 - h * p.b_v2 * sat_sign(s_v, p.layer_v_m_s)
-        th0_next = th0 + h * (w0 - p.b_theta1 * _root_sign(s_t, p.layer_theta_rad))
-        w0 = w0 - h * p.b_theta2 * sat_sign(s_t, p.layer_theta_rad)
-        v0, th0 = v0_next, wrap_angle(th0_next)
-    return LeaderEstimate(x, v0, a0, th0, w0, np.full(est.n, t_s + dt_s))
+        # of the neighbours at the end of the substep: exact, no chattering, no boundary layer needed
+        drift[:, 0] = np.cos(y[:, 1])
+        drift[:, 1] = np.sin(y[:, 1])
+        drift *= h * y[:, 0:1]
+        x = x + drift
+        corr = np.clip(x - mean_pos[s + 1], -step_max, step_max)
+        x -= corr if all_heard else np.where(heard[:, None], corr, 0.0)
+        inside = np.abs(sig) < layer
+        root = np.where(inside, sig / np.sqrt(safe_layer), np.sqrt(np.abs(sig)) * np.sign(sig))
+        sat = np.where(layer > 0, np.clip(sig / safe_layer, -1.0, 1.0), np.sign(sig))
+        y = y + h * (r - b1 * root)
+        r = r - h * b2 * sat
+        y[:, 1] = wrap_angle(y[:, 1])
+    return LeaderEstimate(x, y[:, 0].copy(), r[:, 0].copy(), y[:, 1].copy(), r[:, 1].copy(),
+                          np.full(est.n, t_s + dt_s))

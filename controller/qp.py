@@ -132,40 +132,58 @@ def project_polygon(u_nom: np.ndarray, g: np.ndarray, h: np.ndarray) -> tuple[np
 
 
 def _enumerate(u_nom: np.ndarray, g: np.ndarray, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Active-set enumeration for agents whose u_nom is infeasible; shapes as in project_polygon."""
-    live = np.any(g != 0.0, axis=2)
-    m_live = int(live.sum(axis=1).max())
-    if m_live < h.shape[1]:
-        order = np.argsort(~live, axis=1, kind="stable")[:, :m_live]
-        g = np.take_along_axis(g, order[..., None], axis=1)
-        h = np.take_along_axis(h, order, axis=1)
-    n, m = h.shape
+    """Active-set enumeration for agents whose u_nom is infeasible; shapes as in project_polygon.
+
+    Only active sets that contain a row violated by u_nom can be optimal (KKT: u_nom - u* is a non-negative
+    combination of the active rows' normals, so some active row k has g_k u_nom > h_k).  Phase 1 tries the
+    projection onto each violated row's line: a feasible one is the optimum, since the polygon lies inside that
+    row's half-plane.  Phase 2, for the agents left, tries every vertex of a violated row with any other row.
+    """
+    tol = FEAS_TOL * (1.0 + np.abs(h))
+    viol = g[..., 0] * u_nom[:, 0:1] + g[..., 1] * u_nom[:, 1:2] > h + tol
+    # rows that hold no constraint can never be violated: order violated rows first, then live, then dead
+    live = (g[..., 0] != 0.0) | (g[..., 1] != 0.0)
+    rank = np.where(viol, 0, np.where(live, 1, 2))
+    order = np.argsort(rank, axis=1, kind="stable")[:, : int(live.sum(axis=1).max())]
+    g = np.take_along_axis(g, order[..., None], axis=1)
+    h = np.take_along_axis(h, order, axis=1)
+    tol = np.take_along_axis(tol, order, axis=1)
+    n_viol = int(viol.sum(axis=1).max())
+    m = h.shape[1]
     g0, g1 = g[..., 0], g[..., 1]
     un0, un1 = u_nom[:, 0:1], u_nom[:, 1:2]
     norm2 = g0 * g0 + g1 * g1
-    row_ok = norm2 > MIN_ROW_NORM2
-    t = (g0 * un0 + g1 * un1 - h) / np.where(row_ok, norm2, 1.0)
-    line0 = un0 - t * g0
-    line1 = un1 - t * g1
+    row_viol = np.take_along_axis(viol, order, axis=1)
+
+    def pick(c0: np.ndarray, c1: np.ndarray, cand_ok: np.ndarray, sel: slice | np.ndarray) -> tuple[np.ndarray, ...]:
+        """Nearest feasible candidate (c0, c1 of shape (n, C)) of the agents ``sel``, and whether one exists."""
+        lhs = c0[:, :, None] * g0[sel][:, None, :] + c1[:, :, None] * g1[sel][:, None, :]
+        feasible = cand_ok & np.all(lhs <= (h[sel] + tol[sel])[:, None, :], axis=2)
+        dist = np.where(feasible, (c0 - un0[sel]) ** 2 + (c1 - un1[sel]) ** 2, np.inf)
+        best = np.argmin(dist, axis=1)
+        idx = np.arange(c0.shape[0])
+        return np.stack([c0[idx, best], c1[idx, best]], axis=1), np.isfinite(dist[idx, best])
+
+    # phase 1: projections onto the violated rows' lines
+    gv0, gv1, hv = g0[:, :n_viol], g1[:, :n_viol], h[:, :n_viol]
+    t = (gv0 * un0 + gv1 * un1 - hv) / np.where(row_viol[:, :n_viol], norm2[:, :n_viol], 1.0)
+    u, ok = pick(un0 - t * gv0, un1 - t * gv1, row_viol[:, :n_viol], slice(None))
+    left = np.flatnonzero(~ok)
+    if left.size == 0 or m < 2:
+        u[~ok] = np.nan
+        return u, ok
+    # phase 2: vertices of a violated row k with any later row l
     iu, ju = _pairs(m)
-    a0, a1, b0, b1 = g0[:, iu], g1[:, iu], g0[:, ju], g1[:, ju]
-    ha, hb = h[:, iu], h[:, ju]
+    keep = iu < n_viol
+    iu, ju = iu[keep], ju[keep]
+    a0, a1, b0, b1 = g0[left][:, iu], g1[left][:, iu], g0[left][:, ju], g1[left][:, ju]
+    ha, hb = h[left][:, iu], h[left][:, ju]
     det = a0 * b1 - a1 * b0
-    vert_ok = np.abs(det) > PARALLEL_TOL * np.sqrt(norm2[:, iu] * norm2[:, ju])
+    nl = norm2[left]
+    vert_ok = row_viol[left][:, iu] & (np.abs(det) > PARALLEL_TOL * np.sqrt(nl[:, iu] * nl[:, ju]))
     safe_det = np.where(vert_ok, det, 1.0)
-    vx0 = (ha * b1 - hb * a1) / safe_det
-    vx1 = (a0 * hb - b0 * ha) / safe_det
-    c0 = np.concatenate([un0, line0, vx0], axis=1)
-    c1 = np.concatenate([un1, line1, vx1], axis=1)
-    cand_ok = np.concatenate([np.ones((n, 1), dtype=bool), row_ok, vert_ok], axis=1)
-    lhs = c0[:, :, None] * g0[:, None, :] + c1[:, :, None] * g1[:, None, :]
-    tol = FEAS_TOL * (1.0 + np.abs(h))
-    feasible = cand_ok & np.all(lhs <= (h + tol)[:, None, :], axis=2)
-    dist = np.where(feasible, (c0 - un0) ** 2 + (c1 - un1) ** 2, np.inf)
-    best = np.argmin(dist, axis=1)
-    rows_idx = np.arange(n)
-    u = np.stack([c0[rows_idx, best], c1[rows_idx, best]], axis=1)
-    ok = np.isfinite(dist[rows_idx, best])
+    u_v, ok_v = pick((ha * b1 - hb * a1) / safe_det, (a0 * hb - b0 * ha) / safe_det, vert_ok, left)
+    u[left], ok[left] = u_v, ok_v
     u[~ok] = np.nan
     return u, ok
 
@@ -283,7 +301,7 @@ class ExactQp:
             g = np.concatenate([e[idx], rows.speed_e[idx, None, :], g_box], axis=1)
             h = np.concatenate([c[idx], speed_c[idx, None], h_box], axis=1)
             u[idx], ok[idx] = _enumerate(u_nom[idx], g, h)
-        return _finish(self._slack, u_nom, rows, speed_c, tightened, u, ok)
+        return _finish(self._slack, u_nom, rows, speed_c, tightened, u, ok, lhs, idx)
 
 
 class OsqpQp:
@@ -344,15 +362,23 @@ def _finish(
     tightened: np.ndarray,
     u: np.ndarray,
     ok: np.ndarray,
+    lhs: np.ndarray | None = None,
+    changed: np.ndarray | None = None,
 ) -> QpSolution:
-    """Relax the agents whose rows were infeasible and count what is active."""
+    """Relax the agents whose rows were infeasible and count the collision rows active at u.
+
+    ``lhs`` (N, K) may hold E u for the agents not in ``changed`` (their u is u_nom); an empty row slot has
+    c = INACTIVE_RHS and is never counted."""
     slack_max = np.zeros(u.shape[0])
     for i in np.flatnonzero(~ok):
         u[i], slack_max[i] = slack_solver.solve(
             u_nom[i], rows.collision_e[i], rows.collision_c[i], rows.speed_e[i], float(speed_c[i])
         )
     e = rows.collision_e
-    lhs = e[..., 0] * u[:, 0:1] + e[..., 1] * u[:, 1:2]
-    row_live = (e[..., 0] != 0.0) | (e[..., 1] != 0.0)
-    active = np.count_nonzero(row_live & (lhs >= rows.collision_c - ACTIVE_TOL), axis=1)
+    if lhs is None or changed is None:
+        lhs = e[..., 0] * u[:, 0:1] + e[..., 1] * u[:, 1:2]
+    elif changed.size:
+        lhs = lhs.copy()
+        lhs[changed] = e[changed, :, 0] * u[changed, 0:1] + e[changed, :, 1] * u[changed, 1:2]
+    active = np.count_nonzero(lhs >= rows.collision_c - ACTIVE_TOL, axis=1)
     return QpSolution(u=u, infeasible=~ok, slack_max=slack_max, speed_row_tightened=tightened, active_rows=active)

@@ -1,4 +1,4 @@
-"""Command line: ``sitl run SCENARIO [--out DIR]``.
+"""Command line: ``sitl run SCENARIO [--out DIR] [--no-record] [--plots]``, ``sitl plot DIR``.
 
 Exit codes: 0 when the run completed (whatever its metrics), 2 with one line on stderr for bad input,
 130 when interrupted (the part flown is still summarised).
@@ -76,12 +76,38 @@ def cmd_run(args: argparse.Namespace) -> int:
         partial = getattr(exc, "run_log", None)
         if partial is not None:
             write_json_atomic(out / "summary.json", summarize(scenario, partial))
+            _write_artefacts(out, scenario, partial, args)
         sys.stderr.write(f"interrupted; the part flown is summarised in {out / 'summary.json'}\n")
         return EXIT_INTERRUPTED
     summary = summarize(scenario, log)
     write_json_atomic(out / "summary.json", summary)
+    for path in _write_artefacts(out, scenario, log, args):
+        sys.stdout.write(f"wrote {path}\n")
     sys.stdout.write(_table(summary) + "\n")
     sys.stdout.write(f"wrote {out / 'summary.json'}\n")
+    return 0
+
+
+def _write_artefacts(out: Path, scenario: Any, log: Any, args: argparse.Namespace) -> list[Path]:
+    """recording.rrd + runlog.npz (unless --no-record) and the PNG figures (with --plots), beside summary.json."""
+    record, plots = not getattr(args, "no_record", False), getattr(args, "plots", False)
+    if not (record or plots):
+        return []
+    from sitl.recorder import write_run_artefacts  # imports rerun (about 0.3 s): only when it is needed
+
+    return write_run_artefacts(out, scenario, log, record=record, plots=plots)
+
+
+def cmd_plot(args: argparse.Namespace) -> int:
+    from sitl.plots import plot_run_dir
+
+    try:
+        paths = plot_run_dir(Path(args.dir), Path(args.out) if args.out else None)
+    except FileNotFoundError as exc:
+        sys.stderr.write(f"error: {exc}\n")
+        return EXIT_BAD_INPUT
+    for path in paths:
+        sys.stdout.write(f"wrote {path}\n")
     return 0
 
 
@@ -92,7 +118,14 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("scenario", help="scenario TOML file")
     run.add_argument("--out", help="output folder (default runs/<scenario name>/)")
     run.add_argument("--quiet", action="store_true", help="no progress bar")
+    run.add_argument("--no-record", action="store_true",
+                     help="do not write DIR/recording.rrd (Rerun) and DIR/runlog.npz")
+    run.add_argument("--plots", action="store_true", help="also write PNG figures to DIR/figures/")
     run.set_defaults(func=cmd_run)
+    plot = sub.add_parser("plot", help="write PNG figures of a run folder (from its runlog.npz)")
+    plot.add_argument("dir", help="run folder written by `sitl run`")
+    plot.add_argument("--out", help="figure folder (default DIR/figures/)")
+    plot.set_defaults(func=cmd_plot)
     return parser
 
 

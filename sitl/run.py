@@ -16,11 +16,12 @@ import numpy as np
 
 from aircraft.base import Plant
 from aircraft.kinematic import UnicyclePlant
-from controller.agent import AgentController, FormationController
+from controller.agent import AgentController
 from controller.geometry import wrap_angle
 from controller.neighbours import sense_uavs
 from controller.observer import InboxRouter, LeaderEstimate
 from sitl.leader import LeaderTrajectory
+from sitl.methods import build_controller
 from sitl.scenario import Scenario
 
 ProgressFn = Callable[[int, int], None]
@@ -35,6 +36,8 @@ class RunLog:
     ``a_cmd`` / ``omega_cmd`` (sent), ``a_nom`` / ``omega_nom``, ``infeasible``, ``active_rows``,
     ``slack``, ``disturbance_a`` / ``disturbance_omega`` (applied or measured), ``obs_err_pos_m``,
     ``obs_err_speed_m_s``, ``obs_err_course_rad``; ``qp_time_s`` (T,) for the whole batch.
+    Optional (None in a log built by hand): ``a_raw`` / ``omega_raw`` (T, N), what the method commanded before
+    any actuator limit; ``step_time_s`` (T,), the wall time of the whole controller step of all agents.
     """
 
     time_s: np.ndarray
@@ -59,13 +62,16 @@ class RunLog:
     nonfinite_input: np.ndarray
     wall_time_s: float = 0.0
     ticks_done: int = 0
+    a_raw: np.ndarray | None = None
+    omega_raw: np.ndarray | None = None
+    step_time_s: np.ndarray | None = None
 
     @staticmethod
     def allocate(n_ticks: int, n_uav: int) -> RunLog:
         t1, n = n_ticks + 1, n_uav
         tick = {name: np.zeros((n_ticks, n)) for name in (
             "a_cmd", "omega_cmd", "a_nom", "omega_nom", "slack", "disturbance_a", "disturbance_omega",
-            "obs_err_pos_m", "obs_err_speed_m_s", "obs_err_course_rad")}
+            "obs_err_pos_m", "obs_err_speed_m_s", "obs_err_course_rad", "a_raw", "omega_raw")}
         return RunLog(
             time_s=np.zeros(t1),
             position_m=np.zeros((t1, n, 2)),
@@ -76,6 +82,7 @@ class RunLog:
             infeasible=np.zeros((n_ticks, n), dtype=bool),
             active_rows=np.zeros((n_ticks, n), dtype=int),
             qp_time_s=np.zeros(n_ticks),
+            step_time_s=np.zeros(n_ticks),
             nonfinite_input=np.zeros((n_ticks, n), dtype=bool),
             **tick,
         )
@@ -118,7 +125,7 @@ def run_scenario(
     n, n_ticks, dt = s.n_uav, s.n_ticks, s.control_dt_s
     own_plant = plant is None
     plant = build_plant(s) if plant is None else plant
-    ctrl = controller if controller is not None else FormationController(s.controller_params(), s.offsets_d_m())
+    ctrl = controller if controller is not None else build_controller(s)
     leader = LeaderTrajectory(s.leader, s.duration_s, dt)
     router = InboxRouter(s.comm_graph())
     obstacles = s.obstacles()
@@ -152,7 +159,11 @@ def run_scenario(
             src = max(k - delay, 0)
             inbox = router.route(history[0], leader_message(leader.state_at_index(src), src * dt))
             sensed = sense_uavs(pos, st.speed_m_s, st.course_rad, sensing)
+            t_step = clock()
             state, out = ctrl.step(state, pos, st.speed_m_s, st.course_rad, inbox, sensed, obstacles, t, dt, clock)
+            log.step_time_s[k] = clock() - t_step
+            raw = out.u if out.u_raw is None else out.u_raw
+            log.a_raw[k], log.omega_raw[k] = raw[:, 0], raw[:, 1]
             plant.step(out.u[:, 0], out.u[:, 1], dt)
             tel = plant.telemetry()
             log.a_cmd[k], log.omega_cmd[k] = out.u[:, 0], out.u[:, 1]

@@ -14,7 +14,13 @@ from pathlib import Path
 
 import numpy as np
 
-from aircraft.disturbance import Disturbance, NoDisturbance, RandomDisturbance, SinusoidDisturbance
+from aircraft.disturbance import (
+    AdversarialDisturbance,
+    Disturbance,
+    NoDisturbance,
+    RandomDisturbance,
+    SinusoidDisturbance,
+)
 from controller.agent import ControllerParams
 from controller.geometry import wrap_angle
 from controller.graph import CommGraph, GraphError
@@ -27,9 +33,12 @@ from sitl.schema import ScenarioError, load_table
 
 log = logging.getLogger(__name__)
 
-PLANTS = ("kinematic",)
-METHODS = ("robust_hocbf", "hocbf_nonrobust")
-DISTURBANCES = ("none", "sinusoid", "random")
+PLANTS = ("kinematic", "jsbsim")
+METHODS = ("robust_hocbf", "hocbf_nonrobust", "potential_field", "dmpc")
+DISTURBANCES = ("none", "sinusoid", "random", "adversarial")
+#: The distributed MPC baseline must look at least this far ahead, in seconds and in steps (issue 3).
+DMPC_MIN_HORIZON_S = 2.0
+DMPC_MIN_HORIZON_STEPS = 20
 
 
 @dataclass(frozen=True)
@@ -142,14 +151,116 @@ class ObstacleSpec:
 
 @dataclass(frozen=True)
 class SwarmLinkSpec:
-    """Estimate messages between agents arrive ``delay_ticks`` control ticks after they are made."""
+    """Estimate messages between agents arrive ``delay_ticks`` control ticks after they are made.
+
+    ``loss_prob``: on the MAVLink swarm link (``plant = "jsbsim"``), the probability that a message from one
+    agent to another is lost (drawn per sender, receiver and tick from the seed; tick 0 always arrives).
+    """
 
     delay_ticks: int = 1
+    loss_prob: float = 0.0
 
 
 @dataclass(frozen=True)
 class KinematicSpec:
     substeps: int = 1
+
+
+TURBULENCE_KINDS = ("none", "milspec", "tustin")
+
+
+@dataclass(frozen=True)
+class JsbsimSpec:
+    """The JSBSim plant (``aircraft.jsbsim_plant``): model, physics step [s], autopilot rate [Hz], altitude
+    held above home [m], steady wind [m/s NED], turbulence kind and MIL-F-8785C severity, home point."""
+
+    aircraft: str = "fw110"
+    physics_dt_s: float = 0.0025
+    autopilot_rate_hz: float = 100.0
+    altitude_m: float = 100.0
+    wind_north_m_s: float = 0.0
+    wind_east_m_s: float = 0.0
+    turbulence: str = "none"
+    turbulence_severity: int = 2
+    home_lat_deg: float = 47.397742
+    home_lon_deg: float = 8.545594
+    home_alt_m: float = 0.0
+
+
+CLOCK_MODES = ("lockstep", "wall")
+COMMAND_PROFILES = ("native", "guided")
+
+
+@dataclass(frozen=True)
+class MavlinkSpec:
+    """How a ``plant = "jsbsim"`` run is wired over MAVLink (``bridge``, ``sitl.mavlink_run``).
+
+    UAV i's plant endpoint listens on ``host:plant_base_port + i``; the swarm-link socket of the agent process
+    whose first UAV is i on ``host:swarm_base_port + i``.  ``clock``: ``lockstep`` (a plant tick waits for its
+    command; repeatable) or ``wall`` (real-time pacing).  ``command_profile``: ``native`` or ``guided``
+    (``bridge.mapping``); ``guided_lead_s`` is the GUIDED speed-target lead.  ATTITUDE, VFR_HUD and
+    GLOBAL_POSITION_INT go out every ``aux_every_ticks`` ticks (1 = the control rate), HEARTBEAT at 1 Hz.
+    ``plants_per_process`` / ``agents_per_process`` group several UAVs in one process.  A lockstep peer
+    silent for ``resend_s`` is sent the last packets again; after ``timeout_s`` the run stops.
+    """
+
+    host: str = "127.0.0.1"
+    plant_base_port: int = 14600
+    swarm_base_port: int = 14700
+    clock: str = "lockstep"
+    command_profile: str = "native"
+    guided_lead_s: float = 1.0
+    aux_every_ticks: int = 1
+    plants_per_process: int = 1
+    agents_per_process: int = 1
+    resend_s: float = 0.5
+    timeout_s: float = 20.0
+
+
+@dataclass(frozen=True)
+class PotentialFieldSpec:
+    """Gains of the potential-field baseline (``controller.potential_field``): attraction [1/s], repulsion
+    [m^4/s] inside ``influence_m`` of clearance, clearance floor, speed and heading gains [1/s]."""
+
+    k_att_1_s: float = 0.5
+    k_rep_m4_s: float = 0.5
+    influence_m: float = 4.0
+    min_clearance_m: float = 0.05
+    k_speed_1_s: float = 2.0
+    k_heading_1_s: float = 2.0
+
+
+@dataclass(frozen=True)
+class DmpcSpec:
+    """The distributed MPC baseline (``controller.dmpc``): horizon, sequential-convex rounds, cost weights,
+    collision slack penalties (L1 and L2), extra safety margin [m], OSQP tolerance and iteration cap."""
+
+    horizon_steps: int = 20
+    step_s: float = 0.1
+    sqp_iterations: int = 2
+    w_pos: float = 1.0
+    w_speed: float = 0.2
+    w_heading: float = 0.2
+    w_a: float = 0.01
+    w_omega: float = 0.01
+    w_da: float = 0.05
+    w_domega: float = 0.05
+    terminal_weight: float = 5.0
+    slack_l1: float = 1000.0
+    slack_l2: float = 1000.0
+    margin_m: float = 0.0
+    osqp_eps: float = 1e-5
+    osqp_max_iter: int = 4000
+
+
+@dataclass(frozen=True)
+class AdversarySpec:
+    """The ``adversarial`` disturbance (``aircraft.disturbance.AdversarialDisturbance``): decision period,
+    look-ahead and its sampling step [s]; amplitudes come from ``[disturbance]``."""
+
+    hold_s: float = 0.5
+    lookahead_s: float = 3.0
+    lookahead_step_s: float = 0.1
 
 
 @dataclass(frozen=True)
@@ -174,7 +285,12 @@ class Scenario:
     obstacle: tuple[ObstacleSpec, ...] = ()
     swarm_link: SwarmLinkSpec = field(default_factory=SwarmLinkSpec)
     kinematic: KinematicSpec = field(default_factory=KinematicSpec)
+    jsbsim: JsbsimSpec = field(default_factory=JsbsimSpec)
+    mavlink: MavlinkSpec = field(default_factory=MavlinkSpec)
     transient_s: float = 5.0
+    potential_field: PotentialFieldSpec = field(default_factory=PotentialFieldSpec)
+    dmpc: DmpcSpec = field(default_factory=DmpcSpec)
+    adversary: AdversarySpec = field(default_factory=AdversarySpec)
 
     # ---- derived objects -------------------------------------------------------------------------
     @property
@@ -259,6 +375,10 @@ class Scenario:
             return NoDisturbance()
         if d.model == "sinusoid":
             return SinusoidDisturbance(d.a_amp_m_s2, d.omega_amp_rad_s, d.rate_rad_s)
+        if d.model == "adversarial":
+            obst, adv = self.obstacles(), self.adversary
+            return AdversarialDisturbance(d.a_amp_m_s2, d.omega_amp_rad_s, self.safety.d_s_m, obst.centre_m,
+                                          obst.safe_radius_m, adv.hold_s, adv.lookahead_s, adv.lookahead_step_s)
         return RandomDisturbance(d.a_amp_m_s2, d.omega_amp_rad_s, d.hold_s, self.n_uav, self.seed)
 
 
@@ -316,6 +436,8 @@ def validate(s: Scenario) -> None:
         raise ScenarioError(f"swarm_link.delay_ticks: must be >= 0, got {s.swarm_link.delay_ticks}")
     if s.kinematic.substeps < 1:
         raise ScenarioError(f"kinematic.substeps: must be >= 1, got {s.kinematic.substeps}")
+    _validate_jsbsim_mavlink(s)
+    _validate_baselines(s)
     _validate_uavs(s)
     _validate_leader(s)
     for k, o in enumerate(s.obstacle):
@@ -326,6 +448,68 @@ def validate(s: Scenario) -> None:
     except GraphError as exc:
         raise ScenarioError(f"graph.edges: {exc}") from exc
     _check_initial_safety(s)
+
+
+def _validate_baselines(s: Scenario) -> None:
+    """[potential_field], [dmpc], [adversary]: signs, and the MPC horizon the comparison requires."""
+    pf = s.potential_field
+    for name in ("k_att_1_s", "k_rep_m4_s", "influence_m", "min_clearance_m", "k_speed_1_s", "k_heading_1_s"):
+        _positive(getattr(pf, name), f"potential_field.{name}")
+    if pf.min_clearance_m >= pf.influence_m:
+        raise ScenarioError("potential_field.min_clearance_m: must be below potential_field.influence_m")
+    m = s.dmpc
+    _positive(m.step_s, "dmpc.step_s")
+    for name in ("sqp_iterations", "osqp_max_iter", "horizon_steps"):
+        _positive(getattr(m, name), f"dmpc.{name}")
+    if m.horizon_steps < DMPC_MIN_HORIZON_STEPS or m.horizon_steps * m.step_s < DMPC_MIN_HORIZON_S - 1e-9:
+        raise ScenarioError(
+            f"dmpc.horizon_steps: the horizon must have >= {DMPC_MIN_HORIZON_STEPS} steps and last"
+            f" >= {DMPC_MIN_HORIZON_S} s, got {m.horizon_steps} x {m.step_s} s"
+        )
+    for name in ("terminal_weight", "slack_l1", "slack_l2", "osqp_eps"):
+        _positive(getattr(m, name), f"dmpc.{name}")
+    for name in ("w_pos", "w_speed", "w_heading", "w_a", "w_omega", "w_da", "w_domega", "margin_m"):
+        _positive(getattr(m, name), f"dmpc.{name}", allow_zero=True)
+    a = s.adversary
+    for name in ("hold_s", "lookahead_s", "lookahead_step_s"):
+        _positive(getattr(a, name), f"adversary.{name}")
+    if a.lookahead_step_s > a.lookahead_s:
+        raise ScenarioError("adversary.lookahead_step_s: must not exceed adversary.lookahead_s")
+
+
+def _validate_jsbsim_mavlink(s: Scenario) -> None:
+    """[jsbsim], [mavlink] and the swarm link's loss (used by ``plant = "jsbsim"`` runs)."""
+    if not 0.0 <= s.swarm_link.loss_prob < 1.0:
+        raise ScenarioError(f"swarm_link.loss_prob: must be in [0, 1), got {s.swarm_link.loss_prob}")
+    j = s.jsbsim
+    _one_of(j.turbulence, TURBULENCE_KINDS, "jsbsim.turbulence")
+    for name in ("physics_dt_s", "autopilot_rate_hz", "altitude_m"):
+        _positive(getattr(j, name), f"jsbsim.{name}")
+    if not 0 <= j.turbulence_severity <= 7:
+        raise ScenarioError(f"jsbsim.turbulence_severity: must be 0..7, got {j.turbulence_severity}")
+    steps = s.control_dt_s / j.physics_dt_s
+    if s.plant == "jsbsim" and abs(steps - round(steps)) > 1e-6:
+        raise ScenarioError(
+            f"jsbsim.physics_dt_s: control_dt_s {s.control_dt_s} is not a whole number of {j.physics_dt_s} s steps"
+        )
+    m = s.mavlink
+    _one_of(m.clock, CLOCK_MODES, "mavlink.clock")
+    _one_of(m.command_profile, COMMAND_PROFILES, "mavlink.command_profile")
+    for name in ("plant_base_port", "swarm_base_port"):
+        port = getattr(m, name)
+        if not 1024 <= port <= 65535 - len(s.uav):
+            raise ScenarioError(f"mavlink.{name}: must be in 1024..{65535 - len(s.uav)}, got {port}")
+    if abs(m.plant_base_port - m.swarm_base_port) <= len(s.uav):
+        raise ScenarioError("mavlink.swarm_base_port: its port range overlaps mavlink.plant_base_port's")
+    for name in ("aux_every_ticks", "plants_per_process", "agents_per_process"):
+        _positive(getattr(m, name), f"mavlink.{name}")
+    for name in ("guided_lead_s", "resend_s", "timeout_s"):
+        _positive(getattr(m, name), f"mavlink.{name}")
+    ms = s.control_dt_s * 1000.0
+    if s.plant == "jsbsim" and abs(ms - round(ms)) > 1e-9:
+        raise ScenarioError(f"control_dt_s: {s.control_dt_s} must be a whole number of milliseconds (time_boot_ms)")
+    if s.plant == "jsbsim" and s.method not in ("robust_hocbf", "hocbf_nonrobust"):
+        raise ScenarioError(f"method: {s.method!r} does not run over MAVLink yet; use robust_hocbf or hocbf_nonrobust")
 
 
 def _validate_uavs(s: Scenario) -> None:

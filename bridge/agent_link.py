@@ -1,0 +1,155 @@
+"""The agent side of one UAV: a UDP link to its plant endpoint (or to a real ArduPlane's MAVLink port).
+
+The link binds a free local port, says hello with a HEARTBEAT (so the plant learns where to send telemetry),
+keeps the LOCAL_POSITION_NED fixes it receives by tick, and sends u = (a, omega) in one of the two command
+profiles of :mod:`bridge.mapping`.  COMMAND_ACKs are counted by result.  :func:`wait_fixes` is the agent's
+lockstep wait for tick k's telemetry on all its links.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from collections.abc import Sequence
+from dataclasses import dataclass
+from types import TracebackType
+
+from bridge.lockstep import Deadline, TickClock
+from bridge.mapping import (
+    PROFILES,
+    MotionCommand,
+    PlanarFix,
+    encode_agent_heartbeat,
+    encode_guided,
+    encode_native,
+    planar_fix,
+)
+from bridge.wire import COMP_AGENT, Address, LinkError, UdpSocket, decode, new_codec, wait_readable
+
+
+@dataclass(frozen=True)
+class ProfileSettings:
+    """Which command profile a link speaks and, for ``guided``, the speed-target lead [s] and clamp [m/s]."""
+
+    profile: str = "native"
+    guided_lead_s: float = 1.0
+    v_min_m_s: float = 0.0
+    v_max_m_s: float = float("inf")
+
+    def __post_init__(self) -> None:
+        if self.profile not in PROFILES:
+            raise ValueError(f"command profile must be one of {PROFILES}, got {self.profile!r}")
+
+
+class AgentLink:
+    """UAV ``uav_id``'s agent talking to the plant endpoint at ``plant``."""
+
+    def __init__(self, uav_id: int, plant: Address, clock: TickClock, settings: ProfileSettings,
+                 bind_host: str = "127.0.0.1") -> None:
+        self.uav_id = uav_id
+        self.plant = plant
+        self.clock = clock
+        self.settings = settings
+        self.socket = UdpSocket(bind_host, 0)
+        self._tx = new_codec(uav_id, COMP_AGENT)
+        self._rx = new_codec(uav_id, COMP_AGENT)
+        self.fixes: dict[int, PlanarFix] = {}
+        self.latest: PlanarFix | None = None
+        self.acks: Counter[int] = Counter()
+        self.bad_data = 0
+        self._last: list[bytes] = []
+
+    def hello(self) -> None:
+        """Tell the plant this link exists (and keep telling it while nothing has been sent)."""
+        self.socket.send(encode_agent_heartbeat(self._tx), self.plant)
+
+    def poll(self) -> None:
+        while (got := self.socket.receive()) is not None:
+            data, _ = got
+            for msg in decode(self._rx, data):
+                kind = msg.get_type()
+                if kind == "LOCAL_POSITION_NED" and msg.get_srcSystem() == self.uav_id:
+                    fix = planar_fix(msg)
+                    self.fixes[self.clock.tick_of_ms(fix.time_ms)] = fix
+                    if self.latest is None or fix.time_ms >= self.latest.time_ms:
+                        self.latest = fix
+                elif kind == "COMMAND_ACK":
+                    self.acks[int(msg.result)] += 1
+                elif kind == "BAD_DATA":
+                    self.bad_data += 1
+
+    def take(self, tick: int) -> PlanarFix | None:
+        """The fix of tick k (dropping older ones), or None if it has not arrived."""
+        fix = self.fixes.get(tick)
+        if fix is not None:
+            for old in [t for t in self.fixes if t <= tick]:
+                del self.fixes[old]
+        return fix
+
+    def send(self, cmd: MotionCommand, speed_m_s: float) -> None:
+        """Send u for the tick stamped ``cmd.time_ms``, measured speed ``speed_m_s`` (used by ``guided``)."""
+        s = self.settings
+        if s.profile == "native":
+            packets = encode_native(self._tx, self.uav_id, cmd)
+        else:
+            packets = encode_guided(self._tx, self.uav_id, cmd, speed_m_s, s.guided_lead_s, s.v_min_m_s,
+                                    s.v_max_m_s)
+        self._last = packets
+        for data in packets:
+            self.socket.send(data, self.plant)
+
+    def resend(self) -> None:
+        if not self._last:
+            self.hello()
+        for data in self._last:
+            self.socket.send(data, self.plant)
+
+    def close(self) -> None:
+        self.socket.close()
+
+    def __enter__(self) -> AgentLink:
+        return self
+
+    def __exit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> None:
+        self.close()
+
+
+def poll_links(links: Sequence[AgentLink], timeout_s: float) -> None:
+    by_fd = {link.socket.fileno(): link for link in links}
+    for sock in wait_readable([link.socket for link in links], timeout_s):
+        by_fd[sock.fileno()].poll()
+
+
+def wait_fixes(links: Sequence[AgentLink], tick: int, clock: TickClock) -> list[PlanarFix]:
+    """Tick k's fix of every link (lockstep), resending the last command to a silent plant; LinkError on timeout."""
+    got: list[PlanarFix | None] = [link.take(tick) for link in links]
+    deadline: Deadline | None = None
+    while any(f is None for f in got):
+        if deadline is None:
+            ids = ", ".join(str(link.uav_id) for link, f in zip(links, got, strict=True) if f is None)
+            deadline = Deadline(clock, f"agent link(s) of UAV {ids}: telemetry of tick {tick}")
+        poll_links(links, deadline.slice_s())
+        got = [f if f is not None else link.take(tick) for link, f in zip(links, got, strict=True)]
+        if deadline.due_resend():
+            for link, f in zip(links, got, strict=True):
+                if f is None:
+                    link.resend()
+        if deadline.expired():
+            raise LinkError(deadline.message())
+    return [f for f in got if f is not None]
+
+
+def wait_latest(links: Sequence[AgentLink], after_ms: Sequence[int], clock: TickClock) -> list[PlanarFix]:
+    """Wall mode: every link's newest fix, once each is newer than ``after_ms``; LinkError on timeout."""
+    deadline = Deadline(clock, "agent links: fresh telemetry")
+    while True:
+        poll_links(links, 0.0)
+        if all(link.latest is not None and link.latest.time_ms > t for link, t in zip(links, after_ms, strict=True)):
+            return [link.latest for link in links if link.latest is not None]
+        poll_links(links, deadline.slice_s())
+        if deadline.due_resend():
+            for link in links:
+                link.resend()
+        if deadline.expired():
+            raise LinkError(deadline.message())

@@ -1,0 +1,339 @@
+"""Every MAVLink message this stack sends or reads, mapped both ways to plain values (SI units in the names).
+
+This module is the one place where the wire formats are written down.  Frame: local NED about the scenario's
+home point; course over ground clockwise from north; omega = course rate (> 0 right turn).  Sim time travels in
+``time_boot_ms`` (and ``time_usec``): in lockstep it is the plant's simulation time, tick k at k * dt.
+
+Plant -> agent / ground station (source system = UAV id, component MAV_COMP_ID_AUTOPILOT1)
+---------------------------------------------------------------------------------------------
+* HEARTBEAT: type MAV_TYPE_FIXED_WING, autopilot MAV_AUTOPILOT_GENERIC, base_mode custom | guided | armed,
+  system_status ACTIVE (1 Hz).
+* LOCAL_POSITION_NED: x, y, z = north_m, east_m, down_m; vx, vy, vz = v_north_m_s, v_east_m_s, v_down_m_s
+  (every control tick: the agent's planar state is speed = hypot(vx, vy), course = atan2(vy, vx)).
+* ATTITUDE: roll, pitch, yaw [rad], rollspeed, pitchspeed, yawspeed [rad/s] (body rates).
+* VFR_HUD: airspeed, groundspeed [m/s], heading [deg 0..359], throttle [%], alt [m above mean sea level],
+  climb [m/s].
+* GLOBAL_POSITION_INT: lat, lon [degE7] from the home point and the local position (flat earth), alt [mm MSL],
+  relative_alt [mm above home], vx, vy, vz [cm/s NED], hdg [cdeg] (course over ground).
+* COMMAND_ACK: one for every COMMAND_LONG / COMMAND_INT addressed to the UAV (ACCEPTED, DENIED, UNSUPPORTED).
+
+Agent -> plant: two command profiles (the agent's u = (a [m/s^2], omega [rad/s]) for one tick)
+-----------------------------------------------------------------------------------------------
+``native``: one SET_POSITION_TARGET_LOCAL_NED per tick, coordinate_frame MAV_FRAME_BODY_FRD,
+  type_mask = :data:`NATIVE_TYPE_MASK` (position, velocity and yaw ignored; acceleration and yaw rate used),
+  afx = a (along the ground track), afy = afz = 0, yaw_rate = omega, z ignored (altitude held by the plant),
+  time_boot_ms = the sim time of the telemetry the command answers.  Setpoints are a stream: MAVLink gives them
+  no ACK; a rejected one is counted and ignored (the previous setpoint stays in force).
+``guided``: the ArduPlane GUIDED pair, so the same agent can fly an ArduPlane:
+  1. COMMAND_INT MAV_CMD_GUIDED_CHANGE_SPEED (43000): param1 = 0 (airspeed; other types are DENIED),
+     param2 = target speed clamp(V + a * lead_s, v_min, v_max) [m/s], param3 = |a| [m/s^2] (0 = as fast as
+     possible).  V is the speed in the telemetry answered; ``lead_s`` keeps param2 different from V, since
+     ArduPlane ignores a target equal to the current one.  ACKed.
+  2. SET_ATTITUDE_TARGET, type_mask 0xC6 (ATTITUDE | THROTTLE | PITCH_RATE | YAW_RATE ignored: ArduPlane then
+     takes the roll of q), q = roll-only quaternion of phi = atan(V omega / g) (a coordinated turn),
+     time_boot_ms as in ``native``.  ArduPlane's forced roll expires 3 s after the last one: it is streamed.
+  The plant inverts both with its own speed: a = sgn(param2 - V) param3 until the target is reached, and
+  omega = g tan(phi) / V.  Our plant holds ground speed, so param2 acts on ground speed (an ArduPlane holds
+  airspeed: in wind the difference is part of the measured disturbance).  On loopback both packets of a tick
+  arrive in order; lockstep is released by the SET_ATTITUDE_TARGET.
+Ground station -> plant: COMMAND_LONG MAV_CMD_DO_CHANGE_SPEED (178): param1 = 0 or 1 (air or ground speed),
+  param2 = target speed [m/s] (-1 = unchanged), reached at :data:`GCS_ACCEL_FRACTION` of a_max; ACKed.
+
+Agent <-> agent: the swarm link (source system = UAV id, component MAV_COMP_ID_ONBOARD_COMPUTER)
+---------------------------------------------------------------------------------------------
+* DEBUG_FLOAT_ARRAY, name "SWARM", array_id :data:`SWARM_ARRAY_ID`, time_usec = sim time of the tick it was
+  made [us]; data[0:4] = the sender's planar state (north_m, east_m, speed_m_s, course_rad) as its plant
+  reported it at that tick; data[4:10] = its observer estimate of the leader (north_m, east_m, speed_m_s,
+  accel_m_s2, course_rad, course_rate_rad_s), valid at time_usec; the rest zero (MAVLink 2 trims them).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from bridge.wire import mavlink
+
+GRAVITY_M_S2 = 9.80665
+PROFILES = ("native", "guided")
+
+#: SET_POSITION_TARGET_LOCAL_NED type_mask of the native profile: ignore x y z, vx vy vz and yaw.
+NATIVE_TYPE_MASK = (
+    mavlink.POSITION_TARGET_TYPEMASK_X_IGNORE
+    | mavlink.POSITION_TARGET_TYPEMASK_Y_IGNORE
+    | mavlink.POSITION_TARGET_TYPEMASK_Z_IGNORE
+    | mavlink.POSITION_TARGET_TYPEMASK_VX_IGNORE
+    | mavlink.POSITION_TARGET_TYPEMASK_VY_IGNORE
+    | mavlink.POSITION_TARGET_TYPEMASK_VZ_IGNORE
+    | mavlink.POSITION_TARGET_TYPEMASK_YAW_IGNORE
+)
+NATIVE_FRAME = mavlink.MAV_FRAME_BODY_FRD
+#: SET_ATTITUDE_TARGET type_mask of the GUIDED roll-only command (ArduPlane reads the roll of q).
+GUIDED_ROLL_TYPE_MASK = (
+    mavlink.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE
+    | mavlink.ATTITUDE_TARGET_TYPEMASK_THROTTLE_IGNORE
+    | mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE
+    | mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE
+)
+#: ArduPlane's test on the inverted mask: the roll of q is used when bit 0 or bit 7 of ~mask is set.
+ROLL_USED_BITS = 0x81
+SPEED_TYPE_AIRSPEED = 0
+SPEED_TYPE_GROUNDSPEED = 1
+#: DO_CHANGE_SPEED param2 meaning "no change".
+SPEED_UNCHANGED = -1.0
+#: Fraction of a_max at which a ground station's DO_CHANGE_SPEED target is approached.
+GCS_ACCEL_FRACTION = 0.5
+SWARM_NAME = b"SWARM"
+SWARM_ARRAY_ID = 5000
+SWARM_FLOATS = 58
+"""DEBUG_FLOAT_ARRAY data length (the full array must be given)."""
+HEARTBEAT_BASE_MODE = (
+    mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+    | mavlink.MAV_MODE_FLAG_GUIDED_ENABLED
+    | mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+)
+US_PER_S = 1_000_000
+MS_PER_S = 1000
+DEG_E7 = 1e7
+MM_PER_M = 1000.0
+CM_PER_M = 100.0
+PERCENT = 100.0
+UINT16_MAX = 65535
+INT16_MAX = 32767
+
+
+# ---- plain values -------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class VehicleSample:
+    """What the plant publishes every tick (LOCAL_POSITION_NED)."""
+
+    time_ms: int
+    north_m: float
+    east_m: float
+    down_m: float
+    v_north_m_s: float
+    v_east_m_s: float
+    v_down_m_s: float
+
+
+@dataclass(frozen=True)
+class AuxSample:
+    """What the plant publishes at the aux rate (ATTITUDE, VFR_HUD, GLOBAL_POSITION_INT)."""
+
+    roll_rad: float
+    pitch_rad: float
+    yaw_rad: float
+    roll_rate_rad_s: float
+    pitch_rate_rad_s: float
+    yaw_rate_rad_s: float
+    airspeed_m_s: float
+    climb_rate_m_s: float
+    throttle: float
+    """0..1"""
+    lat_deg: float
+    lon_deg: float
+    alt_msl_m: float
+    alt_rel_m: float
+
+
+@dataclass(frozen=True)
+class PlanarFix:
+    """The agent's reading of one LOCAL_POSITION_NED: the controller's planar state at ``time_ms``."""
+
+    system_id: int
+    time_ms: int
+    north_m: float
+    east_m: float
+    speed_m_s: float
+    course_rad: float
+
+
+@dataclass(frozen=True)
+class MotionCommand:
+    """u = (a, omega) for the tick at ``time_ms``."""
+
+    time_ms: int
+    a_m_s2: float
+    omega_rad_s: float
+
+
+@dataclass(frozen=True)
+class SpeedTarget:
+    """A speed command (GUIDED_CHANGE_SPEED or DO_CHANGE_SPEED): target [m/s], approach rate (0 = fastest)."""
+
+    speed_m_s: float
+    accel_m_s2: float
+    speed_type: int
+
+
+@dataclass(frozen=True)
+class RollTarget:
+    """A roll-only attitude target at ``time_ms``."""
+
+    time_ms: int
+    roll_rad: float
+
+
+@dataclass(frozen=True)
+class SwarmPacket:
+    """One agent's swarm message of the tick at ``time_us``: its planar state and its leader estimate."""
+
+    sender_id: int
+    time_us: int
+    state: tuple[float, float, float, float]
+    """north_m, east_m, speed_m_s, course_rad"""
+    estimate: tuple[float, float, float, float, float, float]
+    """north_m, east_m, speed_m_s, accel_m_s2, course_rad, course_rate_rad_s"""
+
+
+class MappingError(ValueError):
+    """A message cannot be mapped; the message names the packet and the field."""
+
+
+# ---- plant -> agent / ground station ------------------------------------------------------------------------
+def encode_heartbeat(codec: mavlink.MAVLink) -> bytes:
+    return codec.heartbeat_encode(
+        mavlink.MAV_TYPE_FIXED_WING, mavlink.MAV_AUTOPILOT_GENERIC, HEARTBEAT_BASE_MODE, 0,
+        mavlink.MAV_STATE_ACTIVE,
+    ).pack(codec)
+
+
+def encode_agent_heartbeat(codec: mavlink.MAVLink) -> bytes:
+    """The agent's heartbeat (an onboard controller): it also tells a plant where to send telemetry."""
+    return codec.heartbeat_encode(
+        mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, mavlink.MAV_STATE_ACTIVE
+    ).pack(codec)
+
+
+def encode_local_position(codec: mavlink.MAVLink, s: VehicleSample) -> bytes:
+    return codec.local_position_ned_encode(
+        s.time_ms, s.north_m, s.east_m, s.down_m, s.v_north_m_s, s.v_east_m_s, s.v_down_m_s
+    ).pack(codec)
+
+
+def encode_aux(codec: mavlink.MAVLink, s: VehicleSample, x: AuxSample) -> list[bytes]:
+    """ATTITUDE, VFR_HUD and GLOBAL_POSITION_INT of one sample."""
+    ground_speed = math.hypot(s.v_north_m_s, s.v_east_m_s)
+    course_deg = math.degrees(math.atan2(s.v_east_m_s, s.v_north_m_s)) % 360.0
+    return [
+        codec.attitude_encode(
+            s.time_ms, x.roll_rad, x.pitch_rad, x.yaw_rad, x.roll_rate_rad_s, x.pitch_rate_rad_s, x.yaw_rate_rad_s
+        ).pack(codec),
+        codec.vfr_hud_encode(
+            x.airspeed_m_s, ground_speed, round(math.degrees(x.yaw_rad)) % 360,
+            round(min(max(x.throttle, 0.0), 1.0) * PERCENT), x.alt_msl_m, x.climb_rate_m_s,
+        ).pack(codec),
+        codec.global_position_int_encode(
+            s.time_ms, round(x.lat_deg * DEG_E7), round(x.lon_deg * DEG_E7), round(x.alt_msl_m * MM_PER_M),
+            round(x.alt_rel_m * MM_PER_M), _int16(s.v_north_m_s * CM_PER_M), _int16(s.v_east_m_s * CM_PER_M),
+            _int16(s.v_down_m_s * CM_PER_M), round(course_deg * 100.0) % 36000,
+        ).pack(codec),
+    ]
+
+
+def _int16(x: float) -> int:
+    return int(min(max(round(x), -INT16_MAX), INT16_MAX))
+
+
+def encode_command_ack(codec: mavlink.MAVLink, command: int, result: int, target_system: int,
+                       target_component: int) -> bytes:
+    return codec.command_ack_encode(command, result, 0, 0, target_system, target_component).pack(codec)
+
+
+def planar_fix(msg: mavlink.MAVLink_local_position_ned_message) -> PlanarFix:
+    """LOCAL_POSITION_NED -> the agent's planar state."""
+    return PlanarFix(
+        system_id=msg.get_srcSystem(),
+        time_ms=int(msg.time_boot_ms),
+        north_m=float(msg.x),
+        east_m=float(msg.y),
+        speed_m_s=math.hypot(msg.vx, msg.vy),
+        course_rad=math.atan2(msg.vy, msg.vx),
+    )
+
+
+# ---- agent -> plant: the two command profiles ---------------------------------------------------------------
+def roll_for_turn(speed_m_s: float, omega_rad_s: float) -> float:
+    """Coordinated-turn bank phi = atan(V omega / g) [rad]."""
+    return math.atan(speed_m_s * omega_rad_s / GRAVITY_M_S2)
+
+
+def turn_for_roll(speed_m_s: float, roll_rad: float) -> float:
+    """Inverse of :func:`roll_for_turn`: omega = g tan(phi) / V [rad/s]."""
+    return GRAVITY_M_S2 * math.tan(roll_rad) / speed_m_s
+
+
+def encode_native(codec: mavlink.MAVLink, target_system: int, cmd: MotionCommand) -> list[bytes]:
+    msg = codec.set_position_target_local_ned_encode(
+        cmd.time_ms, target_system, mavlink.MAV_COMP_ID_AUTOPILOT1, NATIVE_FRAME, NATIVE_TYPE_MASK,
+        0.0, 0.0, 0.0, 0.0, 0.0, 0.0, cmd.a_m_s2, 0.0, 0.0, 0.0, cmd.omega_rad_s,
+    )
+    return [msg.pack(codec)]
+
+
+def encode_guided(codec: mavlink.MAVLink, target_system: int, cmd: MotionCommand, speed_m_s: float,
+                  lead_s: float, v_min_m_s: float, v_max_m_s: float) -> list[bytes]:
+    """The GUIDED pair for u at the measured speed ``speed_m_s`` (COMMAND_INT first, then the roll)."""
+    target = min(max(speed_m_s + cmd.a_m_s2 * lead_s, v_min_m_s), v_max_m_s)
+    speed = codec.command_int_encode(
+        target_system, mavlink.MAV_COMP_ID_AUTOPILOT1, mavlink.MAV_FRAME_GLOBAL, mavlink.MAV_CMD_GUIDED_CHANGE_SPEED,
+        0, 0, float(SPEED_TYPE_AIRSPEED), target, abs(cmd.a_m_s2), 0.0, 0, 0, 0.0,
+    )
+    half = 0.5 * roll_for_turn(speed_m_s, cmd.omega_rad_s)
+    roll = codec.set_attitude_target_encode(
+        cmd.time_ms, target_system, mavlink.MAV_COMP_ID_AUTOPILOT1, GUIDED_ROLL_TYPE_MASK,
+        [math.cos(half), math.sin(half), 0.0, 0.0], 0.0, 0.0, 0.0, 0.0,
+    )
+    return [speed.pack(codec), roll.pack(codec)]
+
+
+def native_command(msg: mavlink.MAVLink_set_position_target_local_ned_message) -> MotionCommand:
+    """SET_POSITION_TARGET_LOCAL_NED of the native profile -> u; MappingError if it is not that profile."""
+    if msg.coordinate_frame != NATIVE_FRAME or msg.type_mask != NATIVE_TYPE_MASK:
+        raise MappingError(
+            f"SET_POSITION_TARGET_LOCAL_NED: coordinate_frame {msg.coordinate_frame} / type_mask {msg.type_mask:#x}"
+            f" is not the native profile ({NATIVE_FRAME} / {NATIVE_TYPE_MASK:#x})"
+        )
+    return MotionCommand(int(msg.time_boot_ms), float(msg.afx), float(msg.yaw_rate))
+
+
+def roll_target(msg: mavlink.MAVLink_set_attitude_target_message) -> RollTarget:
+    """SET_ATTITUDE_TARGET -> its roll (ArduPlane's rule); MappingError if q is unusable or no roll is set."""
+    if not (~msg.type_mask & ROLL_USED_BITS):
+        raise MappingError(f"SET_ATTITUDE_TARGET.type_mask {msg.type_mask:#x} sets no roll")
+    w, x, y, z = (float(v) for v in msg.q)
+    norm = math.sqrt(w * w + x * x + y * y + z * z)
+    if not math.isfinite(norm) or abs(norm - 1.0) > QUATERNION_NORM_TOL:
+        raise MappingError(f"SET_ATTITUDE_TARGET.q is not a unit quaternion (norm {norm})")
+    return RollTarget(int(msg.time_boot_ms), math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y)))
+
+
+#: Tolerance on |q| - 1 of an attitude target (float32 round-off is about 1e-7).
+QUATERNION_NORM_TOL = 1e-3
+
+
+def speed_target(msg: mavlink.MAVLink_message) -> SpeedTarget:
+    """COMMAND_INT / COMMAND_LONG speed command -> SpeedTarget (values unchecked; the plant checks them)."""
+    return SpeedTarget(float(msg.param2), float(msg.param3), round(msg.param1) if math.isfinite(msg.param1) else -1)
+
+
+# ---- agent <-> agent: the swarm link ------------------------------------------------------------------------
+def encode_swarm(codec: mavlink.MAVLink, p: SwarmPacket) -> bytes:
+    data = [*p.state, *p.estimate]
+    data += [0.0] * (SWARM_FLOATS - len(data))
+    return codec.debug_float_array_encode(p.time_us, SWARM_NAME, SWARM_ARRAY_ID, data).pack(codec)
+
+
+def swarm_packet(msg: mavlink.MAVLink_debug_float_array_message) -> SwarmPacket:
+    """DEBUG_FLOAT_ARRAY -> SwarmPacket; MappingError when it is not a swarm packet."""
+    if msg.array_id != SWARM_ARRAY_ID:
+        raise MappingError(f"DEBUG_FLOAT_ARRAY.array_id {msg.array_id} is not the swarm link's {SWARM_ARRAY_ID}")
+    d = np.asarray(msg.data[:10], dtype=float)
+    return SwarmPacket(
+        sender_id=msg.get_srcSystem(),
+        time_us=int(msg.time_usec),
+        state=(d[0], d[1], d[2], d[3]),
+        estimate=(d[4], d[5], d[6], d[7], d[8], d[9]),
+    )

@@ -1,0 +1,192 @@
+"""The swarm link: agents exchange their planar state and leader estimate every tick, through a network model.
+
+Every agent publishes one :class:`~bridge.mapping.SwarmPacket` per tick (DEBUG_FLOAT_ARRAY, system id = its
+UAV id) to every other agent: the receiver keeps what its graph neighbours estimate and which UAVs are inside
+its sensing radius, so sending to all is what a broadcast radio does.  Agents in one process share one
+:class:`SwarmHub` (one UDP socket); a packet goes once to each other hub and, within the hub, through the same
+encoder and decoder, so grouping agents changes no bit of what they hear.
+
+Network model (:class:`NetworkModel`), applied by the receiver so that it is repeatable: the packet of tick j
+from sender s becomes visible to receiver r at tick j + ``delay_ticks``, unless it is lost, which happens with
+probability ``loss_prob``, drawn once per (seed, s, r, j); tick 0 is never lost (the link's first message), so
+every receiver hears every sender from the first tick on.  At tick k receiver r uses, per sender, the newest
+packet that became visible at or before k.  In lockstep a hub waits until every sender's packet of tick
+k - delay has arrived (physically) before it answers, so nothing depends on timing.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from types import TracebackType
+
+import numpy as np
+
+from bridge.lockstep import Deadline, TickClock
+from bridge.mapping import MappingError, SwarmPacket, encode_swarm, swarm_packet
+from bridge.wire import COMP_AGENT, Address, LinkError, UdpSocket, decode, mavlink, new_codec, wait_readable
+
+
+@dataclass(frozen=True)
+class NetworkModel:
+    """Fixed delay [ticks] and independent loss of the swarm link, repeatable from ``seed``."""
+
+    delay_ticks: int = 1
+    loss_prob: float = 0.0
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.delay_ticks < 0:
+            raise ValueError(f"NetworkModel.delay_ticks must be >= 0, got {self.delay_ticks}")
+        if not 0.0 <= self.loss_prob < 1.0:
+            raise ValueError(f"NetworkModel.loss_prob must be in [0, 1), got {self.loss_prob}")
+
+    def lost(self, sender: int, receiver: int, n_ticks: int) -> np.ndarray:
+        """(n_ticks + 1,) bool: is the packet of tick j from ``sender`` lost for ``receiver``."""
+        if self.loss_prob == 0.0:
+            return np.zeros(n_ticks + 1, dtype=bool)
+        rng = np.random.default_rng(np.random.SeedSequence([self.seed, sender, receiver]))
+        out = rng.random(n_ticks + 1) < self.loss_prob
+        out[0] = False
+        return out
+
+
+@dataclass
+class SwarmCounters:
+    published: int = 0
+    received: int = 0
+    lost_by_model: int = 0
+    bad_data: int = 0
+    foreign: int = 0
+
+
+class SwarmHub:
+    """The swarm link of the agents ``local_ids`` of one process (UAV ids), among agents ``all_ids``.
+
+    ``bind`` is this hub's UDP address, ``peers`` the other hubs' addresses; ``n_ticks`` sizes the loss table.
+    """
+
+    def __init__(self, local_ids: Sequence[int], all_ids: Sequence[int], bind: Address, peers: Sequence[Address],
+                 model: NetworkModel, clock: TickClock, n_ticks: int) -> None:
+        self.local_ids = tuple(local_ids)
+        self.all_ids = tuple(all_ids)
+        self.model = model
+        self.clock = clock
+        self.peers = tuple(peers)
+        self.counters = SwarmCounters()
+        self.socket = UdpSocket(*bind) if self.peers else None
+        self._tx = {i: new_codec(i, COMP_AGENT) for i in self.local_ids}
+        self._rx = new_codec(0, COMP_AGENT)
+        self._arrived: dict[int, dict[int, SwarmPacket]] = {s: {} for s in self.all_ids}
+        self._lost = {(s, r): model.lost(s, r, n_ticks) for r in self.local_ids for s in self.all_ids if s != r}
+        self._latest: dict[tuple[int, int], SwarmPacket] = {}
+        self._seen_tick = -1
+        self._recent: list[list[bytes]] = []
+
+    # ---- sending ------------------------------------------------------------------------------------
+    def publish(self, packets: Sequence[SwarmPacket]) -> None:
+        """Send this tick's packets of the local agents to every other hub and to the local agents."""
+        batch = []
+        for p in packets:
+            data = encode_swarm(self._tx[p.sender_id], p)
+            batch.append(data)
+            self._deliver(data)
+        self._recent = [*self._recent[-(self.model.delay_ticks + 1):], batch]
+        self._send(batch)
+        self.counters.published += len(batch)
+
+    def _send(self, batch: list[bytes]) -> None:
+        if self.socket is None:
+            return
+        for peer in self.peers:
+            for data in batch:
+                self.socket.send(data, peer)
+
+    def resend(self) -> None:
+        """Send the last few ticks' packets again (a peer may have missed one)."""
+        for batch in self._recent:
+            self._send(batch)
+
+    # ---- receiving ----------------------------------------------------------------------------------
+    def _deliver(self, data: bytes) -> None:
+        for msg in decode(self._rx, data):
+            kind = msg.get_type()
+            if kind == "BAD_DATA":
+                self.counters.bad_data += 1
+                continue
+            if kind != "DEBUG_FLOAT_ARRAY" or not isinstance(msg, mavlink.MAVLink_debug_float_array_message):
+                continue
+            try:
+                p = swarm_packet(msg)
+            except MappingError:
+                self.counters.foreign += 1
+                continue
+            if p.sender_id not in self._arrived:
+                self.counters.foreign += 1
+                continue
+            self._arrived[p.sender_id][self.clock.tick_of_us(p.time_us)] = p
+            self.counters.received += 1
+
+    def poll(self, timeout_s: float = 0.0) -> None:
+        if self.socket is None:
+            return
+        if timeout_s > 0.0:
+            wait_readable([self.socket], timeout_s)
+        while (got := self.socket.receive()) is not None:
+            self._deliver(got[0])
+
+    def complete(self, tick: int) -> bool:
+        """Has every sender's packet of tick ``tick`` arrived (ticks < 0 count as 0)?"""
+        j = max(tick, 0)
+        return all(j in self._arrived[s] or j <= self._seen_tick for s in self.all_ids)
+
+    def wait(self, tick: int) -> None:
+        """Lockstep: block until every sender's packet of tick ``tick - delay`` is here; LinkError on timeout."""
+        need = tick - self.model.delay_ticks
+        self.poll()
+        if self.complete(need):
+            return
+        deadline = Deadline(self.clock, f"swarm link of UAV(s) {list(self.local_ids)}: packets of tick {max(need, 0)}")
+        while not self.complete(need):
+            self.poll(deadline.slice_s())
+            if deadline.due_resend():
+                self.resend()
+            if deadline.expired():
+                missing = [s for s in self.all_ids if max(need, 0) not in self._arrived[s]]
+                raise LinkError(f"{deadline.message()}; missing senders {missing}")
+
+    def view(self, tick: int) -> dict[int, dict[int, SwarmPacket]]:
+        """Receiver -> sender -> the newest packet visible at tick k under the network model.
+
+        Call once per tick, with ticks increasing by one (each call admits the packets of tick k - delay).
+        """
+        j = max(tick - self.model.delay_ticks, 0)
+        if j > self._seen_tick:
+            for r in self.local_ids:
+                for s in self.all_ids:
+                    if s == r:
+                        continue
+                    p = self._arrived[s].get(j)
+                    if p is None:
+                        continue  # wall mode: not here (yet); the older packet stays in use
+                    if self._lost[(s, r)][min(j, len(self._lost[(s, r)]) - 1)]:
+                        self.counters.lost_by_model += 1
+                        continue
+                    self._latest[(s, r)] = p
+            for s in self.all_ids:  # keep only what a later tick can still admit
+                for old in [t for t in self._arrived[s] if t <= j]:
+                    del self._arrived[s][old]
+            self._seen_tick = j
+        return {r: {s: p for (s, rr), p in self._latest.items() if rr == r} for r in self.local_ids}
+
+    def close(self) -> None:
+        if self.socket is not None:
+            self.socket.close()
+
+    def __enter__(self) -> SwarmHub:
+        return self
+
+    def __exit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> None:
+        self.close()

@@ -1,0 +1,109 @@
+"""MAVLink 2 on UDP: the codec (pymavlink's ardupilotmega dialect, which includes common.xml) and one socket.
+
+Every bridge module gets pymavlink through here, so ``MAVLINK20=1`` is set before any ``pymavlink.mavutil``
+import in the process (without it mavutil picks MAVLink 1 and messages with id > 255 do not exist).  The
+ardupilotmega dialect is used because ``MAV_CMD_GUIDED_CHANGE_SPEED`` (43000) lives there.
+
+:class:`UdpSocket` binds without ``SO_REUSEADDR``: a second bind on a busy port fails with one clear error
+instead of silently stealing the traffic (the pitfall of pymavlink's ``udpin:``).  It is closed explicitly
+(:meth:`UdpSocket.close` or ``with``), never by a finaliser.
+"""
+
+from __future__ import annotations
+
+import errno
+import os
+import select
+import socket
+from collections.abc import Iterable
+from types import TracebackType
+
+os.environ.setdefault("MAVLINK20", "1")
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink  # noqa: E402
+
+Address = tuple[str, int]
+
+#: Largest UDP datagram read at once [bytes] (a MAVLink 2 frame is at most 280 bytes; several may share one).
+MAX_DATAGRAM_BYTES = 65535
+#: Kernel receive buffer asked for [bytes]: room for bursts of telemetry from several endpoints.
+RECV_BUFFER_BYTES = 1 << 20
+#: MAVLink component ids used by this stack.
+COMP_AUTOPILOT = mavlink.MAV_COMP_ID_AUTOPILOT1
+COMP_AGENT = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER
+
+
+class LinkError(RuntimeError):
+    """A socket could not be opened or a peer did not answer in time; the message names the port or peer."""
+
+
+def new_codec(system_id: int, component_id: int) -> mavlink.MAVLink:
+    """A MAVLink 2 encoder/decoder with the given source ids; bad bytes become BAD_DATA, never an exception."""
+    codec = mavlink.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
+    codec.robust_parsing = True
+    return codec
+
+
+def parse_address(text: str) -> Address:
+    """``HOST:PORT`` -> (host, port); raises ValueError naming the text."""
+    host, sep, port = text.rpartition(":")
+    if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
+        raise ValueError(f"expected HOST:PORT with a port in 1..65535, got {text!r}")
+    return host, int(port)
+
+
+class UdpSocket:
+    """A non-blocking UDP socket bound to (host, port); port 0 picks a free one."""
+
+    def __init__(self, host: str, port: int) -> None:
+        self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            self._sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RECV_BUFFER_BYTES)
+            self._sock.bind((host, port))
+        except OSError as exc:
+            self._sock.close()
+            what = "is already in use" if exc.errno == errno.EADDRINUSE else f"cannot be bound ({exc.strerror})"
+            raise LinkError(f"UDP port {host}:{port} {what}") from exc
+        self._sock.setblocking(False)
+        self.address: Address = self._sock.getsockname()
+
+    def fileno(self) -> int:
+        return self._sock.fileno()
+
+    def send(self, data: bytes, peer: Address) -> None:
+        """Send one datagram; a peer that has gone away (ICMP refused) is ignored, as UDP allows."""
+        try:
+            self._sock.sendto(data, peer)
+        except (ConnectionRefusedError, BlockingIOError):
+            pass
+
+    def receive(self) -> tuple[bytes, Address] | None:
+        """One waiting datagram, or None."""
+        try:
+            return self._sock.recvfrom(MAX_DATAGRAM_BYTES)
+        except (BlockingIOError, ConnectionRefusedError):
+            return None
+
+    def close(self) -> None:
+        """Release the port; idempotent."""
+        self._sock.close()
+
+    def __enter__(self) -> UdpSocket:
+        return self
+
+    def __exit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> None:
+        self.close()
+
+
+def wait_readable(sockets: Iterable[UdpSocket], timeout_s: float) -> list[UdpSocket]:
+    """The sockets with data waiting, after at most ``timeout_s`` seconds (empty on timeout)."""
+    socks = list(sockets)
+    ready, _, _ = select.select(socks, [], [], max(0.0, timeout_s))
+    return ready
+
+
+def decode(codec: mavlink.MAVLink, data: bytes) -> list[mavlink.MAVLink_message]:
+    """All complete MAVLink messages in one datagram (BAD_DATA included, for the caller to count)."""
+    return codec.parse_buffer(data) or []
