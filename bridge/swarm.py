@@ -158,21 +158,23 @@ class SwarmHub:
     def view(self, tick: int) -> dict[int, dict[int, SwarmPacket]]:
         """Receiver -> sender -> the newest packet visible at tick k under the network model.
 
-        Call once per tick, with ticks increasing by one (each call admits the packets of tick k - delay).
+        Ticks must not decrease between calls; each call admits the packets of the ticks up to k - delay.
         """
         j = max(tick - self.model.delay_ticks, 0)
-        if j > self._seen_tick:
+        for t in range(self._seen_tick + 1, j + 1):
             for r in self.local_ids:
                 for s in self.all_ids:
                     if s == r:
                         continue
-                    p = self._arrived[s].get(j)
+                    p = self._arrived[s].get(t)
                     if p is None:
                         continue  # wall mode: not here (yet); the older packet stays in use
-                    if self._lost[(s, r)][min(j, len(self._lost[(s, r)]) - 1)]:
+                    lost = self._lost[(s, r)]
+                    if lost[min(t, lost.shape[0] - 1)]:
                         self.counters.lost_by_model += 1
                         continue
                     self._latest[(s, r)] = p
+        if j > self._seen_tick:
             for s in self.all_ids:  # keep only what a later tick can still admit
                 for old in [t for t in self._arrived[s] if t <= j]:
                     del self._arrived[s][old]

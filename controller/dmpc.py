@@ -13,10 +13,11 @@ rolled out from z_0, each later round about the previous round's inputs rolled o
                + sum_b [ rho_1 sigma_b + rho_2 sigma_b^2 ]
     subject to z_{j+1} = A_j z_j + B_j u_j + c_j                    (RK4 map linearised about (zbar_j, ubar_j))
                |a_j| <= a_max,  |omega_j| <= omega_max                (input bounds, hard)
-               v_min <= v_j <= v_max,  j = 1..H                       (speed bounds, hard)
+               v_min + dv <= v_j <= v_max - dv,  j = 1..H             (speed bounds, hard)
                n_jb^T (p_j - q_jb) + sigma_b >= D_b,  j = 1..H       (collision, linearised; sigma_b >= 0)
 
-with w_j = 1 and w_H = ``terminal_weight``; (a_{-1}, omega_{-1}) the command applied at the previous step;
+with w_j = 1 and w_H = ``terminal_weight``; dv = ``speed_margin_m_s`` (0 by default); (a_{-1}, omega_{-1})
+the command applied at the previous step;
 s_j the UAV's formation slot predicted from its observer's leader estimate (the leader flown forward as a
 unicycle with its estimated speed, acceleration, course and course rate; slot = leader - d_i), v_ref the
 predicted leader speed, th_ref the predicted leader course.  For each body b (a sensed UAV, D_b = D_s + margin;
@@ -92,6 +93,7 @@ class DmpcParams:
     v_min_m_s: float
     v_max_m_s: float
     delay_ticks: int = 0
+    speed_margin_m_s: float = 0.0
     osqp_eps: float = 1e-5
     osqp_max_iter: int = 4000
 
@@ -106,12 +108,13 @@ class DmpcParams:
             value = getattr(self, name)
             if not (np.isfinite(value) and value > 0):
                 raise DmpcConfigError(f"{name} must be a finite number > 0, got {value}")
-        for name in ("w_pos", "w_speed", "w_heading", "w_a", "w_omega", "w_da", "w_domega", "margin_m"):
+        for name in ("w_pos", "w_speed", "w_heading", "w_a", "w_omega", "w_da", "w_domega", "margin_m",
+                     "speed_margin_m_s"):
             value = getattr(self, name)
             if not (np.isfinite(value) and value >= 0):
                 raise DmpcConfigError(f"{name} must be a finite number >= 0, got {value}")
-        if self.v_min_m_s >= self.v_max_m_s:
-            raise DmpcConfigError("v_min_m_s must be below v_max_m_s")
+        if self.v_min_m_s + self.speed_margin_m_s >= self.v_max_m_s - self.speed_margin_m_s:
+            raise DmpcConfigError("v_min_m_s + speed_margin_m_s must be below v_max_m_s - speed_margin_m_s")
 
     @property
     def horizon_s(self) -> float:
@@ -576,8 +579,8 @@ class DmpcController:
         self._r_slack = self._r_input + NU * h_steps
         lo = np.full(self._n_rows, -np.inf)
         up = np.full(self._n_rows, np.inf)
-        lo[self._r_speed:self._r_input] = p.v_min_m_s
-        up[self._r_speed:self._r_input] = p.v_max_m_s
+        lo[self._r_speed:self._r_input] = p.v_min_m_s + p.speed_margin_m_s
+        up[self._r_speed:self._r_input] = p.v_max_m_s - p.speed_margin_m_s
         box = np.tile([self.box.a_max_m_s2, self.box.omega_max_rad_s], h_steps)
         lo[self._r_input:self._r_slack] = -box
         up[self._r_input:self._r_slack] = box

@@ -1,4 +1,5 @@
-"""Command line: ``sitl run SCENARIO [--out DIR] [--no-record] [--plots]``, ``sitl plot DIR``.
+"""Command line: ``sitl run SCENARIO [--out DIR] [--no-record] [--plots]``, ``sitl plot DIR``,
+``sitl compare SCENARIO [--out DIR] [--disturbance MODEL]`` (the paper's Table 1, measured).
 
 Exit codes: 0 when the run completed (whatever its metrics), 2 with one line on stderr for bad input,
 130 when interrupted (the part flown is still summarised).
@@ -14,7 +15,7 @@ from typing import Any
 
 from sitl.metrics import summarize, write_json_atomic
 from sitl.run import run_scenario
-from sitl.scenario import load_scenario
+from sitl.scenario import DISTURBANCES, load_scenario
 from sitl.schema import ScenarioError
 
 EXIT_BAD_INPUT = 2
@@ -103,9 +104,43 @@ def cmd_plot(args: argparse.Namespace) -> int:
 
     try:
         paths = plot_run_dir(Path(args.dir), Path(args.out) if args.out else None)
-    except FileNotFoundError as exc:
+        if args.screenshot:
+            from sitl.recorder import RECORDING_NAME, screenshot
+
+            paths.append(screenshot(Path(args.dir) / RECORDING_NAME, paths[0].parent / "recording.png"))
+    except (FileNotFoundError, RuntimeError) as exc:
         sys.stderr.write(f"error: {exc}\n")
         return EXIT_BAD_INPUT
+    for path in paths:
+        sys.stdout.write(f"wrote {path}\n")
+    return 0
+
+
+def cmd_compare(args: argparse.Namespace) -> int:
+    """Fly the four methods of Table 1 on one scenario and write DIR/table1.md and DIR/table1.json."""
+    from dataclasses import replace
+
+    from sitl.compare import COMPARE_METHODS, compare_methods, write_table
+
+    scenario = load_scenario(args.scenario)
+    methods = tuple(args.methods.split(",")) if args.methods else COMPARE_METHODS
+    unknown = [m for m in methods if m not in COMPARE_METHODS]
+    if unknown:
+        raise ScenarioError(f"--methods: {unknown[0]!r} is not one of {', '.join(COMPARE_METHODS)}")
+    if args.duration is not None:
+        if not args.duration > 0:
+            raise ScenarioError(f"--duration: must be > 0, got {args.duration}")
+        scenario = replace(scenario, duration_s=args.duration)
+    model = args.disturbance or scenario.disturbance.model
+    out = Path(args.out) if args.out else Path("runs") / scenario.name / f"compare-{model}"
+    command = " ".join(["sitl compare", args.scenario]
+                       + ([f"--disturbance {args.disturbance}"] if args.disturbance else [])
+                       + ([f"--methods {args.methods}"] if args.methods else [])
+                       + ([f"--duration {args.duration:g}"] if args.duration is not None else []))
+    result = compare_methods(scenario, disturbance=args.disturbance, methods=methods,
+                             progress=lambda m: _Progress(f"{scenario.name} {m}", not args.quiet))
+    paths = write_table(result, out, command)
+    sys.stdout.write((out / "table1.md").read_text(encoding="utf-8"))
     for path in paths:
         sys.stdout.write(f"wrote {path}\n")
     return 0
@@ -125,8 +160,50 @@ def build_parser() -> argparse.ArgumentParser:
     plot = sub.add_parser("plot", help="write PNG figures of a run folder (from its runlog.npz)")
     plot.add_argument("dir", help="run folder written by `sitl run`")
     plot.add_argument("--out", help="figure folder (default DIR/figures/)")
+    plot.add_argument("--screenshot", action="store_true",
+                      help="also a headless-viewer PNG of DIR/recording.rrd (needs a Vulkan driver, e.g. lavapipe)")
     plot.set_defaults(func=cmd_plot)
+    comp = sub.add_parser("compare", help="fly the four methods of the paper's Table 1, write DIR/table1.{md,json}")
+    comp.add_argument("scenario", help="scenario TOML file")
+    comp.add_argument("--out", help="output folder (default runs/<scenario name>/compare-<disturbance>/)")
+    comp.add_argument("--disturbance", choices=DISTURBANCES, help="override the scenario's disturbance model")
+    comp.add_argument("--methods", help="comma-separated subset of robust_hocbf,hocbf_nonrobust,potential_field,dmpc")
+    comp.add_argument("--duration", type=float, help="fly only this many seconds (default: the scenario's)")
+    comp.add_argument("--quiet", action="store_true", help="no progress bars")
+    comp.set_defaults(func=cmd_compare)
+    sweep = sub.add_parser("sweep", help="run every combination of seeds and settings; DIR/results.csv, DIR/sweep.md")
+    sweep.add_argument("scenario", help="scenario TOML file")
+    sweep.add_argument("--seeds", type=int, default=1, help="seeds per setting: the scenario's seed + 0..N-1")
+    sweep.add_argument("--set", dest="settings", action="append", default=[], metavar="KEY=V1,V2",
+                       help="a dotted scenario key and its values, e.g. hocbf.k4=1,2 (repeatable)")
+    sweep.add_argument("--backend", choices=("local", "ray"), default="local",
+                       help="local process pool (default) or Ray (pip install '.[ray]')")
+    sweep.add_argument("--workers", type=int, help="processes (local) or CPUs of a local Ray instance")
+    sweep.add_argument("--ray-address", help="address of a running Ray cluster (default: start a local one)")
+    sweep.add_argument("--out", help="output folder (default runs/<scenario name>/sweep/)")
+    sweep.add_argument("--quiet", action="store_true", help="no progress bar")
+    sweep.set_defaults(func=cmd_sweep)
     return parser
+
+
+def cmd_sweep(args: argparse.Namespace) -> int:
+    from sitl.sweep import SweepError, plan, run_sweep  # imported here: keeps `sitl run` start-up light
+
+    try:
+        specs = plan(Path(args.scenario), args.seeds, args.settings)
+    except SweepError as exc:
+        raise ScenarioError(str(exc)) from exc
+    name = load_scenario(args.scenario).name
+    out = Path(args.out) if args.out else Path("runs") / name / "sweep"
+    try:
+        summaries = run_sweep(specs, out, backend=args.backend, workers=args.workers,
+                              ray_address=args.ray_address, progress=_Progress(f"sweep {name}", not args.quiet))
+    except SweepError as exc:
+        raise ScenarioError(str(exc)) from exc
+    unsafe = sum(1 for s in summaries if s.get("collisions", 0) > 0)
+    sys.stdout.write(f"{len(summaries)} runs, {unsafe} with collisions; wrote {out / 'results.csv'} "
+                     f"and {out / 'sweep.md'}\n")
+    return 0
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -2,7 +2,8 @@
 
 ``grid_formation`` keeps the template's bounds, gains, leader and disturbance and replaces the followers by an
 ``n``-UAV grid behind the leader (rows of ``columns``), a chain-and-rows graph in which only follower 1 hears the
-leader, and optionally obstacles scattered on the followers' tracks.  The result is a plain dict that
+leader, and optionally obstacles ahead of the formation,
+each in line with a follower's slot.  The result is a plain dict that
 :func:`sitl.schema.load_table` and :func:`sitl.scenario.validate` accept like a file.
 """
 
@@ -61,9 +62,10 @@ def grid_formation(
     obstacles = []
     radius = float(data["obstacle"][0]["radius_m"]) if data.get("obstacle") else spacing_m / 3
     for _ in range(n_obstacles):
-        slot = uavs[int(rng.integers(n))]["slot_ned_m"]
+        # ahead of the leader's start, in line with a random follower's slot (on its track, not on its start)
+        lateral = float(np.dot(uavs[int(rng.integers(n))]["slot_ned_m"], right))
         along = rng.uniform(0.3, 0.6) * duration * float(lead["speed_m_s"])
-        centre = start + np.asarray(slot) + along * fwd
+        centre = start + along * fwd + lateral * right
         obstacles.append({"centre_ned_m": [float(centre[0]), float(centre[1])], "radius_m": radius})
     out["obstacle"] = obstacles
     out["name"] = f"{data['name']}_grid{n}"

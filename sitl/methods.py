@@ -56,6 +56,7 @@ def dmpc_params(s: Scenario) -> DmpcParams:
         v_min_m_s=s.bounds.v_min_m_s,
         v_max_m_s=s.bounds.v_max_m_s,
         delay_ticks=s.swarm_link.delay_ticks,
+        speed_margin_m_s=m.speed_margin_m_s,
         osqp_eps=m.osqp_eps,
         osqp_max_iter=m.osqp_max_iter,
     )

@@ -10,6 +10,7 @@ from typing import Any
 
 import numpy as np
 
+from controller.neighbours import sense_uavs
 from sitl.run import RunLog
 from sitl.scenario import Scenario
 
@@ -25,6 +26,52 @@ def pairwise_separation(position_m: np.ndarray) -> np.ndarray:
     iu, ju = np.triu_indices(n, 1)
     d = position_m[:, iu, :] - position_m[:, ju, :]
     return np.hypot(d[..., 0], d[..., 1])
+
+
+#: Largest N for which all pairs of one tick are compared at once.
+BRUTE_FORCE_MAX_UAVS = 256
+
+
+def _nearest_all_pairs(pos: np.ndarray) -> float:
+    """Smallest pairwise distance of one tick's positions (N, 2), all pairs, row blocks to bound memory."""
+    n = pos.shape[0]
+    best = np.inf
+    block = max(1, BRUTE_FORCE_MAX_UAVS**2 // max(n, 1))
+    for lo in range(0, n, block):
+        d = pos[lo:lo + block, None, :] - pos[None, :, :]
+        dist = np.hypot(d[..., 0], d[..., 1])
+        rows = np.arange(lo, min(lo + block, n))
+        dist[rows - lo, rows] = np.inf
+        best = min(best, float(dist.min()))
+    return best
+
+
+def separation_stats(position_m: np.ndarray, d_s_m: float, probe_radius_m: float) -> tuple[np.ndarray, int]:
+    """Per-sample smallest pairwise distance (T,) and the number of entries into violation (a pair closer
+    than d_s_m that was not at the previous sample, counted per pair), for positions (T, N, 2).
+
+    Pairs within ``probe_radius_m`` come from the neighbour search (a grid for large N); a sample with no pair
+    that close falls back to comparing all pairs, so the result is exact for any N.
+    """
+    t_n, n = position_m.shape[:2]
+    if n < 2:
+        return np.full(t_n, np.inf), 0
+    radius = max(probe_radius_m, d_s_m)
+    zeros = np.zeros(n)
+    min_sep = np.empty(t_n)
+    previous: set[tuple[int, int]] = set()
+    episodes = 0
+    for k in range(t_n):
+        pos = position_m[k]
+        sensed = sense_uavs(pos, zeros, zeros, radius)
+        d = sensed.position_m - pos[:, None, :]
+        dist = np.where(sensed.valid, np.hypot(d[..., 0], d[..., 1]), np.inf)
+        min_sep[k] = dist.min() if dist.size and np.isfinite(dist.min()) else _nearest_all_pairs(pos)
+        i_idx, slot = np.nonzero(dist < d_s_m)
+        current = {(int(min(i, j)), int(max(i, j))) for i, j in zip(i_idx, sensed.ids[i_idx, slot], strict=True)}
+        episodes += len(current - previous)
+        previous = current
+    return min_sep, episodes
 
 
 def obstacle_clearance(position_m: np.ndarray, centres_m: np.ndarray, safe_radius_m: np.ndarray) -> np.ndarray:
@@ -82,7 +129,7 @@ def summarize(s: Scenario, log: RunLog, method: str | None = None, plant: str | 
     pos = log.position_m[: k + 1]
     t = log.time_s[: k + 1]
     n = pos.shape[1]
-    sep = pairwise_separation(pos) if n > 1 else np.full((k + 1, 1), np.inf)
+    sep, pair_episodes = separation_stats(pos, s.safety.d_s_m, s.safety.sensing_radius_m)
     obst = s.obstacles()
     clear = obstacle_clearance(pos, obst.centre_m, obst.safe_radius_m) if obst.m else np.full((k + 1, 1), np.inf)
     a_cmd, w_cmd = log.a_cmd[:k], log.omega_cmd[:k]
@@ -108,7 +155,7 @@ def summarize(s: Scenario, log: RunLog, method: str | None = None, plant: str | 
         "min_separation_m": _finite_or_none(float(sep.min())),
         "d_s_m": s.safety.d_s_m,
         "min_obstacle_clearance_m": _finite_or_none(float(clear.min())),
-        "collisions": violation_episodes(sep - s.safety.d_s_m) + violation_episodes(clear),
+        "collisions": pair_episodes + violation_episodes(clear),
         "max_abs_a_cmd": float(np.max(np.abs(a_cmd))) if k else 0.0,
         "max_abs_omega_cmd": float(np.max(np.abs(w_cmd))) if k else 0.0,
         "a_max": s.bounds.a_max_m_s2,

@@ -35,6 +35,9 @@ N_SNAPSHOTS = 6
 FIGURES_DIR = "figures"
 BOUND_STYLE = {"color": "tab:red", "linestyle": "--", "linewidth": 1.2}
 LEADER_STYLE = {"color": "black", "linestyle": ":", "linewidth": 1.5}
+#: Upper end of the clearance axis [m] (far from every obstacle is not interesting) and the pad below its minimum.
+CLEARANCE_VIEW_M = 10.0
+CLEARANCE_PAD_M = 0.5
 #: Floor of the log-scale observer error axes (errors below are shown at the floor).
 LOG_FLOOR = 1e-6
 
@@ -123,6 +126,7 @@ def distances(ctx: RunContext, log: RunLog) -> Figure:
         for i, uid in enumerate(ctx.uav_ids):
             axes[1].plot(t, clear[:, i], color=_rgb(i), linewidth=1.0, label=f"uav {uid}")
         axes[1].axhline(0.0, label="0 (safe radius)", **BOUND_STYLE)
+        axes[1].set_ylim(min(0.0, float(clear.min())) - CLEARANCE_PAD_M, CLEARANCE_VIEW_M)
         axes[1].set_ylabel("|p - p_O| - D_sO [m]")
         axes[1].set_title(f"obstacle clearance (min {clear.min():.3f} m)", fontsize=9)
         axes[1].legend(fontsize=7, ncol=3)
@@ -180,7 +184,7 @@ def observer_errors(ctx: RunContext, log: RunLog) -> Figure:
         ax.set_ylabel(label)
         ax.grid(True, alpha=0.3)
     axes[0].legend(fontsize=7, ncol=6)
-    axes[0].set_title("observer errors |estimate - leader|", fontsize=9)
+    axes[0].set_title(f"observer errors |estimate - leader| (values below {LOG_FLOOR:g} drawn at it)", fontsize=9)
     axes[-1].set_xlabel("time [s]")
     return fig
 

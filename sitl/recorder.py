@@ -10,7 +10,7 @@ Entity paths (DESIGN section 5), all on the ``sim_time`` timeline (duration, sec
 - ``/world`` declares RIGHT_HAND_Z_DOWN; ``/world/obstacles`` (static): obstacle bodies (Cylinders3D),
   ``/world/obstacles/safety_margin`` (static): circles of the safe radius D_sO = radius + margin.
 - ``/world/uav/<id>``: Points3D, one point per tick (T + 1 rows), plus the component ``position_ned_m``: the
-  exact float64 (north, east) of the RunLog (Points3D stores float32, about 4e-6 m of round-off at 100 m).
+  exact float64 (north, east) of the RunLog (Points3D stores float32: up to 8e-6 m off at 140 m from the origin).
   Children: ``heading`` (Arrows3D), ``trail`` (LineStrips3D), ``safety_circle`` (a static circle of radius D_s / 2
   moved by a Transform3D: two circles overlap exactly when the pair is closer than D_s), ``slot`` (Points3D).
 - ``/world/leader``: Points3D, with ``heading`` and ``trail``.
@@ -134,13 +134,14 @@ class RecorderOptions:
     line_size_ui: float = 1.5
     circle_line_size_ui: float = 1.0
     obstacle_height_m: float = 0.2
-    eye_height_factor: float = 1.5
+    eye_height_factor: float = 1.2
 
 
 @dataclass(frozen=True, eq=False)
 class RunContext:
     """The scenario facts the recorder and the figures need (saved with the log, so ``sitl plot`` needs no TOML).
 
+    ``n_ticks``: the planned run length (0 if unknown).
     Obstacles: ``obstacle_centre_m`` (M, 2), ``obstacle_radius_m`` / ``obstacle_safe_radius_m`` (M,).
     """
 
@@ -157,6 +158,7 @@ class RunContext:
     dw_max_rad_s: float
     observer_tol: float
     transient_s: float
+    n_ticks: int = 0
     obstacle_centre_m: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
     obstacle_radius_m: np.ndarray = field(default_factory=lambda: np.zeros(0))
     obstacle_safe_radius_m: np.ndarray = field(default_factory=lambda: np.zeros(0))
@@ -178,6 +180,7 @@ class RunContext:
             dw_max_rad_s=s.disturbance_bounds.dw_max_rad_s,
             observer_tol=s.observer.converged_tol,
             transient_s=s.transient_s,
+            n_ticks=s.n_ticks,
             obstacle_centre_m=obst.centre_m.copy(),
             obstacle_radius_m=np.array([o.radius_m for o in s.obstacle], dtype=float).reshape(-1),
             obstacle_safe_radius_m=obst.safe_radius_m.copy(),
@@ -595,7 +598,7 @@ def run_events(ctx: RunContext, log: RunLog, t: np.ndarray, pos: np.ndarray) -> 
             for a, b in _episodes(clear[:, i, j] < 0):
                 out.append((float(t[a]), "ERROR", f"uav {ids[i]}: inside obstacle {j}'s safe radius "
                             f"(clearance {float(clear[a:b, i, j].min()):.3f} m)"))
-    total = log.infeasible.shape[0]
+    total = ctx.n_ticks or log.infeasible.shape[0]  # a truncated log has lost the planned length
     end = "run completed" if k == total else f"run interrupted after {k} of {total} ticks"
     out.append((float(t[-1]), "INFO", f"{end} (sim time {float(t[-1]):.2f} s)"))
     return out

@@ -233,7 +233,8 @@ class PotentialFieldSpec:
 @dataclass(frozen=True)
 class DmpcSpec:
     """The distributed MPC baseline (``controller.dmpc``): horizon, sequential-convex rounds, cost weights,
-    collision slack penalties (L1 and L2), extra safety margin [m], OSQP tolerance and iteration cap."""
+    collision slack penalties (L1 and L2), extra safety margin [m] and speed-bound tightening [m/s] (both 0:
+    a plain MPC that knows nothing of the disturbance), OSQP tolerance and iteration cap."""
 
     horizon_steps: int = 20
     step_s: float = 0.1
@@ -249,6 +250,7 @@ class DmpcSpec:
     slack_l1: float = 1000.0
     slack_l2: float = 1000.0
     margin_m: float = 0.0
+    speed_margin_m_s: float = 0.0
     osqp_eps: float = 1e-5
     osqp_max_iter: int = 4000
 
@@ -468,8 +470,11 @@ def _validate_baselines(s: Scenario) -> None:
         )
     for name in ("terminal_weight", "slack_l1", "slack_l2", "osqp_eps"):
         _positive(getattr(m, name), f"dmpc.{name}")
-    for name in ("w_pos", "w_speed", "w_heading", "w_a", "w_omega", "w_da", "w_domega", "margin_m"):
+    for name in ("w_pos", "w_speed", "w_heading", "w_a", "w_omega", "w_da", "w_domega", "margin_m",
+                 "speed_margin_m_s"):
         _positive(getattr(m, name), f"dmpc.{name}", allow_zero=True)
+    if 2 * m.speed_margin_m_s >= s.bounds.v_max_m_s - s.bounds.v_min_m_s:
+        raise ScenarioError("dmpc.speed_margin_m_s: leaves no speed between the tightened bounds")
     a = s.adversary
     for name in ("hold_s", "lookahead_s", "lookahead_step_s"):
         _positive(getattr(a, name), f"adversary.{name}")
@@ -499,7 +504,7 @@ def _validate_jsbsim_mavlink(s: Scenario) -> None:
         port = getattr(m, name)
         if not 1024 <= port <= 65535 - len(s.uav):
             raise ScenarioError(f"mavlink.{name}: must be in 1024..{65535 - len(s.uav)}, got {port}")
-    if abs(m.plant_base_port - m.swarm_base_port) <= len(s.uav):
+    if s.plant == "jsbsim" and abs(m.plant_base_port - m.swarm_base_port) <= len(s.uav):
         raise ScenarioError("mavlink.swarm_base_port: its port range overlaps mavlink.plant_base_port's")
     for name in ("aux_every_ticks", "plants_per_process", "agents_per_process"):
         _positive(getattr(m, name), f"mavlink.{name}")

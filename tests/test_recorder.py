@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from rerun.chunk import RrdReader
+from rerun.chunk import ChunkStore, RrdReader
 
 from sitl.recorder import RECORDING_NAME, RUNLOG_NAME, load_run_npz, record_run
 from sitl.run import run_scenario
@@ -54,7 +54,7 @@ def _verify(rrd: Path) -> subprocess.CompletedProcess[str]:
                           timeout=RUN_TIMEOUT_S, check=False)
 
 
-def _store(rrd: Path):  # noqa: ANN202 - rerun's ChunkStore
+def _store(rrd: Path) -> ChunkStore:
     return RrdReader(str(rrd)).stream().collect()
 
 
@@ -80,6 +80,12 @@ def _uav_positions(rrd: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     for t in times[1:]:
         np.testing.assert_array_equal(t, times[0])
     return times[0], np.stack(exact, axis=1), np.stack(points, axis=1)
+
+
+def _event_texts(rrd: Path) -> list[str]:
+    """Every TextLog body on /events (each row holds a list of one text)."""
+    chunks = [c for c in _store(rrd).stream().filter(content="/events") if not c.is_static]
+    return [text for c in chunks for row in c.to_record_batch().column("TextLog:text").to_pylist() for text in row]
 
 
 def _min_separation(pos: np.ndarray) -> float:
@@ -198,9 +204,7 @@ def test_interrupted_run_leaves_a_readable_recording(tmp_path: Path) -> None:
     assert 0 < t[-1] < s.duration_s
     assert t[-1] == pytest.approx(summary["sim_time_s"], abs=1e-9)
     assert abs(_min_separation(pos) - summary["min_separation_m"]) <= METRIC_TOL_M
-    events = [c for c in _store(rrd).stream().filter(content="/events") if not c.is_static]
-    texts = [str(x) for c in events for x in c.to_record_batch().column("TextLog:text").to_pylist()]
-    assert any("interrupted" in x for x in texts)
+    assert any(x.startswith("run interrupted after") for x in _event_texts(rrd))
 
 
 def test_extras_and_plant_events_are_recorded(tmp_path: Path) -> None:
@@ -215,6 +219,5 @@ def test_extras_and_plant_events_are_recorded(tmp_path: Path) -> None:
     assert "/plots/extra/altitude_m" in store.schema().entity_paths()
     _, _, points = _uav_positions(rrd)
     np.testing.assert_allclose(points[..., 2], -altitude)  # NED: z is down
-    texts = [str(x) for c in store.stream().filter(content="/events") if not c.is_static
-             for x in c.to_record_batch().column("TextLog:text").to_pylist()]
+    texts = _event_texts(rrd)
     assert "uav 1: envelope: bank limit" in texts and "uav 2: link lost" in texts

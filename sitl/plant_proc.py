@@ -1,0 +1,158 @@
+"""``sitl plant``: JSBSim UAVs behind their MAVLink endpoints, in one process (wiring only).
+
+Per tick k: read every plant, publish tick k on its endpoint (LOCAL_POSITION_NED every tick; ATTITUDE, VFR_HUD,
+GLOBAL_POSITION_INT every ``aux_every_ticks``; HEARTBEAT once a second of sim time), then, in lockstep, wait
+until every endpoint has tick k's command, or, in wall mode, wait for tick k + 1's wall time while serving
+commands; step each plant under its endpoint's (a, omega).  What was flown is written to an ``.npz`` part
+(true double-precision states, measured disturbance, applied commands, refused-command counts).
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from aircraft.jsbsim_plant import JsbsimPlant
+from bridge.commands import CommandLimits
+from bridge.lockstep import TickClock, WallPacer
+from bridge.mapping import AuxSample, VehicleSample
+from bridge.plant_endpoint import PlantEndpoint, poll_all, wait_released
+from bridge.wire import Address
+from sitl.fleet import build_plants
+from sitl.parts import ProgressWriter, write_part
+from sitl.scenario import Scenario
+
+log = logging.getLogger(__name__)
+
+#: A HEARTBEAT goes out every this many seconds of sim time.
+HEARTBEAT_PERIOD_S = 1.0
+
+
+@dataclass(frozen=True)
+class PlantProcessOptions:
+    """UAV ids (1-based) this process flies, where its endpoints listen, extra peers, output files."""
+
+    uav_ids: tuple[int, ...]
+    gcs_peers: tuple[Address, ...] = ()
+    part_path: Path | None = None
+    progress_path: Path | None = None
+    extra: dict[str, str] = field(default_factory=dict)
+
+
+def command_limits(s: Scenario) -> CommandLimits:
+    b = s.bounds
+    return CommandLimits(b.a_max_m_s2, b.omega_max_rad_s, b.v_min_m_s, b.v_max_m_s)
+
+
+def tick_clock(s: Scenario) -> TickClock:
+    m = s.mavlink
+    return TickClock.from_seconds(s.control_dt_s, m.clock, m.resend_s, m.timeout_s)
+
+
+def _samples(plant: JsbsimPlant, time_ms: int, home_alt_m: float) -> tuple[VehicleSample, AuxSample, float]:
+    st = plant.state()
+    x = plant.telemetry().extras
+    v_n = float(st.speed_m_s[0] * np.cos(st.course_rad[0]))
+    v_e = float(st.speed_m_s[0] * np.sin(st.course_rad[0]))
+    sample = VehicleSample(time_ms, float(st.north_m[0]), float(st.east_m[0]), float(x["down_m"][0]), v_n, v_e,
+                           float(x["velocity_down_m_s"][0]))
+    aux = AuxSample(
+        roll_rad=float(x["roll_rad"][0]), pitch_rad=float(x["pitch_rad"][0]), yaw_rad=float(x["yaw_rad"][0]),
+        roll_rate_rad_s=float(x["p_rad_s"][0]), pitch_rate_rad_s=float(x["q_rad_s"][0]),
+        yaw_rate_rad_s=float(x["r_rad_s"][0]), airspeed_m_s=float(x["airspeed_m_s"][0]),
+        climb_rate_m_s=float(x["climb_rate_m_s"][0]), throttle=float(x["throttle"][0]),
+        lat_deg=float(x["lat_deg"][0]), lon_deg=float(x["lon_deg"][0]),
+        alt_msl_m=float(x["altitude_m"][0]) + home_alt_m, alt_rel_m=float(x["altitude_m"][0]),
+    )
+    return sample, aux, float(st.speed_m_s[0])
+
+
+def run_plant_process(s: Scenario, opts: PlantProcessOptions) -> int:
+    """Fly UAVs ``opts.uav_ids`` for the scenario's duration; returns 0 when every tick was flown."""
+    clock = tick_clock(s)
+    m = s.mavlink
+    ids = opts.uav_ids
+    n_ticks, dt = s.n_ticks, s.control_dt_s
+    hb_every = max(1, round(HEARTBEAT_PERIOD_S / dt))
+    g = len(ids)
+    rec = {
+        "time_s": np.zeros(n_ticks + 1), "position_m": np.zeros((n_ticks + 1, g, 2)),
+        "speed_m_s": np.zeros((n_ticks + 1, g)), "course_rad": np.zeros((n_ticks + 1, g)),
+        "altitude_m": np.zeros((n_ticks + 1, g)), "disturbance_a": np.full((n_ticks, g), np.nan),
+        "disturbance_omega": np.full((n_ticks, g), np.nan), "a_applied": np.zeros((n_ticks, g)),
+        "omega_applied": np.zeros((n_ticks, g)),
+    }
+    done = 0
+    plants: list[JsbsimPlant] = []
+    endpoints: list[PlantEndpoint] = []
+    progress = ProgressWriter(opts.progress_path, n_ticks)
+    try:
+        plants = build_plants(s, ids)
+        limits = command_limits(s)
+        for i, p in zip(ids, plants, strict=True):
+            endpoints.append(PlantEndpoint(i, (m.host, m.plant_base_port + i), limits, clock,
+                                           float(p.state().speed_m_s[0]), opts.gcs_peers))
+        log.info("plants %s listening on %s:%d.. (%s)", ids, m.host, m.plant_base_port + ids[0], m.clock)
+        pacer = None if clock.lockstep else WallPacer(dt)
+        for k in range(n_ticks + 1):
+            if pacer is not None:
+                while (left := pacer.remaining(k)) > 0:
+                    poll_all(endpoints, left)
+            time_ms = clock.time_ms(k)
+            rec["time_s"][k] = clock.time_s(k)
+            for c, (ep, p) in enumerate(zip(endpoints, plants, strict=True)):
+                sample, aux, speed = _samples(p, time_ms, s.jsbsim.home_alt_m)
+                rec["position_m"][k, c] = (sample.north_m, sample.east_m)
+                rec["speed_m_s"][k, c] = speed
+                rec["course_rad"][k, c] = p.state().course_rad[0]
+                rec["altitude_m"][k, c] = aux.alt_rel_m
+                ep.publish(k, sample, speed, aux if k % m.aux_every_ticks == 0 else None, k % hb_every == 0)
+            if k == n_ticks:
+                break
+            if clock.lockstep:
+                wait_released(endpoints, clock)
+            else:
+                poll_all(endpoints, 0.0)
+            for c, (ep, p) in enumerate(zip(endpoints, plants, strict=True)):
+                a, w = ep.command(dt)
+                p.step(np.array([a]), np.array([w]), dt)
+                tel = p.telemetry()
+                rec["a_applied"][k, c], rec["omega_applied"][k, c] = a, w
+                rec["disturbance_a"][k, c] = tel.disturbance_a_m_s2[0]
+                rec["disturbance_omega"][k, c] = tel.disturbance_omega_rad_s[0]
+            done = k + 1
+            progress.update(done)
+        return 0
+    finally:
+        if opts.part_path is not None:
+            counts = _counts(endpoints, g)
+            write_part(opts.part_path, {**rec, **counts, "uav_ids": np.array(ids), "ticks_done": np.array(done)})
+        for ep in endpoints:
+            ep.close()
+        for p in plants:
+            p.close()
+        progress.close()
+
+
+def _counts(endpoints: Sequence[PlantEndpoint], g: int) -> dict[str, np.ndarray]:
+    out = {name: np.zeros(g, dtype=int) for name in (
+        "rejected_commands", "stale_setpoints", "future_setpoints", "bad_data", "acks_sent", "unsupported_commands")}
+    for c, ep in enumerate(endpoints):
+        out["rejected_commands"][c] = ep.commands.rejected_total
+        out["stale_setpoints"][c] = ep.counters.stale_setpoints
+        out["future_setpoints"][c] = ep.counters.future_setpoints
+        out["bad_data"][c] = ep.counters.bad_data
+        out["acks_sent"][c] = ep.counters.acks_sent
+        out["unsupported_commands"][c] = ep.counters.unsupported_commands
+        if ep.commands.rejected:
+            log.warning("UAV %d refused commands: %s", ep.uav_id, dict(ep.commands.rejected))
+    return out
+
+
+def wall_time() -> float:
+    return time.perf_counter()
