@@ -23,7 +23,10 @@ from bridge.mapping import (
     encode_native,
     planar_fix,
 )
-from bridge.wire import COMP_AGENT, Address, LinkError, UdpSocket, decode, new_codec, wait_readable
+from bridge.wire import COMP_AGENT, Address, LinkError, UdpSocket, decode, mavlink, new_codec, wait_readable
+
+#: What an agent decodes of its plant's traffic (the rest, ATTITUDE and so on, is skipped unread).
+AGENT_WANTS = frozenset({mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, mavlink.MAVLINK_MSG_ID_COMMAND_ACK})
 
 
 @dataclass(frozen=True)
@@ -65,7 +68,7 @@ class AgentLink:
     def poll(self) -> None:
         while (got := self.socket.receive()) is not None:
             data, _ = got
-            for msg in decode(self._rx, data):
+            for msg in decode(self._rx, data, AGENT_WANTS):
                 kind = msg.get_type()
                 if kind == "LOCAL_POSITION_NED" and msg.get_srcSystem() == self.uav_id:
                     fix = planar_fix(msg)

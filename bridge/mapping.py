@@ -13,8 +13,9 @@ Plant -> agent / ground station (source system = UAV id, component MAV_COMP_ID_A
 * ATTITUDE: roll, pitch, yaw [rad], rollspeed, pitchspeed, yawspeed [rad/s] (body rates).
 * VFR_HUD: airspeed, groundspeed [m/s], heading [deg 0..359], throttle [%], alt [m above mean sea level],
   climb [m/s].
-* GLOBAL_POSITION_INT: lat, lon [degE7] from the home point and the local position (flat earth), alt [mm MSL],
-  relative_alt [mm above home], vx, vy, vz [cm/s NED], hdg [cdeg] (course over ground).
+* GLOBAL_POSITION_INT: lat, lon [degE7] (the aircraft's geodetic position; the plant started it from the
+  scenario's home point plus its local start), alt [mm MSL], relative_alt [mm above home], vx, vy, vz [cm/s NED],
+  hdg [cdeg] (course over ground).
 * COMMAND_ACK: one for every COMMAND_LONG / COMMAND_INT addressed to the UAV (ACCEPTED, DENIED, UNSUPPORTED).
 
 Agent -> plant: two command profiles (the agent's u = (a [m/s^2], omega [rad/s]) for one tick)

@@ -67,7 +67,7 @@ class PlantEndpoint:
         self.tick = -1
         self.released = False
         self.speed_m_s = initial_speed_m_s
-        self._last: list[bytes] = []
+        self._last = b""
         self._last_setpoint_ms = -1
 
     # ---- publishing ---------------------------------------------------------------------------------
@@ -80,17 +80,13 @@ class PlantEndpoint:
             packets += encode_aux(self._tx, sample, aux)
         if heartbeat:
             packets.append(encode_heartbeat(self._tx))
-        self._last = packets
+        self._last = b"".join(packets)  # one datagram per tick (pymavlink and MAVProxy parse several per datagram)
         for peer in self.peers:
-            self._send(packets, peer)
+            self.socket.send(self._last, peer)
 
     def resend(self) -> None:
         for peer in self.peers:
-            self._send(self._last, peer)
-
-    def _send(self, packets: list[bytes], peer: Address) -> None:
-        for data in packets:
-            self.socket.send(data, peer)
+            self.socket.send(self._last, peer)
 
     # ---- receiving ----------------------------------------------------------------------------------
     def poll(self) -> None:
@@ -99,7 +95,8 @@ class PlantEndpoint:
             data, peer = got
             if peer not in self.peers and len(self.peers) < MAX_PEERS:
                 self.peers[peer] = None
-                self._send(self._last, peer)  # a new peer gets the open tick at once
+                if self._last:
+                    self.socket.send(self._last, peer)  # a new peer gets the open tick at once
             for msg in decode(self._rx, data):
                 self._handle(msg, peer)
 
@@ -129,9 +126,8 @@ class PlantEndpoint:
                     self.commands.rejected["roll.message"] += 1
                 else:
                     self.commands.roll(target, self.speed_m_s, self.clock.time_s(self.tick))
-        elif kind in ("COMMAND_INT", "COMMAND_LONG"):
-            if self._for_me(msg):
-                self._command(msg, peer)
+        elif kind in ("COMMAND_INT", "COMMAND_LONG") and self._for_me(msg):
+            self._command(msg, peer)
 
     def _current(self, time_ms: int) -> bool:
         """Is a setpoint stamped ``time_ms`` the one for the open tick?  Releases the tick when it is."""

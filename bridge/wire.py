@@ -20,7 +20,9 @@ from types import TracebackType
 
 os.environ.setdefault("MAVLINK20", "1")
 
-from pymavlink.dialects.v20 import ardupilotmega as mavlink  # noqa: E402
+import contextlib
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 Address = tuple[str, int]
 
@@ -72,10 +74,8 @@ class UdpSocket:
 
     def send(self, data: bytes, peer: Address) -> None:
         """Send one datagram; a peer that has gone away (ICMP refused) is ignored, as UDP allows."""
-        try:
+        with contextlib.suppress(ConnectionRefusedError, BlockingIOError):
             self._sock.sendto(data, peer)
-        except (ConnectionRefusedError, BlockingIOError):
-            pass
 
     def receive(self) -> tuple[bytes, Address] | None:
         """One waiting datagram, or None."""
@@ -104,6 +104,27 @@ def wait_readable(sockets: Iterable[UdpSocket], timeout_s: float) -> list[UdpSoc
     return ready
 
 
-def decode(codec: mavlink.MAVLink, data: bytes) -> list[mavlink.MAVLink_message]:
-    """All complete MAVLink messages in one datagram (BAD_DATA included, for the caller to count)."""
+#: MAVLink 2 frame layout: start byte, header length (start byte included), checksum and signature lengths.
+MAGIC_V2 = 0xFD
+HEADER_V2 = 10
+CHECKSUM_LEN = 2
+SIGNATURE_LEN = 13
+SIGNED_FLAG = 0x01
+
+
+def decode(codec: mavlink.MAVLink, data: bytes, wanted: frozenset[int] | None = None) -> list[mavlink.MAVLink_message]:
+    """The MAVLink messages in one datagram (BAD_DATA included, for the caller to count).
+
+    With ``wanted`` (message ids), MAVLink 2 frames of other ids are skipped without being decoded (a datagram
+    that is not a clean sequence of MAVLink 2 frames is decoded whole).
+    """
+    if wanted is not None:
+        keep, pos, n = [], 0, len(data)
+        while pos + HEADER_V2 <= n and data[pos] == MAGIC_V2:
+            end = pos + HEADER_V2 + data[pos + 1] + CHECKSUM_LEN + (SIGNATURE_LEN if data[pos + 2] & SIGNED_FLAG else 0)
+            if int.from_bytes(data[pos + 7:pos + 10], "little") in wanted:
+                keep.append(data[pos:end])
+            pos = end
+        if pos == n:
+            return [m for frame in keep for m in (codec.parse_buffer(frame) or [])]
     return codec.parse_buffer(data) or []

@@ -27,6 +27,9 @@ from controller.observer import Inbox, LeaderEstimate, ObserverParams, initial_e
 from controller.qp import ExactQp, OsqpQp, QpParams, QpRows, QpSolution
 
 SOLVERS = ("exact", "osqp")
+#: Slack penalty of an obstacle row relative to a UAV-pair row.  When the rows are infeasible the pair rows give
+#: way first: the other UAV carries its own half of the pair's condition, an obstacle cannot move.
+OBSTACLE_SLACK_WEIGHT = 100.0
 
 
 class ControllerConfigError(ValueError):
@@ -138,6 +141,7 @@ class FormationController:
         th_o[:, :k] = np.where(sensed_ok, sensed.course_rad, 0.0)
         safe = np.concatenate([np.full(k, hp.d_s_m), obstacles.safe_radius_m])
         share = np.concatenate([np.full(k, 0.5), np.ones(m)])
+        weight = np.broadcast_to(np.concatenate([np.ones(k), np.full(m, OBSTACLE_SLACK_WEIGHT)]), (n, k + m))
         valid = np.concatenate([sensed_ok, obstacles.sensed(position_m, self.params.sensing_radius_m)], axis=1)
         geo = barrier_geometry(position_m, speed_m_s, course_rad, p_o, v_o, th_o, safe)
         e, c = barrier_rows(geo, speed_m_s, v_o, hp, share)
@@ -147,6 +151,7 @@ class FormationController:
             collision_c=np.where(valid, c, INACTIVE_RHS),
             speed_e=e_s,
             speed_c=c_s,
+            collision_weight=weight,
         )
 
     def step(

@@ -76,12 +76,16 @@ class QpParams:
 
 @dataclass(frozen=True)
 class QpRows:
-    """The rows of N agents' QPs: collision rows E (N, K, 2), c (N, K) and speed row e_s (N, 2), c_s (N,)."""
+    """The rows of N agents' QPs: collision rows E (N, K, 2), c (N, K) and speed row e_s (N, 2), c_s (N,).
+
+    ``collision_weight`` (N, K), optional: each collision row's slack penalty is ``slack_penalty`` times its
+    weight (default 1), so rows with a larger weight are relaxed last when the rows are infeasible."""
 
     collision_e: np.ndarray
     collision_c: np.ndarray
     speed_e: np.ndarray
     speed_c: np.ndarray
+    collision_weight: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -196,19 +200,26 @@ class SlackSolver:
         self._solvers: dict[int, osqp.OSQP] = {}
 
     def solve(
-        self, u_nom: np.ndarray, coll_e: np.ndarray, coll_c: np.ndarray, speed_e: np.ndarray, speed_c: float
+        self,
+        u_nom: np.ndarray,
+        coll_e: np.ndarray,
+        coll_c: np.ndarray,
+        speed_e: np.ndarray,
+        speed_c: float,
+        weight: np.ndarray | None = None,
     ) -> tuple[np.ndarray, float]:
-        """One agent: u_nom (2,), coll_e (K, 2), coll_c (K,), speed row; returns u (2,) and max slack."""
+        """One agent: u_nom (2,), coll_e (K, 2), coll_c (K,), speed row, per-row penalty weights (K,);
+        returns u (2,) and the largest relaxation of a collision row."""
         k = coll_c.shape[0]
         solver = self._solvers.get(k)
         a_data = _slack_matrix_data(coll_e, speed_e)
         q = np.concatenate([-2.0 * u_nom, np.zeros(k)])
         lower, upper = self._bounds(coll_c, speed_c)
+        w = np.ones(k) if weight is None else np.asarray(weight, dtype=float)
+        p_diag = np.concatenate([[2.0, 2.0], 2.0 * self._params.slack_penalty * w])
         if solver is None:
             solver = osqp.OSQP()
-            p_mat = sparse.diags(
-                np.concatenate([[2.0, 2.0], np.full(k, 2.0 * self._params.slack_penalty)])
-            ).tocsc()
+            p_mat = sparse.diags(p_diag).tocsc()
             solver.setup(
                 P=p_mat,
                 q=q,
@@ -219,7 +230,7 @@ class SlackSolver:
             )
             self._solvers[k] = solver
         else:
-            solver.update(q=q, l=lower, u=upper, Ax=a_data)
+            solver.update(q=q, l=lower, u=upper, Ax=a_data, Px=p_diag)
         res = solver.solve(raise_error=False)
         x = np.asarray(res.x, dtype=float)
         if x.shape != (2 + k,) or not np.all(np.isfinite(x[:2])):
@@ -370,9 +381,11 @@ def _finish(
     ``lhs`` (N, K) may hold E u for the agents not in ``changed`` (their u is u_nom); an empty row slot has
     c = INACTIVE_RHS and is never counted."""
     slack_max = np.zeros(u.shape[0])
+    weight = rows.collision_weight
     for i in np.flatnonzero(~ok):
         u[i], slack_max[i] = slack_solver.solve(
-            u_nom[i], rows.collision_e[i], rows.collision_c[i], rows.speed_e[i], float(speed_c[i])
+            u_nom[i], rows.collision_e[i], rows.collision_c[i], rows.speed_e[i], float(speed_c[i]),
+            None if weight is None else weight[i],
         )
     e = rows.collision_e
     if lhs is None or changed is None:

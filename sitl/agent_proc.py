@@ -22,7 +22,7 @@ from bridge.agent_link import AgentLink, ProfileSettings, wait_fixes, wait_lates
 from bridge.lockstep import TickClock
 from bridge.mapping import MotionCommand, PlanarFix, SwarmPacket
 from bridge.swarm import NetworkModel, SwarmHub
-from bridge.wire import Address
+from bridge.wire import Address, mavlink
 from controller.agent import FormationController
 from controller.geometry import wrap_angle
 from controller.neighbours import SensedUavs, sense_uavs
@@ -37,6 +37,7 @@ log = logging.getLogger(__name__)
 
 #: The leader's sender id on the swarm link (UAV ids are 1..N).
 LEADER_ID = 0
+MAV_RESULT_ACCEPTED = mavlink.MAV_RESULT_ACCEPTED
 
 
 @dataclass(frozen=True)
@@ -206,10 +207,12 @@ def run_agent_process(s: Scenario, opts: AgentProcessOptions) -> int:
         return 0
     finally:
         if opts.part_path is not None:
-            acks = np.array([[link.acks.get(r, 0) for r in range(5)] for link in links]) if links else np.zeros((0, 5))
+            accepted = np.array([link.acks.get(MAV_RESULT_ACCEPTED, 0) for link in links], dtype=int)
+            refused = np.array([sum(link.acks.values()) for link in links], dtype=int) - accepted
             counters = hub.counters if hub is not None else None
             write_part(opts.part_path, {
-                **rec, "uav_ids": np.array(ids), "ticks_done": np.array(done), "acks_by_result": acks,
+                **rec, "uav_ids": np.array(ids), "ticks_done": np.array(done), "acks_accepted": accepted,
+                "acks_refused": refused,
                 "swarm_lost_by_model": np.array(counters.lost_by_model if counters else 0),
                 "swarm_received": np.array(counters.received if counters else 0),
             })

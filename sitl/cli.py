@@ -13,6 +13,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from sitl import mavlink_run
 from sitl.metrics import summarize, write_json_atomic
 from sitl.run import run_scenario
 from sitl.scenario import DISTURBANCES, load_scenario
@@ -68,11 +69,15 @@ def _table(summary: dict[str, Any]) -> str:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    scenario = load_scenario(args.scenario)
+    scenario = mavlink_run.load_scenario_with(args.scenario, args.set or [])
     out = Path(args.out) if args.out else Path("runs") / scenario.name
     progress = _Progress(scenario.name, not args.quiet)
     try:
-        log = run_scenario(scenario, progress=progress)
+        extra: dict[str, Any] = {}
+        if scenario.plant == "jsbsim":  # plants and agents as separate processes over MAVLink
+            log, extra = mavlink_run.fly(scenario, args, out, progress)
+        else:
+            log = run_scenario(scenario, progress=progress)
     except KeyboardInterrupt as exc:
         partial = getattr(exc, "run_log", None)
         if partial is not None:
@@ -80,7 +85,7 @@ def cmd_run(args: argparse.Namespace) -> int:
             _write_artefacts(out, scenario, partial, args)
         sys.stderr.write(f"interrupted; the part flown is summarised in {out / 'summary.json'}\n")
         return EXIT_INTERRUPTED
-    summary = summarize(scenario, log)
+    summary = summarize(scenario, log) | extra
     write_json_atomic(out / "summary.json", summary)
     for path in _write_artefacts(out, scenario, log, args):
         sys.stdout.write(f"wrote {path}\n")
@@ -156,6 +161,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--no-record", action="store_true",
                      help="do not write DIR/recording.rrd (Rerun) and DIR/runlog.npz")
     run.add_argument("--plots", action="store_true", help="also write PNG figures to DIR/figures/")
+    mavlink_run.add_run_options(run)
     run.set_defaults(func=cmd_run)
     plot = sub.add_parser("plot", help="write PNG figures of a run folder (from its runlog.npz)")
     plot.add_argument("dir", help="run folder written by `sitl run`")
@@ -183,6 +189,7 @@ def build_parser() -> argparse.ArgumentParser:
     sweep.add_argument("--out", help="output folder (default runs/<scenario name>/sweep/)")
     sweep.add_argument("--quiet", action="store_true", help="no progress bar")
     sweep.set_defaults(func=cmd_sweep)
+    mavlink_run.add_commands(sub)
     return parser
 
 
@@ -214,6 +221,9 @@ def main(argv: list[str] | None = None) -> int:
     except ScenarioError as exc:
         sys.stderr.write(f"error: {exc}\n")
         return EXIT_BAD_INPUT
+    except mavlink_run.ChildFailedError as exc:
+        sys.stderr.write(f"error: {exc}\n")
+        return mavlink_run.EXIT_LINK_FAILED
 
 
 if __name__ == "__main__":

@@ -92,6 +92,8 @@ def method_row(s: Scenario, run: RunLog, method: str) -> dict[str, Any]:
                     + np.sum(np.abs(w_raw) > b.omega_max_rad_s * (1 + INPUT_TOL_REL)))
     t = run.time_s[: k + 1]
     after = t >= s.transient_s
+    if not after.any():  # a run shorter than the transient: check the whole of it
+        after[:] = True
     speed_after = run.speed_m_s[: k + 1][after]
     speed_bad = int(np.sum((speed_after < b.v_min_m_s - SPEED_TOL_M_S) | (speed_after > b.v_max_m_s + SPEED_TOL_M_S)))
     step_time = run.step_time_s[:k] if run.step_time_s is not None else np.zeros(k)
@@ -116,7 +118,7 @@ def method_row(s: Scenario, run: RunLog, method: str) -> dict[str, Any]:
         "speed_range_after_transient_m_s": [float(speed_after.min()), float(speed_after.max())],
         "speed_range_m_s": [summ["speed_min_m_s"], summ["speed_max_m_s"]],
         "speed_bounds_m_s": [b.v_min_m_s, b.v_max_m_s],
-        "transient_s": s.transient_s,
+        "speed_checked_from_s": float(t[after][0]),
         "chatter_omega_rad_s_per_step": float(np.abs(np.diff(w_raw, axis=0)).mean()) if k > 1 else 0.0,
         "chatter_a_m_s2_per_step": float(np.abs(np.diff(a_raw, axis=0)).mean()) if k > 1 else 0.0,
         "controller_time_s": float(step_time.sum()),

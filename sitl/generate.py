@@ -2,9 +2,8 @@
 
 ``grid_formation`` keeps the template's bounds, gains, leader and disturbance and replaces the followers by an
 ``n``-UAV grid behind the leader (rows of ``columns``), a chain-and-rows graph in which only follower 1 hears the
-leader, and optionally obstacles ahead of the formation,
-each in line with a follower's slot.  The result is a plain dict that
-:func:`sitl.schema.load_table` and :func:`sitl.scenario.validate` accept like a file.
+leader, and optionally obstacles ahead of the formation, each in line with a follower's slot.  The result is a
+plain dict that :func:`sitl.schema.load_table` and :func:`sitl.scenario.validate` accept like a file.
 """
 
 from __future__ import annotations
@@ -29,10 +28,16 @@ def grid_formation(
     jitter_m: float = 0.0,
     n_obstacles: int = 0,
     seed: int = 0,
+    straight: bool = True,
 ) -> dict[str, Any]:
-    """A template scenario with ``n`` followers on a grid of ``columns`` per row, ``spacing_m`` apart."""
+    """A template scenario with ``n`` followers on a grid of ``columns`` per row, ``spacing_m`` apart.
+
+    With ``straight`` the leader flies straight at its start speed for the whole run, so the obstacles lie on
+    the followers' tracks."""
     data = tomllib.loads(Path(template).read_text(encoding="utf-8"))
     out = copy.deepcopy(data)
+    if straight:
+        out["leader"]["segments"] = [{"duration_s": float(data["duration_s"])}]
     rng = np.random.default_rng(seed)
     lead = data["leader"]
     course = math.radians(lead.get("course_deg", 0.0))

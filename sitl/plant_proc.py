@@ -12,7 +12,7 @@ from __future__ import annotations
 import logging
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -41,7 +41,6 @@ class PlantProcessOptions:
     gcs_peers: tuple[Address, ...] = ()
     part_path: Path | None = None
     progress_path: Path | None = None
-    extra: dict[str, str] = field(default_factory=dict)
 
 
 def command_limits(s: Scenario) -> CommandLimits:
@@ -54,7 +53,8 @@ def tick_clock(s: Scenario) -> TickClock:
     return TickClock.from_seconds(s.control_dt_s, m.clock, m.resend_s, m.timeout_s)
 
 
-def _samples(plant: JsbsimPlant, time_ms: int, home_alt_m: float) -> tuple[VehicleSample, AuxSample, float]:
+def _samples(plant: JsbsimPlant, time_ms: int, home_alt_m: float) -> tuple[VehicleSample, AuxSample, float, float]:
+    """Tick sample, aux sample, ground speed [m/s] and course [rad] of a single-UAV plant."""
     st = plant.state()
     x = plant.telemetry().extras
     v_n = float(st.speed_m_s[0] * np.cos(st.course_rad[0]))
@@ -69,7 +69,7 @@ def _samples(plant: JsbsimPlant, time_ms: int, home_alt_m: float) -> tuple[Vehic
         lat_deg=float(x["lat_deg"][0]), lon_deg=float(x["lon_deg"][0]),
         alt_msl_m=float(x["altitude_m"][0]) + home_alt_m, alt_rel_m=float(x["altitude_m"][0]),
     )
-    return sample, aux, float(st.speed_m_s[0])
+    return sample, aux, float(st.speed_m_s[0]), float(st.course_rad[0])
 
 
 def run_plant_process(s: Scenario, opts: PlantProcessOptions) -> int:
@@ -88,6 +88,8 @@ def run_plant_process(s: Scenario, opts: PlantProcessOptions) -> int:
         "omega_applied": np.zeros((n_ticks, g)),
     }
     done = 0
+    recorded = -1  # the last tick whose state row was written
+    loop_wall = 0.0
     plants: list[JsbsimPlant] = []
     endpoints: list[PlantEndpoint] = []
     progress = ProgressWriter(opts.progress_path, n_ticks)
@@ -99,6 +101,7 @@ def run_plant_process(s: Scenario, opts: PlantProcessOptions) -> int:
                                            float(p.state().speed_m_s[0]), opts.gcs_peers))
         log.info("plants %s listening on %s:%d.. (%s)", ids, m.host, m.plant_base_port + ids[0], m.clock)
         pacer = None if clock.lockstep else WallPacer(dt)
+        loop0 = time.perf_counter()
         for k in range(n_ticks + 1):
             if pacer is not None:
                 while (left := pacer.remaining(k)) > 0:
@@ -106,12 +109,13 @@ def run_plant_process(s: Scenario, opts: PlantProcessOptions) -> int:
             time_ms = clock.time_ms(k)
             rec["time_s"][k] = clock.time_s(k)
             for c, (ep, p) in enumerate(zip(endpoints, plants, strict=True)):
-                sample, aux, speed = _samples(p, time_ms, s.jsbsim.home_alt_m)
+                sample, aux, speed, course = _samples(p, time_ms, s.jsbsim.home_alt_m)
                 rec["position_m"][k, c] = (sample.north_m, sample.east_m)
                 rec["speed_m_s"][k, c] = speed
-                rec["course_rad"][k, c] = p.state().course_rad[0]
+                rec["course_rad"][k, c] = course
                 rec["altitude_m"][k, c] = aux.alt_rel_m
                 ep.publish(k, sample, speed, aux if k % m.aux_every_ticks == 0 else None, k % hb_every == 0)
+            recorded = k
             if k == n_ticks:
                 break
             if clock.lockstep:
@@ -127,11 +131,14 @@ def run_plant_process(s: Scenario, opts: PlantProcessOptions) -> int:
                 rec["disturbance_omega"][k, c] = tel.disturbance_omega_rad_s[0]
             done = k + 1
             progress.update(done)
+            loop_wall = time.perf_counter() - loop0
         return 0
     finally:
         if opts.part_path is not None:
             counts = _counts(endpoints, g)
-            write_part(opts.part_path, {**rec, **counts, "uav_ids": np.array(ids), "ticks_done": np.array(done)})
+            flown = max(0, min(done, recorded))  # state rows 0..flown are all written
+            write_part(opts.part_path, {**rec, **counts, "uav_ids": np.array(ids), "ticks_done": np.array(flown),
+                                        "loop_wall_s": np.array(loop_wall)})
         for ep in endpoints:
             ep.close()
         for p in plants:
@@ -152,7 +159,3 @@ def _counts(endpoints: Sequence[PlantEndpoint], g: int) -> dict[str, np.ndarray]
         if ep.commands.rejected:
             log.warning("UAV %d refused commands: %s", ep.uav_id, dict(ep.commands.rejected))
     return out
-
-
-def wall_time() -> float:
-    return time.perf_counter()

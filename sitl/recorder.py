@@ -636,7 +636,7 @@ def screenshot(rrd: Path, png: Path, window_size: tuple[int, int] = (1280, 720),
     """A PNG of the viewer showing ``rrd`` with its stored blueprint, from a headless viewer (needs a Vulkan
     driver; on a CPU-only Debian machine ``mesa-vulkan-drivers`` and ``libvulkan1``).  ``rerun --screenshot-to``
     shoots before a large file has loaded, so this drives the viewer: open, wait for the load, shoot, quit.
-    The viewer's server listens on ``port`` (a free one by default) for the few seconds this takes."""
+    The viewer's server listens on 127.0.0.1:``port`` (a free one by default) for the few seconds this takes."""
     import shutil
     import socket
     import subprocess
@@ -653,7 +653,7 @@ def screenshot(rrd: Path, png: Path, window_size: tuple[int, int] = (1280, 720),
     exe_s = str(exe) if exe.exists() else shutil.which("rerun") or "rerun"
     proc = subprocess.Popen(
         [exe_s, "--headless", "--window-size", f"{window_size[0]}x{window_size[1]}", "--port", str(port),
-         "--hide-welcome-screen"],
+         "--bind", "127.0.0.1", "--hide-welcome-screen"],
         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
     )
     try:

@@ -137,6 +137,7 @@ def run_scenario(
     delay = s.swarm_link.delay_ticks
     history: deque[LeaderEstimate] = deque(maxlen=delay + 1)
     wall0 = clock()
+    states_recorded = 0  # state rows (time, position, ...) written so far
     try:
         for k in range(n_ticks + 1):
             t = k * dt
@@ -149,6 +150,7 @@ def run_scenario(
             log.course_rad[k] = st.course_rad
             log.leader[k] = lead
             log.slot_m[k] = lead[None, :2] + slot
+            states_recorded = k + 1
             if k == n_ticks:
                 break
             est = state.estimate
@@ -181,6 +183,9 @@ def run_scenario(
                 progress(k + 1, n_ticks)
     except KeyboardInterrupt as exc:
         log.wall_time_s = clock() - wall0
+        # an interrupt between a tick's end and the next state row leaves row ticks_done unwritten (zeros):
+        # keep only ticks whose end state was recorded
+        log.ticks_done = min(log.ticks_done, max(states_recorded - 1, 0))
         exc.run_log = log.truncated()  # type: ignore[attr-defined]
         raise
     finally:

@@ -2,7 +2,7 @@
 
 * Every child is started with ``PR_SET_PDEATHSIG`` = SIGTERM (Linux): if the supervisor dies, even by SIGKILL,
   the kernel tells its children to stop.
-* :meth:`ProcessGroup.watch` returns when all children have exited with 0, and raises :class:`ChildFailed`
+* :meth:`ProcessGroup.watch` returns when all children have exited with 0, and raises :class:`ChildFailedError`
   as soon as one exits otherwise (killed, crashed, timed out).
 * :meth:`ProcessGroup.close` (also on ``with`` exit, Ctrl-C included) sends SIGTERM to every child still
   running, waits ``term_grace_s``, then SIGKILLs and reaps whatever is left.  Children close their sockets
@@ -30,7 +30,7 @@ TERM_GRACE_S = 3.0
 _PR_SET_PDEATHSIG = 1
 
 
-class ChildFailed(RuntimeError):
+class ChildFailedError(RuntimeError):
     """A child process exited before the run was over; the message names it and its exit status."""
 
 
@@ -56,7 +56,7 @@ class ProcessGroup:
         self.children: list[tuple[ChildSpec, subprocess.Popen[bytes]]] = []
 
     def start(self, spec: ChildSpec) -> subprocess.Popen[bytes]:
-        proc = subprocess.Popen(list(spec.argv), preexec_fn=_die_with_parent)  # noqa: PLW1509 - prctl only
+        proc = subprocess.Popen(list(spec.argv), preexec_fn=_die_with_parent)
         self.children.append((spec, proc))
         log.info("started %s (pid %d)", spec.name, proc.pid)
         return proc
@@ -70,7 +70,7 @@ class ProcessGroup:
         return [p.pid for _, p in self.children]
 
     def watch(self, tick: Callable[[], None] | None = None) -> None:
-        """Block until every child exited with 0; ChildFailed when one did not."""
+        """Block until every child exited with 0; ChildFailedError when one did not."""
         while True:
             running = 0
             for spec, proc in self.children:
@@ -79,7 +79,7 @@ class ProcessGroup:
                     running += 1
                 elif code != 0:
                     how = f"signal {-code} ({signal.Signals(-code).name})" if code < 0 else f"exit code {code}"
-                    raise ChildFailed(f"{spec.name} (pid {proc.pid}) stopped with {how}; the run was torn down")
+                    raise ChildFailedError(f"{spec.name} (pid {proc.pid}) stopped with {how}; the run was torn down")
             if running == 0:
                 return
             if tick is not None:

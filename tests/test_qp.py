@@ -113,3 +113,15 @@ def test_empty_polygon_gives_nan_and_flag_from_projection():
     h = np.array([[-1.0, -1.0]])
     u, ok = project_polygon(np.zeros((1, 2)), g, h)
     assert not ok[0] and np.all(np.isnan(u))
+
+
+def test_heavier_rows_are_relaxed_last():
+    # row 0 (weight 1, a UAV pair) asks omega >= 1, row 1 (weight 100, an obstacle) asks omega <= -1
+    e = np.array([[[0.0, -1.0], [0.0, 1.0]]])
+    c = np.array([[-1.0, -1.0]])
+    speed = (np.array([[0.1, 0.0]]), np.array([5.0]))
+    equal = ExactQp(PARAMS).solve(np.zeros((1, 2)), QpRows(e, c, *speed))
+    np.testing.assert_allclose(equal.u[0, 1], 0.0, atol=1e-4)  # equal weights split the violation
+    weighted = ExactQp(PARAMS).solve(np.zeros((1, 2)), QpRows(e, c, *speed, collision_weight=np.array([[1.0, 100.0]])))
+    assert weighted.infeasible[0]
+    assert weighted.u[0, 1] <= -1.0 + 0.05  # the obstacle row is (almost) kept, the pair row gives way

@@ -77,7 +77,8 @@ def _uav_positions(rrd: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         times.append(np.concatenate(t)[order] * 1e-9)
         exact.append(np.concatenate(ne)[order])
         points.append(np.concatenate(xyz)[order])
-    for t in times[1:]:
+    for t in times:
+        assert np.all(np.diff(t) > 0)  # one row per tick, no stray (unwritten) rows
         np.testing.assert_array_equal(t, times[0])
     return times[0], np.stack(exact, axis=1), np.stack(points, axis=1)
 
@@ -204,6 +205,8 @@ def test_interrupted_run_leaves_a_readable_recording(tmp_path: Path) -> None:
     assert 0 < t[-1] < s.duration_s
     assert t[-1] == pytest.approx(summary["sim_time_s"], abs=1e-9)
     assert abs(_min_separation(pos) - summary["min_separation_m"]) <= METRIC_TOL_M
+    full = run_scenario(s)  # deterministic: what was flown is the start of the full run
+    np.testing.assert_array_equal(pos, full.position_m[: pos.shape[0]])
     assert any(x.startswith("run interrupted after") for x in _event_texts(rrd))
 
 

@@ -1,0 +1,105 @@
+"""Bench: real-time factor of a JSBSim scenario over MAVLink in lockstep, and of the same fleet stepped bare.
+
+Run from the repository root (one run measures both, alternating, so a busy machine slows both alike):
+
+    .venv/bin/python bench/sitl_rtf.py                                   # jsbsim_5uav, full length
+    .venv/bin/python bench/sitl_rtf.py --duration 30 --repeats 3
+    .venv/bin/python bench/sitl_rtf.py --groupings 1x1,5x5,3x5           # plants x agents per process
+
+*bare*: JSBSim + autopilot + controller in one loop, no MAVLink (``sitl.run.run_scenario`` on a ``FleetPlant``).
+*mavlink*: ``sitl run`` with separate plant and agent processes in lockstep.  Two figures per MAVLink run:
+``total`` (sim time / supervisor wall time, process start-up and JSBSim init included) and ``loop`` (sim time /
+wall time of the plants' tick loop).  Targets (issue 5): mavlink >= 10x real time, and >= 60% of the bare speed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+from sitl.fleet import FleetPlant, build_plants  # noqa: E402
+from sitl.mavlink_run import load_scenario_with, mavlink_report, run_mavlink  # noqa: E402
+from sitl.metrics import summarize  # noqa: E402
+from sitl.run import run_scenario  # noqa: E402
+
+TARGET_RTF = 10.0
+TARGET_FRACTION = 0.6
+#: Port bases of the bench (away from the scenario's defaults, so a bench can run beside a `make run`).
+BENCH_PLANT_PORT = 24600
+BENCH_SWARM_PORT = 24700
+
+
+def bare(scenario: Path, sets: list[str]) -> tuple[float, np.ndarray, dict]:
+    s = load_scenario_with(scenario, sets)
+    with FleetPlant(build_plants(s, range(1, s.n_uav + 1))) as plant:
+        log = run_scenario(s, plant=plant)
+    return s.duration_s / log.wall_time_s, log.position_m, summarize(s, log, plant="jsbsim")
+
+
+def mavlink(scenario: Path, sets: list[str], grouping: tuple[int, int]) -> tuple[float, float, np.ndarray, dict]:
+    sets = [*sets, f"mavlink.plants_per_process={grouping[0]}", f"mavlink.agents_per_process={grouping[1]}",
+            f"mavlink.plant_base_port={BENCH_PLANT_PORT}", f"mavlink.swarm_base_port={BENCH_SWARM_PORT}"]
+    s = load_scenario_with(scenario, sets)
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp)
+        t0 = time.perf_counter()
+        log = run_mavlink(s, scenario, sets, out)
+        total = time.perf_counter() - t0
+        rep = mavlink_report(s, out / "parts")
+    return s.duration_s / total, rep["loop_real_time_factor"], log.position_m, summarize(s, log, plant="jsbsim")
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--scenario", default=str(ROOT / "scenarios" / "jsbsim_5uav.toml"))
+    parser.add_argument("--duration", type=float, help="override duration_s [s] (default: the scenario's)")
+    parser.add_argument("--repeats", type=int, default=1)
+    parser.add_argument("--groupings", default="", help="plants x agents per process, e.g. 1x1,5x5 "
+                        "(default: the scenario's)")
+    args = parser.parse_args()
+    sets = [f"duration_s={args.duration}"] if args.duration else []
+    scenario = Path(args.scenario)
+    s = load_scenario_with(scenario, sets)
+    groupings = [tuple(int(x) for x in g.split("x")) for g in args.groupings.split(",") if g] or [
+        (s.mavlink.plants_per_process, s.mavlink.agents_per_process)]
+    print(f"# {s.name}: {s.n_uav} UAVs, {s.duration_s:.0f} s sim, control {1 / s.control_dt_s:.0f} Hz, "
+          f"JSBSim dt {s.jsbsim.physics_dt_s * 1e3:.1f} ms, {os.cpu_count()} CPUs, "
+          f"load average {os.getloadavg()[0]:.2f} at start")
+    bare_rtf: list[float] = []
+    mav: dict[tuple[int, int], list[tuple[float, float]]] = {g: [] for g in groupings}
+    for r in range(args.repeats):
+        rtf, pos_bare, sum_bare = bare(scenario, sets)
+        bare_rtf.append(rtf)
+        print(f"run {r}: bare            {rtf:6.1f}x  (min sep {sum_bare['min_separation_m']:.1f} m)")
+        for g in groupings:
+            total, loop, pos_mav, sum_mav = mavlink(scenario, sets, g)
+            mav[g].append((total, loop))
+            diff = float(np.max(np.hypot(*(pos_mav - pos_bare[: pos_mav.shape[0]]).transpose(2, 0, 1))))
+            print(f"run {r}: mavlink {g[0]}x{g[1]} total {total:6.1f}x, loop {loop:6.1f}x  "
+                  f"(min sep {sum_mav['min_separation_m']:.1f} m, max |p_mavlink - p_bare| {diff:.2f} m)")
+    b = float(np.median(bare_rtf))
+    print(f"\nmedian over {args.repeats} run(s); targets: mavlink >= {TARGET_RTF:.0f}x and >= "
+          f"{TARGET_FRACTION:.0%} of bare")
+    print(f"  bare loop                 {b:6.1f}x real time")
+    for g, runs in mav.items():
+        total = float(np.median([t for t, _ in runs]))
+        loop = float(np.median([lo for _, lo in runs]))
+        ok = "meets" if total >= TARGET_RTF and total >= TARGET_FRACTION * b else "MISSES"
+        print(f"  mavlink lockstep {g[0]}x{g[1]}      {total:6.1f}x total ({total / b:.0%} of bare), "
+              f"{loop:6.1f}x loop ({loop / b:.0%}) -> {ok} the targets (total)")
+    print(f"load average {os.getloadavg()[0]:.2f} at end")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,139 @@
+"""`sitl compare` and the adversarial disturbance: the table is computed, the adversary stays in its bounds and
+is harsher than the paper's sinusoid, and the proposed method stays safe under it."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import pytest
+from tomlgen import toml_dumps
+
+from aircraft.disturbance import AdversarialDisturbance
+from sitl.cli import main
+from sitl.compare import COMPARE_METHODS, PAPER_TABLE1, barrier_minima, compare_methods, render_markdown, write_table
+from sitl.methods import build_controller
+from sitl.run import run_scenario
+from sitl.scenario import Scenario, load_scenario
+
+SCENARIOS = Path(__file__).resolve().parent.parent / "scenarios"
+SHORT_S = 2.0
+
+
+def _load(name: str) -> Scenario:
+    return load_scenario(SCENARIOS / f"{name}.toml")
+
+
+def _with(s: Scenario, **changes) -> Scenario:
+    dist = changes.pop("disturbance", None)
+    if dist is not None:
+        changes["disturbance"] = dataclasses.replace(s.disturbance, model=dist)
+    return dataclasses.replace(s, **changes)
+
+
+@pytest.fixture(scope="module")
+def short_result() -> dict:
+    return compare_methods(_with(_load("paper_5uav"), duration_s=SHORT_S), disturbance="adversarial")
+
+
+def test_compare_rows_are_measured(short_result, tmp_path) -> None:
+    res = short_result
+    assert tuple(res["methods"]) == COMPARE_METHODS
+    assert res["disturbance"]["model"] == "adversarial"
+    for m, row in res["methods"].items():
+        assert row["controller_time_s"] > 0 and row["controller_time_per_step_us"] > 0
+        assert row["min_separation_m"] > 0 and row["d_s_m"] == 2.0
+        assert isinstance(row["collision_avoidance"], bool) and isinstance(row["input_constraints"], bool)
+        assert row["chatter_omega_rad_s_per_step"] >= 0
+        assert row["time_ratio_to_proposed"] == pytest.approx(
+            row["controller_time_s"] / res["methods"]["robust_hocbf"]["controller_time_s"])
+        paper = dict(res["paper"][m])
+        paper.pop("time_ratio_to_proposed")
+        assert paper == PAPER_TABLE1[m]
+    assert res["methods"]["robust_hocbf"]["time_ratio_to_proposed"] == 1.0
+    paths = write_table(res, tmp_path, "sitl compare x")
+    assert {p.name for p in paths} == {"table1.md", "table1.json"}
+    stored = json.loads((tmp_path / "table1.json").read_text())
+    assert stored["command"] == "sitl compare x" and set(stored["methods"]) == set(COMPARE_METHODS)
+    md = (tmp_path / "table1.md").read_text()
+    assert md == render_markdown(res, "sitl compare x")
+    assert "paper: time [s]" in md and "paper: collision avoidance" in md
+    # every measured cell comes from the row: changing a measured value changes the table
+    for m, row in res["methods"].items():
+        line = next(ln for ln in md.splitlines() if ln.startswith(f"| {row['label']} |"))
+        assert f"{row['min_separation_m']:.3f} / 2.0" in line
+        assert f"{row['controller_time_s']:.2f}" in line
+        altered = json.loads(json.dumps(res))
+        altered["methods"][m]["min_separation_m"] += 1.0
+        assert render_markdown(altered) != render_markdown(res)
+
+
+def test_cli_compare_writes_the_table(tmp_path) -> None:
+    table = tomllib.loads((SCENARIOS / "paper_5uav.toml").read_text())
+    table["duration_s"] = SHORT_S
+    path = tmp_path / "short.toml"
+    path.write_text(toml_dumps(table))
+    out = tmp_path / "out"
+    code = main(["compare", str(path), "--out", str(out), "--quiet", "--disturbance", "sinusoid",
+                 "--methods", "robust_hocbf,potential_field"])
+    assert code == 0
+    stored = json.loads((out / "table1.json").read_text())
+    assert list(stored["methods"]) == ["robust_hocbf", "potential_field"]
+    assert stored["disturbance"]["model"] == "sinusoid"
+    assert "--disturbance sinusoid" in stored["command"]
+    assert main(["compare", str(path), "--out", str(out), "--quiet", "--methods", "nonsense"]) == 2
+
+
+def test_adversary_stays_in_bounds_and_is_deterministic() -> None:
+    s = _with(_load("paper_5uav"), disturbance="adversarial")
+    rng = np.random.default_rng(11)
+    a = s.disturbance_model()
+    b = s.disturbance_model()
+    assert isinstance(a, AdversarialDisturbance)
+    hold = s.adversary.hold_s
+    for k in range(40):
+        state = np.column_stack([rng.uniform(-20, 80, (5, 2)), rng.uniform(0.5, 3.0, 5), rng.uniform(-3, 3, 5)])
+        t = k * hold
+        da, dw = a(t, state)
+        assert np.all(np.abs(da) <= s.disturbance.a_amp_m_s2) and np.all(np.abs(dw) <= s.disturbance.omega_amp_rad_s)
+        # held within an epoch, whatever state the plant passes (RK4 stages)
+        da2, dw2 = a(t + 0.5 * hold, state + 1.0)
+        np.testing.assert_array_equal(da, da2)
+        np.testing.assert_array_equal(dw, dw2)
+        db, dwb = b(t, state)
+        np.testing.assert_array_equal(da, db)
+        np.testing.assert_array_equal(dw, dwb)
+    # it steers a UAV into a body straight ahead and to its left: towards it (left turn, omega < 0)
+    lone = np.array([[0.0, 0.0, 1.5, 0.0], [6.0, -3.0, 1.5, 0.0]])
+    obstacle_free = AdversarialDisturbance(0.5, 0.1, 2.0, np.zeros((0, 2)), np.zeros(0), 0.5, 3.0, 0.1)
+    choice = obstacle_free.choose(lone)
+    assert choice[0, 1] == -1.0
+
+
+@pytest.fixture(scope="module")
+def paper_minima() -> dict[tuple[str, str], dict]:
+    s = _load("paper_5uav")
+    out = {}
+    for method in ("robust_hocbf", "hocbf_nonrobust"):
+        for dist in ("sinusoid", "adversarial"):
+            sm = _with(s, method=method, disturbance=dist)
+            out[(method, dist)] = barrier_minima(sm, run_scenario(sm, controller=build_controller(sm)))
+    return out
+
+
+@pytest.mark.parametrize("method", ["robust_hocbf", "hocbf_nonrobust"])
+def test_adversary_is_harsher_than_the_sinusoid(paper_minima, method) -> None:
+    sin, adv = paper_minima[(method, "sinusoid")], paper_minima[(method, "adversarial")]
+    for key in ("h_pair_m", "h_obstacle_m", "psi1_pair", "psi1_obstacle", "h_speed"):
+        assert adv[key] < sin[key], (method, key, adv[key], sin[key])
+
+
+@pytest.mark.parametrize("name", ["paper_5uav", "crossing_groups"])
+def test_proposed_method_is_safe_under_the_adversary(name) -> None:
+    s = _with(_load(name), method="robust_hocbf", disturbance="adversarial")
+    mins = barrier_minima(s, run_scenario(s, controller=build_controller(s)))
+    assert mins["h_pair_m"] >= 0.0, mins
+    assert mins["h_obstacle_m"] >= 0.0, mins

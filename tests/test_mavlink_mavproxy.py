@@ -1,0 +1,85 @@
+"""A real ground station: MAVProxy (PyPI `mavproxy`) against one plant endpoint in wall-clock mode.
+
+MAVProxy must detect a fixed-wing vehicle, receive its position, and have a DO_CHANGE_SPEED ACKed and acted on.
+"""
+
+from __future__ import annotations
+
+import re
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from _mavlink_util import ROOT, SCENARIO, free_bases, port_sets, sitl_argv, wait_for
+
+pytest.importorskip("MAVProxy")
+pytestmark = [pytest.mark.jsbsim, pytest.mark.slow]
+
+PLANT_RUN_S = 30.0
+"""Wall-clock length of the plant run [s]; the test stops it earlier."""
+TARGET_SPEED_M_S = 22.0
+INITIAL_SPEED_M_S = 19.0
+"""UAV 1's start speed in jsbsim_5uav."""
+SETTLE_S = 4.0
+"""Waits between MAVProxy commands [s] (start-up, and the speed change at 0.5 m/s^2)."""
+MAV_TYPE_FIXED_WING = 1
+
+
+def _mavproxy() -> Path:
+    path = Path(sys.executable).parent / "mavproxy.py"
+    if not path.is_file():
+        pytest.skip("mavproxy.py is not installed in this environment")
+    return path
+
+
+def test_mavproxy_sees_a_fixed_wing_and_its_speed_command_is_acked_and_flown(tmp_path: Path) -> None:
+    plant_base, _ = free_bases()
+    part = tmp_path / "plant.npz"
+    plant = subprocess.Popen(
+        sitl_argv("plant", str(SCENARIO), "--uav", "1", "--clock", "wall", "--duration", str(PLANT_RUN_S),
+                  "--part", str(part), *port_sets(plant_base, plant_base + 10)),
+        cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+    )
+    gcs = subprocess.Popen(
+        [sys.executable, str(_mavproxy()), f"--master=udpout:127.0.0.1:{plant_base + 1}", "--no-state",
+         "--default-modules=cmdlong", "--mav20"],
+        cwd=tmp_path, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+    )
+    try:
+        assert gcs.stdin is not None
+        time.sleep(SETTLE_S)
+        t_cmd = time.monotonic()
+        for line in ("status HEARTBEAT", "status GLOBAL_POSITION_INT", "long DO_CHANGE_SPEED 0 22 -1"):
+            gcs.stdin.write(line + "\n")
+            gcs.stdin.flush()
+        time.sleep(2 * SETTLE_S + 1.0)
+        gcs.stdin.write("status VFR_HUD\n")
+        gcs.stdin.flush()
+        time.sleep(1.0)
+        gcs.stdin.write("exit\n")
+        gcs.stdin.flush()
+        out, _ = gcs.communicate(timeout=30)
+        elapsed = time.monotonic() - t_cmd
+    finally:
+        if gcs.poll() is None:
+            gcs.kill()
+            gcs.wait()
+        plant.terminate()
+        plant.wait(timeout=30)
+    assert "Detected vehicle 1:1" in out, out
+    hb = re.search(r"HEARTBEAT \{type : (\d+)", out)
+    assert hb and int(hb.group(1)) == MAV_TYPE_FIXED_WING, out
+    pos = re.search(r"GLOBAL_POSITION_INT \{time_boot_ms : \d+, lat : (\d+), lon : (\d+)", out)
+    assert pos and abs(int(pos.group(1)) / 1e7 - 47.3977) < 0.01 and abs(int(pos.group(2)) / 1e7 - 8.5456) < 0.01
+    assert "Got COMMAND_ACK: DO_CHANGE_SPEED: ACCEPTED" in out, out
+    hud = re.search(r"VFR_HUD \{airspeed : [\d.]+, groundspeed : ([\d.]+)", out)
+    assert hud and float(hud.group(1)) > TARGET_SPEED_M_S - 0.3, out
+    # the plant's own record: it flew from 19 m/s up to the commanded 22 m/s and held it
+    assert wait_for(part.is_file, 10.0)
+    with np.load(part) as p:
+        speed = p["speed_m_s"][: int(p["ticks_done"]) + 1, 0]  # state rows 0..ticks_done
+    assert speed[0] == pytest.approx(INITIAL_SPEED_M_S, abs=0.05)
+    assert abs(speed[-1] - TARGET_SPEED_M_S) < 0.3 and elapsed > 0
