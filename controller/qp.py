@@ -192,6 +192,106 @@ def _enumerate(u_nom: np.ndarray, g: np.ndarray, h: np.ndarray) -> tuple[np.ndar
     return u, ok
 
 
+#: Iteration cap of the exact slack solver's Newton loop (it normally stops after 2-5 rounds).
+SLACK_MAX_ROUNDS = 100
+#: Step halvings of its line search, and the step below which an agent's iterate has converged.
+SLACK_MAX_HALVINGS = 40
+SLACK_STEP_TOL = 1e-12
+
+
+def relax_exact(
+    u_nom: np.ndarray,
+    coll_e: np.ndarray,
+    coll_c: np.ndarray,
+    speed_e: np.ndarray,
+    speed_c: np.ndarray,
+    weight: np.ndarray,
+    params: QpParams,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The penalised-slack problem of N agents, solved exactly in 2-D.
+
+    With s_k = max(0, E_k u - c_k) eliminated it reads min |u - u_nom|^2 + rho sum_k w_k max(0, E_k u - c_k)^2
+    over the hard set, which is a rectangle: the box, with the a-interval narrowed by the speed row (which
+    involves a only).  For a guessed set A of violated rows the objective is the quadratic u'Qu - 2 b'u with
+    Q = I + sum_A rho w_k E_k E_k', b = u_nom + sum_A rho w_k c_k E_k, minimised exactly over the rectangle
+    (interior, or the best point of its four edges).  That minimiser gives a descent direction (at the current
+    point the quadratic and the true objective share their gradient); a backtracking line search on the true
+    objective takes the step, A is updated to the rows violated at the new point, and the loop stops when the
+    point no longer moves (semismooth Newton with a line search; the objective is convex, so the fixed point is
+    the minimum).  Every iterate is inside the rectangle and finite.
+
+    Shapes: u_nom (N, 2), coll_e (N, K, 2), coll_c (N, K), speed_e (N, 2), speed_c (N,), weight (N, K).
+    Returns u (N, 2) and the largest collision-row violation at u (N,).
+    """
+    n = u_nom.shape[0]
+    a_lo, a_hi = np.full(n, -params.a_max_m_s2), np.full(n, params.a_max_m_s2)
+    es = speed_e[:, 0]
+    bound = np.divide(speed_c, es, out=np.zeros(n), where=es != 0)
+    a_hi = np.where(es > 0, np.minimum(a_hi, bound), a_hi)
+    a_lo = np.where(es < 0, np.maximum(a_lo, bound), a_lo)
+    a_lo = np.minimum(a_lo, a_hi)  # the tightened speed row always leaves at least one a
+    lo = np.stack([a_lo, np.full(n, -params.omega_max_rad_s)], axis=1)
+    hi = np.stack([a_hi, np.full(n, params.omega_max_rad_s)], axis=1)
+    rho = params.slack_penalty * weight
+    live = np.any(coll_e != 0.0, axis=2)
+
+    def objective(u: np.ndarray, idx: np.ndarray | slice = slice(None)) -> np.ndarray:
+        viol = np.maximum(np.einsum("nkd,nd->nk", coll_e[idx], u) - coll_c[idx], 0.0) * live[idx]
+        return np.sum((u - u_nom[idx]) ** 2, axis=1) + np.sum(rho[idx] * viol * viol, axis=1)
+
+    u = np.clip(u_nom, lo, hi)
+    f = objective(u)
+    done = np.zeros(n, dtype=bool)
+    for _ in range(SLACK_MAX_ROUNDS):
+        active = (np.einsum("nkd,nd->nk", coll_e, u) > coll_c) & live
+        wa = rho * active
+        q = np.eye(2)[None] + np.einsum("nk,nki,nkj->nij", wa, coll_e, coll_e)
+        b = u_nom + np.einsum("nk,nk,nki->ni", wa, coll_c, coll_e)
+        step = _box_qp(q, b, lo, hi) - u
+        # backtracking on the true objective: the step is a descent direction (same gradient at u)
+        t = np.ones(n)
+        trial = u + step
+        f_trial = objective(trial)
+        for _ in range(SLACK_MAX_HALVINGS):
+            worse = (f_trial > f) & ~done
+            if not worse.any():
+                break
+            t[worse] *= 0.5
+            trial[worse] = u[worse] + t[worse, None] * step[worse]
+            f_trial[worse] = objective(trial[worse], np.flatnonzero(worse))
+        accept = (f_trial <= f) & ~done
+        moved = np.max(np.abs(trial - u), axis=1)
+        u[accept], f[accept] = trial[accept], f_trial[accept]
+        done |= moved <= SLACK_STEP_TOL
+        if done.all():
+            break
+    u = np.clip(u, lo, hi)  # the rectangle test of _box_qp allows round-off; the box itself is exact
+    viol = np.maximum(np.einsum("nkd,nd->nk", coll_e, u) - coll_c, 0.0) * live
+    return u, viol.max(axis=1, initial=0.0)
+
+
+def _box_qp(q: np.ndarray, b: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """argmin u'Qu - 2 b'u over the rectangle lo <= u <= hi, exactly (Q (N, 2, 2) positive definite)."""
+    det = q[:, 0, 0] * q[:, 1, 1] - q[:, 0, 1] * q[:, 1, 0]
+    free = np.stack([q[:, 1, 1] * b[:, 0] - q[:, 0, 1] * b[:, 1], q[:, 0, 0] * b[:, 1] - q[:, 1, 0] * b[:, 0]],
+                    axis=1) / det[:, None]
+    cands = [free]
+    for axis in (0, 1):
+        other = 1 - axis
+        for edge in (lo, hi):
+            c = np.empty_like(b)
+            c[:, axis] = edge[:, axis]
+            # minimise over the other coordinate with this one fixed, then clip to the edge
+            c[:, other] = np.clip((b[:, other] - q[:, other, axis] * edge[:, axis]) / q[:, other, other],
+                                  lo[:, other], hi[:, other])
+            cands.append(c)
+    cand = np.stack(cands, axis=1)  # (N, 5, 2)
+    inside = np.all((cand >= lo[:, None] - 1e-12) & (cand <= hi[:, None] + 1e-12), axis=2)
+    value = np.einsum("nci,nij,ncj->nc", cand, q, cand) - 2.0 * np.einsum("nci,ni->nc", cand, b)
+    value = np.where(inside, value, np.inf)
+    return cand[np.arange(cand.shape[0]), np.argmin(value, axis=1)]
+
+
 class SlackSolver:
     """Penalised-slack QP of one agent, solved with OSQP; one solver per collision-row count, set up once."""
 
@@ -285,11 +385,10 @@ def _slack_matrix_data(coll_e: np.ndarray, speed_e: np.ndarray) -> np.ndarray:
 
 
 class ExactQp:
-    """The exact batched solver with the penalised-slack fallback."""
+    """The exact batched solver with the exact penalised-slack fallback (``relax_exact``)."""
 
     def __init__(self, params: QpParams) -> None:
         self.params = params
-        self._slack = SlackSolver(params)
 
     def solve(self, u_nom: np.ndarray, rows: QpRows) -> QpSolution:
         """Solve N agents' QPs; u_nom (N, 2)."""
@@ -312,7 +411,7 @@ class ExactQp:
             g = np.concatenate([e[idx], rows.speed_e[idx, None, :], g_box], axis=1)
             h = np.concatenate([c[idx], speed_c[idx, None], h_box], axis=1)
             u[idx], ok[idx] = _enumerate(u_nom[idx], g, h)
-        return _finish(self._slack, u_nom, rows, speed_c, tightened, u, ok, lhs, idx)
+        return _finish(self.params, u_nom, rows, speed_c, tightened, u, ok, lhs, idx)
 
 
 class OsqpQp:
@@ -366,7 +465,7 @@ class OsqpQp:
 
 
 def _finish(
-    slack_solver: SlackSolver,
+    slack_solver: SlackSolver | QpParams,
     u_nom: np.ndarray,
     rows: QpRows,
     speed_c: np.ndarray,
@@ -376,17 +475,26 @@ def _finish(
     lhs: np.ndarray | None = None,
     changed: np.ndarray | None = None,
 ) -> QpSolution:
-    """Relax the agents whose rows were infeasible and count the collision rows active at u.
+    """Relax the agents whose rows were infeasible (exactly when given QpParams, with OSQP when given a
+    SlackSolver) and count the collision rows active at u.
 
     ``lhs`` (N, K) may hold E u for the agents not in ``changed`` (their u is u_nom); an empty row slot has
     c = INACTIVE_RHS and is never counted."""
     slack_max = np.zeros(u.shape[0])
     weight = rows.collision_weight
-    for i in np.flatnonzero(~ok):
-        u[i], slack_max[i] = slack_solver.solve(
-            u_nom[i], rows.collision_e[i], rows.collision_c[i], rows.speed_e[i], float(speed_c[i]),
-            None if weight is None else weight[i],
+    bad = np.flatnonzero(~ok)
+    if bad.size and isinstance(slack_solver, QpParams):
+        w = np.ones(rows.collision_c.shape) if weight is None else weight
+        u[bad], slack_max[bad] = relax_exact(
+            u_nom[bad], rows.collision_e[bad], rows.collision_c[bad], rows.speed_e[bad], speed_c[bad], w[bad],
+            slack_solver,
         )
+    elif bad.size:
+        for i in bad:
+            u[i], slack_max[i] = slack_solver.solve(
+                u_nom[i], rows.collision_e[i], rows.collision_c[i], rows.speed_e[i], float(speed_c[i]),
+                None if weight is None else weight[i],
+            )
     e = rows.collision_e
     if lhs is None or changed is None:
         lhs = e[..., 0] * u[:, 0:1] + e[..., 1] * u[:, 1:2]

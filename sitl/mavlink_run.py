@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import signal
 import sys
 import time
 import tomllib
@@ -139,6 +140,7 @@ def run_mavlink(s: Scenario, scenario_path: Path, sets: Sequence[str], out_dir: 
             progress(*got)
 
     wall0 = time.perf_counter()
+    previous = signal.signal(signal.SIGTERM, _sigterm_as_interrupt)  # `kill` of the supervisor tears down too
     try:
         with ProcessGroup() as group:
             group.start_all(specs)
@@ -146,9 +148,15 @@ def run_mavlink(s: Scenario, scenario_path: Path, sets: Sequence[str], out_dir: 
     except KeyboardInterrupt as exc:
         exc.run_log = merge_parts(s, parts, time.perf_counter() - wall0)  # type: ignore[attr-defined]
         raise
+    finally:
+        signal.signal(signal.SIGTERM, previous)
     wall = time.perf_counter() - wall0
     tick()
     return merge_parts(s, parts, wall)
+
+
+def _sigterm_as_interrupt(signum: int, frame: object) -> None:
+    raise KeyboardInterrupt
 
 
 def merge_parts(s: Scenario, parts: Path, wall_time_s: float) -> RunLog:

@@ -30,6 +30,8 @@ pytestmark = [pytest.mark.jsbsim, pytest.mark.slow]
 #: Long enough never to finish during a test [s of sim time].
 LONG_S = 600.0
 START_TIMEOUT_S = 60.0
+#: Ticks the first plant process must have flown before the test interrupts (the others may be a tick behind).
+MIN_TICKS = 25
 EXIT_TIMEOUT_S = 30.0
 #: Several processes of each kind, so a teardown has more than one child to stop.
 GROUPING = ("--plants-per-process", "2", "--agents-per-process", "2")
@@ -44,8 +46,10 @@ def _start(out: Path) -> tuple[subprocess.Popen[str], list[int]]:
         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )
     progress = out / "parts" / "progress_1.txt"
-    assert wait_for(lambda: progress.is_file() and int(progress.read_text().split()[0]) > 0, START_TIMEOUT_S), \
-        "the run did not start flying"
+    def flying() -> bool:
+        return progress.is_file() and int(progress.read_text().split()[0]) >= MIN_TICKS
+
+    assert wait_for(flying, START_TIMEOUT_S), "the run did not start flying"
     return proc, ports
 
 

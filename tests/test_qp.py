@@ -125,3 +125,27 @@ def test_heavier_rows_are_relaxed_last():
     weighted = ExactQp(PARAMS).solve(np.zeros((1, 2)), QpRows(e, c, *speed, collision_weight=np.array([[1.0, 100.0]])))
     assert weighted.infeasible[0]
     assert weighted.u[0, 1] <= -1.0 + 0.05  # the obstacle row is (almost) kept, the pair row gives way
+
+
+def test_exact_slack_matches_osqp_slack_on_random_infeasible_problems():
+    from controller.qp import SlackSolver, relax_exact, tighten_speed_row
+
+    rng = np.random.default_rng(7)
+    params = QpParams(a_max_m_s2=6.0, omega_max_rad_s=3.0, slack_penalty=50.0)  # OSQP converges at this penalty
+    n, k = 300, 5
+    e = rng.normal(size=(n, k, 2))
+    c = rng.normal(-2.0, 2.0, (n, k))
+    speed_e = np.column_stack([rng.uniform(-1.25, 1.25, n), np.zeros(n)])
+    rows = QpRows(e, c, speed_e, rng.normal(0.0, 2.0, n))
+    speed_c, _ = tighten_speed_row(rows, params)
+    weight = rng.choice([1.0, 10.0], (n, k))
+    u_nom = rng.normal(0.0, 3.0, (n, 2))
+    u, viol = relax_exact(u_nom, e, c, speed_e, speed_c, weight, params)
+    ref = SlackSolver(params)
+    agree = 0
+    for i in range(n):
+        u_ref, _ = ref.solve(u_nom[i], e[i], c[i], speed_e[i], float(speed_c[i]), weight[i])
+        np.testing.assert_allclose(u[i], u_ref, atol=1e-4)
+        agree += 1
+    assert agree == n and np.all(np.isfinite(viol))
+    assert np.all(np.abs(u[:, 0]) <= 6.0) and np.all(np.abs(u[:, 1]) <= 3.0)
