@@ -3,7 +3,9 @@ PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
-SCENARIO ?= scenarios/paper_5uav.toml
+SCENARIO ?= scenarios/jsbsim_5uav.toml
+# The ground station used by the tests, without its GUI modules' dependencies (see pyproject.toml).
+MAVPROXY := mavproxy==1.8.75
 
 .PHONY: run test lint bench clean
 
@@ -11,10 +13,13 @@ $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -e '.[dev,ray]'
+	$(BIN)/python -m pip install --quiet --no-deps '$(MAVPROXY)'
 	touch $(STAMP)
 
+# The default scenario (JSBSim plants over MAVLink), then the paper's own kinematic case.
 run: $(STAMP)
 	$(BIN)/sitl run $(SCENARIO)
+	$(BIN)/sitl run scenarios/paper_5uav.toml
 
 test: $(STAMP)
 	$(BIN)/ruff check .
@@ -26,6 +31,9 @@ lint: $(STAMP)
 bench: $(STAMP)
 	$(BIN)/python bench/controller_step.py
 	$(BIN)/python bench/autopilot_tracking.py
+	$(BIN)/python bench/recording_overhead.py
+	$(BIN)/python bench/sitl_rtf.py
+	$(BIN)/python bench/scale.py
 
 clean:
 	rm -rf $(VENV) runs build *.egg-info
