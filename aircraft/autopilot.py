@@ -262,6 +262,10 @@ class _Table1D:
         i, f = self.index(xq)
         return self.y[i] + f * (self.y[i + 1] - self.y[i])
 
+    def at(self, i: int, f: float) -> float:
+        """The value at segment ``i``, fraction ``f`` (from :meth:`index` of a table on the same axis)."""
+        return self.y[i] + f * (self.y[i + 1] - self.y[i])
+
 
 @dataclass
 class _LoopState:
@@ -315,6 +319,10 @@ class Autopilot:
     def feedforward_throttle(self, airspeed_m_s: float, accel_m_s2: float) -> float:
         """Trimmed throttle for airspeed [m/s] and specific excess power [m/s^2] (bilinear, clamped)."""
         i, fi = self._ff_speed.index(airspeed_m_s)
+        return self._feedforward_at(i, fi, accel_m_s2)
+
+    def _feedforward_at(self, i: int, fi: float, accel_m_s2: float) -> float:
+        """:meth:`feedforward_throttle` with the airspeed already looked up (segment i, fraction fi)."""
         j, fj = self._ff_accel.index(accel_m_s2)
         t = self._ff_throttle
         lo = t[i][j] + fj * (t[i][j + 1] - t[i][j])
@@ -340,43 +348,75 @@ class Autopilot:
 
     def update(self, meas: AutopilotInput, a_cmd_m_s2: float, omega_cmd_rad_s: float) -> SurfaceCommands:
         """One tick: commanded ground-speed acceleration [m/s^2] and course rate [rad/s] -> surfaces."""
+        return SurfaceCommands(*self.update_values(
+            meas.airspeed_m_s, meas.ground_speed_m_s, meas.course_rad, meas.altitude_m, meas.climb_rate_m_s,
+            meas.roll_rad, meas.pitch_rad, meas.yaw_rad, meas.p_rad_s, meas.q_rad_s, meas.r_rad_s,
+            meas.sideslip_rad, meas.wind_north_m_s, meas.wind_east_m_s, a_cmd_m_s2, omega_cmd_rad_s,
+        ))
+
+    def update_values(
+        self,
+        airspeed_m_s: float,
+        ground_speed_m_s: float,
+        course_rad: float,
+        altitude_m: float,
+        climb_rate_m_s: float,
+        roll_rad: float,
+        pitch_rad: float,
+        yaw_rad: float,
+        p_rad_s: float,
+        q_rad_s: float,
+        r_rad_s: float,
+        sideslip_rad: float,
+        wind_north_m_s: float,
+        wind_east_m_s: float,
+        a_cmd_m_s2: float,
+        omega_cmd_rad_s: float,
+    ) -> tuple[float, float, float, float]:
+        """:meth:`update` on plain floats (the fields of :class:`AutopilotInput`, then a [m/s^2] and omega
+        [rad/s]); returns (elevator, aileron, rudder, throttle). The plant's hot path: it skips building the
+        input and output records and looks the airspeed up once in the trim tables (all share one speed axis),
+        with the same arithmetic as :meth:`update`."""
         g = self.gains
         s = self._s
         dt = self.dt_s
-        va = max(meas.airspeed_m_s, g.airspeed_floor_m_s)
-        vg = max(meas.ground_speed_m_s, g.airspeed_floor_m_s)
-        sched = _clip((g.schedule_speed_m_s / va) ** 2, g.schedule_min, g.schedule_max)
-        phi = meas.roll_rad
-        theta = meas.pitch_rad
+        clip = _clip
+        va = max(airspeed_m_s, g.airspeed_floor_m_s)
+        vg = max(ground_speed_m_s, g.airspeed_floor_m_s)
+        sched = clip((g.schedule_speed_m_s / va) ** 2, g.schedule_min, g.schedule_max)
+        phi = roll_rad
+        theta = pitch_rad
         cphi = math.cos(phi)
         sphi = math.sin(phi)
         ctheta = math.cos(theta)
+        # one look-up of va on the shared speed axis of the trim tables (same i, f as each table's own)
+        i_va, f_va = self._trim_alpha.index(va)
 
         # ---- command shaping (rate limits)
         d_om = g.omega_rate_limit_rad_s2 * dt
-        s.omega_f += _clip(omega_cmd_rad_s - s.omega_f, -d_om, d_om)
+        s.omega_f += clip(omega_cmd_rad_s - s.omega_f, -d_om, d_om)
         d_a = g.accel_rate_limit_m_s3 * dt
-        s.accel_f += _clip(a_cmd_m_s2 - s.accel_f, -d_a, d_a)
+        s.accel_f += clip(a_cmd_m_s2 - s.accel_f, -d_a, d_a)
 
         # ---- lateral: course rate -> bank -> aileron; rudder for coordination
-        cos_crab = max(math.cos(_wrap(meas.course_rad - meas.yaw_rad)), g.min_cos_crab)
-        psi_dot = (meas.q_rad_s * sphi + meas.r_rad_s * cphi) / max(ctheta, g.min_cos_crab)
+        cos_crab = max(math.cos(_wrap(course_rad - yaw_rad)), g.min_cos_crab)
+        psi_dot = (q_rad_s * sphi + r_rad_s * cphi) / max(ctheta, g.min_cos_crab)
         course_rate = psi_dot * va * cos_crab / vg
         bank_ff = math.atan(s.omega_f * vg / (GRAVITY_M_S2 * cos_crab))
-        bank_ref = _clip(bank_ff + s.course_int_rad, -g.bank_max_rad, g.bank_max_rad)
+        bank_ref = clip(bank_ff + s.course_int_rad, -g.bank_max_rad, g.bank_max_rad)
         if (
             abs(omega_cmd_rad_s - s.omega_f) < g.course_rate_int_window_rad_s
             and abs(bank_ref - phi) < g.course_rate_int_bank_window_rad
         ):
-            s.course_int_rad = _clip(
+            s.course_int_rad = clip(
                 s.course_int_rad + g.course_rate_ki * (s.omega_f - course_rate) * dt,
                 -g.course_rate_int_max_rad,
                 g.course_rate_int_max_rad,
             )
-        bank_ref = _clip(bank_ff + s.course_int_rad, -g.bank_max_rad, g.bank_max_rad)
+        bank_ref = clip(bank_ff + s.course_int_rad, -g.bank_max_rad, g.bank_max_rad)
         e_roll = bank_ref - phi
-        ail_trim = self._trim_aileron(va)
-        ail_fb = sched * (g.roll_kp * e_roll - g.roll_kd * meas.p_rad_s)
+        ail_trim = self._trim_aileron.at(i_va, f_va)
+        ail_fb = sched * (g.roll_kp * e_roll - g.roll_kd * p_rad_s)
         ail_int_gain = sched * g.roll_ki
         new_int = s.roll_int + e_roll * dt
         ail = ail_trim + ail_fb + ail_int_gain * new_int
@@ -384,76 +424,76 @@ class Autopilot:
             s.roll_int = new_int
         if ail_int_gain > 0.0:
             lim = g.roll_int_max / ail_int_gain
-            s.roll_int = _clip(s.roll_int, -lim, lim)
-        ail = _clip(ail_trim + ail_fb + ail_int_gain * s.roll_int, -1.0, 1.0)
+            s.roll_int = clip(s.roll_int, -lim, lim)
+        ail = clip(ail_trim + ail_fb + ail_int_gain * s.roll_int, -1.0, 1.0)
 
         r_ref = GRAVITY_M_S2 * sphi * ctheta / va
         if g.yaw_ki_beta > 0.0:
             lim = g.yaw_int_max / g.yaw_ki_beta
-            s.beta_int = _clip(s.beta_int + meas.sideslip_rad * dt, -lim, lim)
-        rud = self._trim_rudder(va) + sched * (
+            s.beta_int = clip(s.beta_int + sideslip_rad * dt, -lim, lim)
+        rud = self._trim_rudder.at(i_va, f_va) + sched * (
             -g.yaw_k_aileron * (ail - ail_trim)
-            + g.yaw_k_rate * (meas.r_rad_s - r_ref)
-            - g.yaw_k_beta * meas.sideslip_rad
+            + g.yaw_k_rate * (r_rad_s - r_ref)
+            - g.yaw_k_beta * sideslip_rad
             - g.yaw_ki_beta * s.beta_int
         )
-        rud = _clip(rud, -1.0, 1.0)
+        rud = clip(rud, -1.0, 1.0)
 
         # ---- longitudinal: altitude -> climb rate -> pitch -> elevator
-        climb_ref = _clip(
-            g.altitude_kp_1_s * (s.altitude_ref_m - meas.altitude_m),
+        climb_ref = clip(
+            g.altitude_kp_1_s * (s.altitude_ref_m - altitude_m),
             -g.climb_rate_max_m_s,
             g.climb_rate_max_m_s,
         )
-        e_climb = climb_ref - meas.climb_rate_m_s
-        s.climb_int_rad = _clip(
+        e_climb = climb_ref - climb_rate_m_s
+        s.climb_int_rad = clip(
             s.climb_int_rad + g.climb_ki * e_climb * dt, -g.climb_int_max_rad, g.climb_int_max_rad
         )
-        gamma_ref = math.asin(_clip(climb_ref / va, -1.0, 1.0))
+        gamma_ref = math.asin(clip(climb_ref / va, -1.0, 1.0))
         load = 1.0 / max(cphi, g.min_cos_crab)
-        alpha_trim = self._trim_alpha(va)
+        alpha_trim = self._trim_alpha.at(i_va, f_va)
         alpha_turn = g.zero_lift_alpha_rad + (alpha_trim - g.zero_lift_alpha_rad) * load
-        pitch_ref = _clip(
+        pitch_ref = clip(
             gamma_ref + alpha_turn * cphi + g.climb_kp * e_climb + s.climb_int_rad,
             g.pitch_min_rad,
             g.pitch_max_rad,
         )
         q_ref = GRAVITY_M_S2 * sphi * (sphi / max(cphi, g.min_cos_crab)) * ctheta / va
         e_pitch = pitch_ref - theta
-        s.pitch_int = _clip(
+        s.pitch_int = clip(
             s.pitch_int + e_pitch * dt, -g.pitch_int_max / g.pitch_ki, g.pitch_int_max / g.pitch_ki
         )
-        elev = self._trim_elevator(va) - sched * (
-            g.pitch_kp * e_pitch + g.pitch_ki * s.pitch_int - g.pitch_kd * (meas.q_rad_s - q_ref)
+        elev = self._trim_elevator.at(i_va, f_va) - sched * (
+            g.pitch_kp * e_pitch + g.pitch_ki * s.pitch_int - g.pitch_kd * (q_rad_s - q_ref)
         )
-        elev = _clip(elev, -1.0, 1.0)
+        elev = clip(elev, -1.0, 1.0)
 
         # ---- speed: a -> ground-speed reference -> speed error (ground or air) -> throttle
-        s.ground_speed_ref_m_s = _clip(
+        s.ground_speed_ref_m_s = clip(
             s.ground_speed_ref_m_s + s.accel_f * dt,
-            meas.ground_speed_m_s - g.speed_ref_lead_m_s,
-            meas.ground_speed_m_s + g.speed_ref_lead_m_s,
+            ground_speed_m_s - g.speed_ref_lead_m_s,
+            ground_speed_m_s + g.speed_ref_lead_m_s,
         )
         if g.speed_loop_ground:
-            e_v = s.ground_speed_ref_m_s - meas.ground_speed_m_s
+            e_v = s.ground_speed_ref_m_s - ground_speed_m_s
             # airspeed guard: never push the airspeed outside [airspeed_ref_min, airspeed_ref_max]
-            e_v = _clip(
+            e_v = clip(
                 e_v,
-                g.airspeed_ref_min_m_s - meas.airspeed_m_s,
-                g.airspeed_ref_max_m_s - meas.airspeed_m_s,
+                g.airspeed_ref_min_m_s - airspeed_m_s,
+                g.airspeed_ref_max_m_s - airspeed_m_s,
             )
-            va_ref = meas.airspeed_m_s + e_v
+            va_ref = airspeed_m_s + e_v
         else:
-            air_n = s.ground_speed_ref_m_s * math.cos(meas.course_rad) - meas.wind_north_m_s
-            air_e = s.ground_speed_ref_m_s * math.sin(meas.course_rad) - meas.wind_east_m_s
-            va_ref = _clip(math.hypot(air_n, air_e), g.airspeed_ref_min_m_s, g.airspeed_ref_max_m_s)
-            e_v = va_ref - meas.airspeed_m_s
-        thr_ff = self.feedforward_throttle(va, s.accel_f + GRAVITY_M_S2 * math.sin(gamma_ref))
+            air_n = s.ground_speed_ref_m_s * math.cos(course_rad) - wind_north_m_s
+            air_e = s.ground_speed_ref_m_s * math.sin(course_rad) - wind_east_m_s
+            va_ref = clip(math.hypot(air_n, air_e), g.airspeed_ref_min_m_s, g.airspeed_ref_max_m_s)
+            e_v = va_ref - airspeed_m_s
+        thr_ff = self._feedforward_at(i_va, f_va, s.accel_f + GRAVITY_M_S2 * math.sin(gamma_ref))
         thr_unsat = thr_ff + g.throttle_kp * e_v + g.throttle_ki * s.throttle_int
         if 0.0 < thr_unsat < 1.0 or (thr_unsat >= 1.0 and e_v < 0.0) or (thr_unsat <= 0.0 and e_v > 0.0):
             lim = g.throttle_int_max / g.throttle_ki
-            s.throttle_int = _clip(s.throttle_int + e_v * dt, -lim, lim)
-        thr = _clip(thr_ff + g.throttle_kp * e_v + g.throttle_ki * s.throttle_int, 0.0, 1.0)
+            s.throttle_int = clip(s.throttle_int + e_v * dt, -lim, lim)
+        thr = clip(thr_ff + g.throttle_kp * e_v + g.throttle_ki * s.throttle_int, 0.0, 1.0)
 
         st = self.status
         st.omega_ref_rad_s = s.omega_f
@@ -464,7 +504,7 @@ class Autopilot:
         st.airspeed_ref_m_s = va_ref
         st.altitude_ref_m = s.altitude_ref_m
         st.climb_rate_ref_m_s = climb_ref
-        return SurfaceCommands(elevator=elev, aileron=ail, rudder=rud, throttle=thr)
+        return elev, ail, rud, thr
 
 
 __all__ = [

@@ -2,7 +2,7 @@
 
     .venv/bin/python bench/scale.py [--sizes 10 100 1000] [--duration 5] [--repeats 2]
 
-Each N flies a grid formation built from scenarios/paper_5uav.toml (10 m sensing radius, 6 m spacing, one
+Each N flies a grid formation built from scenarios/paper_5uav.toml (10 m sensing radius, 8 m spacing, one
 obstacle per 50 UAVs on their tracks) for ``--duration`` seconds at the scenario's 20 Hz control rate.
 Printed per N: controller time per UAV-step (observer, nominal law, rows, QP; best of the repeats), the growth
 against the smallest N, the whole loop's time per tick (controller, neighbour search, plant, logging) and the
@@ -26,7 +26,7 @@ from sitl.timing import TimedController
 
 ROOT = Path(__file__).resolve().parent.parent
 TEMPLATE = ROOT / "scenarios" / "paper_5uav.toml"
-SPACING_M = 6.0
+SPACING_M = 8.0
 UAVS_PER_OBSTACLE = 50
 
 

@@ -140,6 +140,9 @@ class FormationController:
         v_o[:, :k] = np.where(sensed_ok, sensed.speed_m_s, 0.0)
         th_o[:, :k] = np.where(sensed_ok, sensed.course_rad, 0.0)
         safe = np.concatenate([np.full(k, hp.d_s_m), obstacles.safe_radius_m])
+        if sensed.margin_m is not None:  # stale neighbour data: the inflated safety distance of the rule
+            safe = np.broadcast_to(safe, (n, k + m)).copy()
+            safe[:, :k] += np.where(sensed_ok, sensed.margin_m, 0.0)
         share = np.concatenate([np.full(k, 0.5), np.ones(m)])
         weight = np.broadcast_to(np.concatenate([np.ones(k), np.full(m, OBSTACLE_SLACK_WEIGHT)]), (n, k + m))
         valid = np.concatenate([sensed_ok, obstacles.sensed(position_m, self.params.sensing_radius_m)], axis=1)

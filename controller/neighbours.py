@@ -10,13 +10,15 @@ import numpy as np
 @dataclass(frozen=True)
 class SensedUavs:
     """Other UAVs seen by N agents, K slots each: ``position_m`` (N, K, 2), ``speed_m_s``, ``course_rad``,
-    ``valid`` (N, K); ``ids`` (N, K) are the 0-based UAV ids (-1 in an empty slot)."""
+    ``valid`` (N, K); ``ids`` (N, K) are the 0-based UAV ids (-1 in an empty slot).  ``margin_m`` (N, K) [m],
+    when given, is added to the pair's safety distance (stale data, ``controller.staleness``)."""
 
     position_m: np.ndarray
     speed_m_s: np.ndarray
     course_rad: np.ndarray
     valid: np.ndarray
     ids: np.ndarray
+    margin_m: np.ndarray | None = None
 
 
 @dataclass(frozen=True)

@@ -47,8 +47,12 @@ class ObserverParams:
     layer_v_m_s: float = 0.05
     layer_theta_rad: float = 0.05
     substep_s: float = 0.01
+    #: A message older than this [s] is dropped from the consensus (``controller.staleness``); inf keeps all.
+    max_age_s: float = float("inf")
 
     def __post_init__(self) -> None:
+        if not self.max_age_s > 0:
+            raise ObserverConfigError(f"max_age_s must be > 0, got {self.max_age_s}")
         for name in ("alpha_m_s", "b_v1", "b_v2", "b_theta1", "b_theta2", "substep_s"):
             value = getattr(self, name)
             if not (np.isfinite(value) and value > 0):
@@ -171,8 +175,8 @@ def observer_step(est: LeaderEstimate, inbox: Inbox, t_s: float, dt_s: float,
                   params: ObserverParams) -> LeaderEstimate:
     """Advance N followers' estimates from t_s to t_s + dt_s (explicit Euler at ``params.substep_s``).
 
-    A message with a non-finite field is not heard; a follower whose inbox is then empty (all weights 0)
-    dead-reckons its estimate with its own rate estimates.
+    A message with a non-finite field, or older than ``params.max_age_s`` at t_s, is not heard; a follower
+    whose inbox is then empty (all weights 0) dead-reckons its estimate with its own rate estimates.
     """
     p = params
     n_sub = max(1, int(np.ceil(dt_s / p.substep_s - 1e-9)))
@@ -181,6 +185,8 @@ def observer_step(est: LeaderEstimate, inbox: Inbox, t_s: float, dt_s: float,
     finite = np.isfinite(m.position_m[..., 0] + m.position_m[..., 1] + m.speed_m_s + m.accel_m_s2 + m.course_rad
                          + m.course_rate_rad_s + m.stamp_s)
     w = np.where(finite, inbox.weight, 0.0)  # a non-finite message is not heard
+    if np.isfinite(p.max_age_s):  # nor a stale one (the consensus part of controller.staleness's rule)
+        w = np.where(np.isfinite(m.stamp_s) & (t_s - np.nan_to_num(m.stamp_s) <= p.max_age_s), w, 0.0)
     w_sum = w.sum(axis=1)
     heard = w_sum > 0
     if not finite.all():

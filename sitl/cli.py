@@ -190,7 +190,42 @@ def build_parser() -> argparse.ArgumentParser:
     sweep.add_argument("--quiet", action="store_true", help="no progress bar")
     sweep.set_defaults(func=cmd_sweep)
     mavlink_run.add_commands(sub)
+    gen = sub.add_parser("generate", help="write a large-formation scenario file built on a template")
+    gen.add_argument("template", help="scenario TOML file whose bounds, gains, leader and disturbance are kept")
+    gen.add_argument("--uavs", type=int, required=True, help="number of followers")
+    gen.add_argument("--columns", type=int, help="followers per row (default: about sqrt(uavs))")
+    gen.add_argument("--spacing-m", type=float, default=8.0, help="grid spacing [m]")
+    gen.add_argument("--jitter-m", type=float, default=1.0, help="random start offset from the slot [m]")
+    gen.add_argument("--obstacles", type=int, default=0, help="obstacles ahead, each in line with a follower")
+    gen.add_argument("--duration-s", type=float, help="run length (default: the template's)")
+    gen.add_argument("--seed", type=int, default=1, help="seed of the layout (and of the scenario)")
+    gen.add_argument("--out", required=True, help="scenario file to write")
+    gen.set_defaults(func=cmd_generate)
     return parser
+
+
+def cmd_generate(args: argparse.Namespace) -> int:
+    import math
+
+    from sitl.generate import grid_formation, scenario_from_dict
+    from sitl.tomlio import dumps
+
+    if args.uavs < 1:
+        raise ScenarioError(f"--uavs must be >= 1, got {args.uavs}")
+    columns = args.columns or max(1, round(math.sqrt(args.uavs)))
+    data = grid_formation(Path(args.template), args.uavs, columns, args.spacing_m, args.jitter_m,
+                          args.obstacles, args.seed)
+    data["seed"] = args.seed
+    if args.duration_s is not None:
+        data["duration_s"] = args.duration_s
+        data["leader"]["segments"] = [{"duration_s": args.duration_s}]
+    scenario_from_dict(data)  # the file must load as it is
+    out = Path(args.out)
+    tmp = out.with_name(out.name + ".tmp")
+    tmp.write_text(f"# Written by `sitl generate` from {Path(args.template).name}\n" + dumps(data), encoding="utf-8")
+    tmp.replace(out)
+    sys.stdout.write(f"wrote {out} ({args.uavs} UAVs, {len(data['obstacle'])} obstacles)\n")
+    return 0
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:

@@ -74,6 +74,10 @@ def grid_formation(
         obstacles.append({"centre_ned_m": [float(centre[0]), float(centre[1])], "radius_m": radius})
     out["obstacle"] = obstacles
     out["name"] = f"{data['name']}_grid{n}"
+    out["description"] = (
+        f"{n} followers on a grid ({columns} per row, {spacing_m:g} m apart) behind a {'straight ' if straight else ''}"
+        f"leader, {n_obstacles} obstacles ahead; built from {data['name']}"
+    )
     return out
 
 

@@ -1,7 +1,7 @@
 """The in-process run loop: leader, N agents and a plant wired tick by tick (no math of its own).
 
 Per control tick k (t = k dt): read the plant, let the swarm link deliver the estimate messages made
-``delay_ticks`` ticks ago, sense the UAVs within the sensing radius, step every agent, hold the commands
+``delay_ticks`` ticks ago (and not lost, ``sitl.inproc_link``), sense the UAVs within the sensing radius, step every agent, hold the commands
 over [t, t + dt] in the plant.  Everything a run produces is kept in a :class:`RunLog` of arrays.
 """
 
@@ -20,6 +20,7 @@ from controller.agent import AgentController
 from controller.geometry import wrap_angle
 from controller.neighbours import sense_uavs
 from controller.observer import InboxRouter, LeaderEstimate
+from sitl.inproc_link import InProcessLink
 from sitl.leader import LeaderTrajectory
 from sitl.methods import build_controller
 from sitl.scenario import Scenario
@@ -136,6 +137,8 @@ def run_scenario(
     state = ctrl.initial_state(st.position_m(), st.speed_m_s, st.course_rad, 0.0)
     delay = s.swarm_link.delay_ticks
     history: deque[LeaderEstimate] = deque(maxlen=delay + 1)
+    # a link with delay or loss carries the states for the rows too (as over MAVLink); an ideal one is exact
+    link = InProcessLink(s, router) if delay > 0 or s.swarm_link.loss_prob > 0 else None
     wall0 = clock()
     states_recorded = 0  # state rows (time, position, ...) written so far
     try:
@@ -157,10 +160,14 @@ def run_scenario(
             log.obs_err_pos_m[k] = np.hypot(*(est.position_m - lead[None, :2]).T)
             log.obs_err_speed_m_s[k] = np.abs(est.speed_m_s - lead[2])
             log.obs_err_course_rad[k] = np.abs(wrap_angle(est.course_rad - lead[3]))
-            history.append(est)  # the swarm link: what was sent `delay` ticks ago arrives now
-            src = max(k - delay, 0)
-            inbox = router.route(history[0], leader_message(leader.state_at_index(src), src * dt))
-            sensed = sense_uavs(pos, st.speed_m_s, st.course_rad, sensing)
+            if link is None:  # ideal link: synchronous estimates, exact states
+                history.append(est)
+                src = max(k - delay, 0)
+                inbox = router.route(history[0], leader_message(leader.state_at_index(src), src * dt))
+                sensed = sense_uavs(pos, st.speed_m_s, st.course_rad, sensing)
+            else:  # what was sent `delay` ticks ago and not lost arrives now
+                link.publish(k, est, leader_message(lead, t), pos, st.speed_m_s, st.course_rad)
+                inbox, sensed = link.inbox(k), link.sensed(k)
             t_step = clock()
             state, out = ctrl.step(state, pos, st.speed_m_s, st.course_rad, inbox, sensed, obstacles, t, dt, clock)
             log.step_time_s[k] = clock() - t_step

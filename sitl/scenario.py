@@ -154,11 +154,15 @@ class SwarmLinkSpec:
     """Estimate messages between agents arrive ``delay_ticks`` control ticks after they are made.
 
     ``loss_prob``: on the MAVLink swarm link (``plant = "jsbsim"``), the probability that a message from one
-    agent to another is lost (drawn per sender, receiver and tick from the seed; tick 0 always arrives).
+    agent to another is lost (drawn per sender, receiver and tick from the seed; tick 0 always arrives); in the
+    in-process loop too (``sitl.inproc_link``), where a link with delay or loss also carries the states the
+    rows are built from.  ``max_age_s``: an estimate message older than this is dropped from the observer's
+    consensus (``controller.staleness``).
     """
 
     delay_ticks: int = 1
     loss_prob: float = 0.0
+    max_age_s: float = 1.0
 
 
 @dataclass(frozen=True)
@@ -350,6 +354,7 @@ class Scenario:
                 layer_v_m_s=o.layer_v_m_s,
                 layer_theta_rad=o.layer_theta_rad,
                 substep_s=o.substep_s,
+                max_age_s=self.swarm_link.max_age_s,
             ),
             nominal=NominalParams(
                 alpha1_m_s=n.alpha1_m_s,
@@ -436,6 +441,7 @@ def validate(s: Scenario) -> None:
     _positive(d.hold_s, "disturbance.hold_s")
     if s.swarm_link.delay_ticks < 0:
         raise ScenarioError(f"swarm_link.delay_ticks: must be >= 0, got {s.swarm_link.delay_ticks}")
+    _positive(s.swarm_link.max_age_s, "swarm_link.max_age_s")
     if s.kinematic.substeps < 1:
         raise ScenarioError(f"kinematic.substeps: must be >= 1, got {s.kinematic.substeps}")
     _validate_jsbsim_mavlink(s)

@@ -1,0 +1,117 @@
+"""The conservative rule for neighbour data that arrives late or not at all (swarm-link delay and loss).
+
+A neighbour's last message was made at time t_j; the agent uses it at time t, age tau = t - t_j [s].
+
+1. Rows (collision avoidance): stale neighbour states are never dropped, since ignoring a nearby UAV is not
+   conservative.  The last reported state (p, v, theta) is predicted forward at constant velocity,
+
+       p_hat = p + v [cos theta, sin theta] tau,
+
+   and the pair row's safety distance is inflated by the worst-case error of that prediction,
+
+       e(tau) = min((v_max + v) tau, 0.5 A_max tau^2),
+       A_max = sqrt((a_max + da_max)^2 + (v_max (omega_max + dw_max))^2),
+
+   the first term because neither UAV position can have moved farther than its speed allows, the second
+   because |p''| <= A_max for a unicycle whose inputs and disturbances are bounded.  A neighbour is sensed if
+   its inflated circle may reach inside the sensing radius: |p_hat - p_i| - e < R.
+2. Consensus (observer): a message older than ``max_age_s`` is dropped from the sums (weight 0); a follower
+   left with no fresh message dead-reckons its estimate with its own rate estimates (``controller.observer``).
+
+The row still uses the neighbour's last reported speed and course in its h' terms; their error is not in the
+bound (it is second order in tau for the bearing rate).  A fresh report (tau = 0) gives the ideal rows exactly.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from controller.neighbours import SensedUavs, sense_uavs
+
+
+class StalenessConfigError(ValueError):
+    """Staleness parameters are out of range; the message names the field."""
+
+
+@dataclass(frozen=True)
+class StalenessParams:
+    """Bounds of any UAV's motion used by the rule: speed [m/s], acceleration and course-rate commands
+    [m/s^2, rad/s], and the disturbance bounds [m/s^2, rad/s] the controller assumes."""
+
+    v_max_m_s: float
+    a_max_m_s2: float
+    omega_max_rad_s: float
+    da_max_m_s2: float = 0.0
+    dw_max_rad_s: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name in ("v_max_m_s", "a_max_m_s2", "omega_max_rad_s", "da_max_m_s2", "dw_max_rad_s"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0):
+                raise StalenessConfigError(f"{name} must be a finite number >= 0, got {value}")
+
+    @property
+    def accel_max_m_s2(self) -> float:
+        """A_max: the largest |p''| of a UAV [m/s^2]."""
+        return math.hypot(self.a_max_m_s2 + self.da_max_m_s2,
+                          self.v_max_m_s * (self.omega_max_rad_s + self.dw_max_rad_s))
+
+
+def prediction_error_bound(age_s: np.ndarray, speed_m_s: np.ndarray, p: StalenessParams) -> np.ndarray:
+    """e(tau) [m], same shape as ``age_s``: the worst-case distance between a UAV's true position and its
+    constant-velocity prediction from a report ``age_s`` old at speed ``speed_m_s``; 0 for age <= 0."""
+    tau = np.maximum(np.asarray(age_s, dtype=float), 0.0)
+    by_speed = (p.v_max_m_s + np.abs(speed_m_s)) * tau
+    by_accel = 0.5 * p.accel_max_m_s2 * tau * tau
+    return np.minimum(by_speed, by_accel)
+
+
+def predict_states(position_m: np.ndarray, speed_m_s: np.ndarray, course_rad: np.ndarray,
+                   age_s: np.ndarray, p: StalenessParams) -> tuple[np.ndarray, np.ndarray]:
+    """Constant-velocity prediction of reports ``age_s`` old: positions (..., 2) and the error bound (...)."""
+    tau = np.maximum(np.asarray(age_s, dtype=float), 0.0)
+    pos = np.empty(np.shape(position_m))
+    pos[..., 0] = position_m[..., 0] + speed_m_s * np.cos(course_rad) * tau
+    pos[..., 1] = position_m[..., 1] + speed_m_s * np.sin(course_rad) * tau
+    return pos, prediction_error_bound(tau, speed_m_s, p)
+
+
+def sense_stale(own: int, position_m: np.ndarray, speed_m_s: np.ndarray, course_rad: np.ndarray,
+                age_s: np.ndarray, radius_m: float, p: StalenessParams) -> SensedUavs:
+    """What agent ``own`` (0-based) senses from the last reports of all N UAVs (its own exact, age 0).
+
+    ``position_m`` (N, 2), ``speed_m_s``, ``course_rad``, ``age_s`` (N,): each report's age [s] (0 for the
+    agent's own state); a non-finite report is never sensed.  Returns one agent's row (1, K) with positions
+    predicted and ``margin_m`` the inflation e of the rule (module docstring)."""
+    pos, err = predict_states(position_m, speed_m_s, course_rad, age_s, p)
+    err = np.where(np.arange(err.shape[0]) == own, 0.0, err)
+    # sense by the inflated circle: widen the radius by the largest inflation, then keep those that may reach
+    full = sense_uavs(pos, speed_m_s, course_rad, radius_m + float(np.max(err, initial=0.0)))
+    row = {name: getattr(full, name)[own:own + 1] for name in ("position_m", "speed_m_s", "course_rad", "ids")}
+    ids = row["ids"]
+    margin = np.where(ids >= 0, err[np.maximum(ids, 0)], 0.0)
+    d = row["position_m"] - pos[own][None, None, :]
+    valid = full.valid[own:own + 1] & (np.hypot(d[..., 0], d[..., 1]) - margin < radius_m)
+    return SensedUavs(row["position_m"], row["speed_m_s"], row["course_rad"], valid, np.where(valid, ids, -1),
+                      margin_m=np.where(valid, margin, 0.0))
+
+
+def stack_sensed(rows: list[SensedUavs]) -> SensedUavs:
+    """One (N, K) SensedUavs from N one-agent rows of different widths (empty slots invalid)."""
+    n = len(rows)
+    k = max(1, max((r.valid.shape[1] for r in rows), default=1))
+    pos = np.zeros((n, k, 2))
+    spd, crs, margin = np.zeros((n, k)), np.zeros((n, k)), np.zeros((n, k))
+    valid = np.zeros((n, k), dtype=bool)
+    ids = np.full((n, k), -1, dtype=int)
+    for i, r in enumerate(rows):
+        w = r.valid.shape[1]
+        pos[i, :w], spd[i, :w], crs[i, :w] = r.position_m[0], r.speed_m_s[0], r.course_rad[0]
+        valid[i, :w], ids[i, :w] = r.valid[0], r.ids[0]
+        if r.margin_m is not None:
+            margin[i, :w] = r.margin_m[0]
+    return SensedUavs(pos, spd, crs, valid, ids, margin_m=margin)
+

@@ -1,0 +1,49 @@
+"""Large swarms: the grid neighbour search equals the all-pairs one, and large scenarios stay safe."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import controller.neighbours as nb
+from sitl.metrics import pairwise_separation, separation_stats, summarize
+from sitl.run import run_scenario
+from sitl.scenario import load_scenario
+from conftest import SCENARIOS
+
+
+@pytest.mark.parametrize("n", [80, 400])
+def test_grid_search_finds_the_same_neighbours_as_all_pairs(monkeypatch, n):
+    rng = np.random.default_rng(n)
+    pos = rng.uniform(0, np.sqrt(n) * 6.0, (n, 2))
+    pos[3] = np.nan  # a UAV with no valid position is never sensed
+    speed, course = rng.uniform(1, 3, n), rng.uniform(-3, 3, n)
+    grid = nb.sense_uavs(pos, speed, course, 10.0)
+    monkeypatch.setattr(nb, "GRID_MIN_UAVS", 10**9)
+    brute = nb.sense_uavs(pos, speed, course, 10.0)
+    assert grid.ids.shape == brute.ids.shape
+    for a, b in zip(grid.ids, brute.ids, strict=True):
+        assert set(a[a >= 0]) == set(b[b >= 0])
+    assert 3 not in set(grid.ids[grid.ids >= 0].tolist())
+
+
+def test_separation_stats_match_all_pairs():
+    rng = np.random.default_rng(0)
+    pos = np.cumsum(rng.normal(0, 0.3, (200, 30, 2)), axis=0) + rng.uniform(0, 25, (1, 30, 2))
+    min_sep, episodes = separation_stats(pos, 2.0, 10.0)
+    sep = pairwise_separation(pos)
+    np.testing.assert_allclose(min_sep, sep.min(axis=1))
+    bad = sep < 2.0
+    assert episodes == int(bad[0].sum() + np.sum(bad[1:] & ~bad[:-1]))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["grid_100.toml", "grid_1000.toml"])
+def test_large_scenarios_stay_safe(name):
+    s = load_scenario(SCENARIOS / name)
+    summary = summarize(s, run_scenario(s))
+    assert summary["min_separation_m"] >= s.safety.d_s_m
+    assert summary["min_obstacle_clearance_m"] >= 0.0
+    assert summary["input_violations"] == 0 and summary["speed_violations"] == 0
+    # the obstacles are met: some rows were active and some QPs relaxed
+    assert summary["rows_active_s"] > 0
