@@ -20,6 +20,7 @@ from __future__ import annotations
 import logging
 import math
 import xml.etree.ElementTree as ET
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -197,6 +198,60 @@ class _LocalTangent:
         )
 
 
+MEASURED_PROPERTIES = (
+    "velocities/vt-fps", "velocities/v-north-fps", "velocities/v-east-fps", "position/h-sl-ft",
+    "velocities/h-dot-fps", "attitude/phi-rad", "attitude/theta-rad", "attitude/psi-rad", "velocities/p-rad_sec",
+    "velocities/q-rad_sec", "velocities/r-rad_sec", "aero/beta-rad",
+)
+"""What the autopilot reads every tick, in the order of :meth:`Autopilot.update_values`'s inputs (JSBSim units)."""
+STATE_PROPERTIES = ("position/lat-geod-deg", "position/long-gc-deg", "velocities/v-north-fps",
+                    "velocities/v-east-fps", "position/h-sl-ft")
+EVENT_PROPERTIES = ("aero/alpha-rad", "velocities/vt-fps", "position/h-sl-ft", "attitude/phi-rad",
+                    "attitude/theta-rad")
+EXTRA_PROPERTIES = (
+    "position/h-sl-ft", "velocities/vt-fps", "velocities/h-dot-fps", "attitude/phi-rad", "attitude/theta-rad",
+    "attitude/psi-rad", "velocities/p-rad_sec", "velocities/q-rad_sec", "velocities/r-rad_sec", "aero/beta-rad",
+    "aero/alpha-rad", "fcs/throttle-pos-norm", "position/lat-geod-deg", "position/long-gc-deg",
+    "velocities/v-down-fps", "atmosphere/total-wind-north-fps", "atmosphere/total-wind-east-fps",
+    "atmosphere/total-wind-down-fps",
+)
+KINEMATIC_PROPERTIES = ("position/h-sl-ft", "velocities/v-down-fps")
+COMMAND_PROPERTIES = ("fcs/elevator-cmd-norm", "fcs/aileron-cmd-norm", "fcs/rudder-cmd-norm",
+                      "fcs/throttle-cmd-norm")
+"""Surface commands, in the order of :class:`SurfaceCommands`."""
+
+
+class _FdmIo:
+    """Property nodes of one ``FGFDMExec``, looked up once: reading a node is about 2x and writing one about
+    10x cheaper than ``fdm[name]`` (which resolves the path string on every call); the values are the same."""
+
+    def __init__(self, fdm: jsbsim.FGFDMExec) -> None:
+        pm = fdm.get_property_manager()
+
+        def getters(paths: tuple[str, ...]) -> tuple:
+            nodes = []
+            for path in paths:
+                node = pm.get_node(path, False)
+                if node is None:
+                    raise JsbsimModelError(f"JSBSim property {path!r} does not exist in this model")
+                nodes.append(node)
+            return tuple(nodes)
+
+        self.measured = tuple(n.get_double_value for n in getters(MEASURED_PROPERTIES))
+        self.state = tuple(n.get_double_value for n in getters(STATE_PROPERTIES))
+        self.events = tuple(n.get_double_value for n in getters(EVENT_PROPERTIES))
+        self.extras = tuple(n.get_double_value for n in getters(EXTRA_PROPERTIES))
+        self.kinematic = tuple(n.get_double_value for n in getters(KINEMATIC_PROPERTIES))
+        self.commands = tuple(n.set_double_value for n in getters(COMMAND_PROPERTIES))
+
+    def write(self, elevator: float, aileron: float, rudder: float, throttle: float) -> None:
+        set_e, set_a, set_r, set_t = self.commands
+        set_e(elevator)
+        set_a(aileron)
+        set_r(rudder)
+        set_t(throttle)
+
+
 def check_model_files(root: Path, name: str) -> Path:
     """Check that ``root/aircraft/<name>/<name>.xml`` and its engine files exist and parse.
 
@@ -269,7 +324,7 @@ class JsbsimPlant(Plant):
         self._closed = False
         self._fdms: list[jsbsim.FGFDMExec] = []
         self._autopilots: list[Autopilot] = []
-        self._last_cmd: list[SurfaceCommands] = []
+        self._io: list[_FdmIo] = []
         seeds = config.instance_seeds()
         try:
             for i in range(self._n):
@@ -362,12 +417,13 @@ class JsbsimPlant(Plant):
             fdm["atmosphere/turbulence/milspec/severity"] = cfg.turbulence_severity
         ap.reset(self._measure(fdm), altitude_ref_m=self._alt_ref[i])
         self._autopilots.append(ap)
-        self._last_cmd.append(trim)
+        self._io.append(_FdmIo(fdm))
         return fdm
 
     # ---- I/O with one FGFDMExec -------------------------------------------------------------
     @staticmethod
     def _write(fdm: jsbsim.FGFDMExec, cmd: SurfaceCommands, throttle_scale: float = 1.0) -> None:
+        """Surface commands by property name (construction only; the loop writes through :class:`_FdmIo`)."""
         fdm["fcs/elevator-cmd-norm"] = cmd.elevator
         fdm["fcs/aileron-cmd-norm"] = cmd.aileron
         fdm["fcs/rudder-cmd-norm"] = cmd.rudder
@@ -419,29 +475,48 @@ class JsbsimPlant(Plant):
         """Advance every UAV by ``dt_s`` [s] (whole physics steps) under (a, omega), each of shape (N,)."""
         if self._closed:
             raise PlantError("JsbsimPlant.step after close()")
-        a = np.broadcast_to(np.asarray(a_cmd_m_s2, dtype=float), (self._n,))
-        om = np.broadcast_to(np.asarray(omega_cmd_rad_s, dtype=float), (self._n,))
+        a = np.asarray(a_cmd_m_s2, dtype=float)
+        om = np.asarray(omega_cmd_rad_s, dtype=float)
+        if a.shape != (self._n,):
+            a = np.broadcast_to(a, (self._n,))
+        if om.shape != (self._n,):
+            om = np.broadcast_to(om, (self._n,))
         n_steps = round(dt_s / self._dt)
         if n_steps < 1 or abs(n_steps * self._dt - dt_s) > 1e-9 * max(1.0, dt_s):
             raise PlantError(f"step dt_s={dt_s} is not a whole number of physics steps of {self._dt} s")
-        if not (np.all(np.isfinite(a)) and np.all(np.isfinite(om))):
+        a_list = a.tolist()
+        om_list = om.tolist()
+        if not all(map(math.isfinite, a_list)) or not all(map(math.isfinite, om_list)):
             raise PlantError("non-finite (a, omega) command")
         before = self._state
+        ap_every = self._ap_every
+        wind_n = self.config.wind_north_m_s
+        wind_e = self.config.wind_east_m_s
+        home_alt = self.config.home_alt_m
+        hypot, atan2 = math.hypot, math.atan2
         for i, fdm in enumerate(self._fdms):
             if not self._alive[i]:
                 continue
-            ap = self._autopilots[i]
-            a_i = float(a[i])
-            om_i = float(om[i])
+            update = self._autopilots[i].update_values
+            io = self._io[i]
+            g_va, g_vn, g_ve, g_h, g_hdot, g_phi, g_theta, g_psi, g_p, g_q, g_r, g_beta = io.measured
+            write = io.write
+            run = fdm.run
+            a_i = a_list[i]
+            om_i = om_list[i]
             tick = self._tick
-            cmd = self._last_cmd[i]
             for _ in range(n_steps):
-                if tick % self._ap_every == 0:
-                    cmd = ap.update(self._measure(fdm), a_i, om_i)
-                    self._write(fdm, cmd)
-                fdm.run()
+                if tick % ap_every == 0:
+                    # the arithmetic of _measure, on cached nodes
+                    v_n = g_vn() * M_PER_FT
+                    v_e = g_ve() * M_PER_FT
+                    write(*update(
+                        g_va() * M_PER_FT, hypot(v_n, v_e), atan2(v_e, v_n), g_h() * M_PER_FT - home_alt,
+                        g_hdot() * M_PER_FT, g_phi(), g_theta(), g_psi(), g_p(), g_q(), g_r(), g_beta(),
+                        wind_n, wind_e, a_i, om_i,
+                    ))
+                run()
                 tick += 1
-            self._last_cmd[i] = cmd
         self._tick += n_steps
         self._time = self._tick * self._dt
         after = self._read_state(previous=before)
@@ -479,16 +554,22 @@ class JsbsimPlant(Plant):
         self._closed = True
         self._fdms.clear()
         self._autopilots.clear()
+        self._io.clear()
 
     # ---- internals --------------------------------------------------------------------------
     def _read_state(self, previous: PlanarState | None = None) -> PlanarState:
-        arr = np.empty((self._n, 4))
-        for i, fdm in enumerate(self._fdms):
-            north, east = self._tangent.to_ned_m(fdm["position/lat-geod-deg"], fdm["position/long-gc-deg"])
-            v_n = fdm["velocities/v-north-fps"] * M_PER_FT
-            v_e = fdm["velocities/v-east-fps"] * M_PER_FT
-            arr[i] = (north, east, math.hypot(v_n, v_e), math.atan2(v_e, v_n))
-            if not np.all(np.isfinite(arr[i])) or not math.isfinite(fdm["position/h-sl-ft"]):
+        rows = []
+        isfinite = math.isfinite
+        prev = None
+        for i in range(len(self._fdms)):
+            g_lat, g_lon, g_vn, g_ve, g_h = self._io[i].state
+            lat, lon, vn, ve, h = g_lat(), g_lon(), g_vn(), g_ve(), g_h()
+            north, east = self._tangent.to_ned_m(lat, lon)
+            v_n = vn * M_PER_FT
+            v_e = ve * M_PER_FT
+            row = (north, east, math.hypot(v_n, v_e), math.atan2(v_e, v_n))
+            if not (isfinite(row[0]) and isfinite(row[1]) and isfinite(row[2]) and isfinite(row[3])
+                    and isfinite(h)):
                 if self._alive[i]:
                     self._alive[i] = False
                     self._events.append(
@@ -496,38 +577,44 @@ class JsbsimPlant(Plant):
                     )
                     log.error("UAV %d: JSBSim state became NaN at t=%.3f s; frozen", i, self._time)
                 if previous is not None:
-                    arr[i] = previous.as_array()[i]
+                    prev = previous.as_array() if prev is None else prev
+                    row = tuple(prev[i])
             elif not self._alive[i] and previous is not None:
-                arr[i] = previous.as_array()[i]
-        return PlanarState.from_array(arr)
+                prev = previous.as_array() if prev is None else prev
+                row = tuple(prev[i])
+            rows.append(row)
+        return PlanarState.from_array(np.array(rows, dtype=float).reshape(self._n, 4))
 
     def _read_extras(self) -> dict[str, np.ndarray]:
         cfg = self.config
         rows = []
-        for i, fdm in enumerate(self._fdms):
-            alt = fdm["position/h-sl-ft"] * M_PER_FT - cfg.home_alt_m
+        for i, io in enumerate(self._io):
+            (h, vt, hdot, phi, theta, psi, p, q, r, beta, alpha, thr, lat, lon, vdown, wn, we, wd) = (
+                get() for get in io.extras
+            )
+            alt = h * M_PER_FT - cfg.home_alt_m
             st = self._autopilots[i].status
             rows.append(
                 (
                     alt,
-                    fdm["velocities/vt-fps"] * M_PER_FT,
-                    fdm["velocities/h-dot-fps"] * M_PER_FT,
-                    fdm["attitude/phi-rad"],
-                    fdm["attitude/theta-rad"],
-                    fdm["attitude/psi-rad"],
-                    fdm["velocities/p-rad_sec"],
-                    fdm["velocities/q-rad_sec"],
-                    fdm["velocities/r-rad_sec"],
-                    fdm["aero/beta-rad"],
-                    fdm["aero/alpha-rad"],
-                    fdm["fcs/throttle-pos-norm"],
-                    fdm["position/lat-geod-deg"],
-                    fdm["position/long-gc-deg"],
+                    vt * M_PER_FT,
+                    hdot * M_PER_FT,
+                    phi,
+                    theta,
+                    psi,
+                    p,
+                    q,
+                    r,
+                    beta,
+                    alpha,
+                    thr,
+                    lat,
+                    lon,
                     -alt,
-                    fdm["velocities/v-down-fps"] * M_PER_FT,
-                    fdm["atmosphere/total-wind-north-fps"] * M_PER_FT - cfg.wind_north_m_s,
-                    fdm["atmosphere/total-wind-east-fps"] * M_PER_FT - cfg.wind_east_m_s,
-                    fdm["atmosphere/total-wind-down-fps"] * M_PER_FT - cfg.wind_down_m_s,
+                    vdown * M_PER_FT,
+                    wn * M_PER_FT - cfg.wind_north_m_s,
+                    we * M_PER_FT - cfg.wind_east_m_s,
+                    wd * M_PER_FT - cfg.wind_down_m_s,
                     st.bank_ref_rad,
                     st.airspeed_ref_m_s,
                     1.0 if self._alive[i] else 0.0,
@@ -536,35 +623,50 @@ class JsbsimPlant(Plant):
         table = np.array(rows, dtype=float).T
         return {key: table[k].copy() for k, key in enumerate(EXTRAS_KEYS)}
 
-    def _raise_once(self, i: int, kind: str, condition: bool, detail: str) -> None:
-        """Edge-triggered event: reported when ``condition`` becomes true, re-armed when it clears."""
+    def vertical(self) -> tuple[np.ndarray, np.ndarray]:
+        """Down position [m] (minus the altitude above home) and down velocity [m/s], shape (N,) each: the
+        two :meth:`telemetry` extras a plant endpoint needs every tick, read without the rest."""
+        home = self.config.home_alt_m
+        out = np.empty((2, self._n))
+        for i, io in enumerate(self._io):
+            g_h, g_vd = io.kinematic
+            out[0, i] = -(g_h() * M_PER_FT - home)
+            out[1, i] = g_vd() * M_PER_FT
+        return out[0], out[1]
+
+    def _raise_once(self, i: int, kind: str, condition: bool, detail: Callable[[], str]) -> None:
+        """Edge-triggered event: reported when ``condition`` becomes true, re-armed when it clears.
+
+        ``detail`` builds the event's text; it is called only when an event is raised."""
         key = (i, kind)
         if condition and not self._active.get(key, False):
-            self._events.append(PlantEvent(self._time, i, kind, detail))
-            log.warning("UAV %d: %s at t=%.2f s (%s)", i, kind, self._time, detail)
+            text = detail()
+            self._events.append(PlantEvent(self._time, i, kind, text))
+            log.warning("UAV %d: %s at t=%.2f s (%s)", i, kind, self._time, text)
         self._active[key] = condition
 
     def _check_events(self) -> None:
         env = self.config.envelope
-        for i, fdm in enumerate(self._fdms):
+        for i, io in enumerate(self._io):
             if not self._alive[i]:
                 continue
-            alpha = fdm["aero/alpha-rad"]
-            va = fdm["velocities/vt-fps"] * M_PER_FT
-            alt = fdm["position/h-sl-ft"] * M_PER_FT - self.config.home_alt_m
-            roll = fdm["attitude/phi-rad"]
-            pitch = fdm["attitude/theta-rad"]
+            g_alpha, g_vt, g_h, g_phi, g_theta = io.events
+            alpha = g_alpha()
+            va = g_vt() * M_PER_FT
+            alt = g_h() * M_PER_FT - self.config.home_alt_m
+            roll = g_phi()
+            pitch = g_theta()
             self._raise_once(
                 i,
                 STALL_EVENT,
                 alpha > env.stall_alpha_rad or va < env.stall_airspeed_m_s,
-                f"alpha {math.degrees(alpha):.1f} deg, airspeed {va:.1f} m/s",
+                lambda alpha=alpha, va=va: f"alpha {math.degrees(alpha):.1f} deg, airspeed {va:.1f} m/s",
             )
             self._raise_once(
                 i,
                 ALTITUDE_LOSS_EVENT,
                 alt < self._alt_ref[i] - env.altitude_loss_m,
-                f"altitude {alt:.1f} m, held {self._alt_ref[i]:.1f} m",
+                lambda alt=alt, i=i: f"altitude {alt:.1f} m, held {self._alt_ref[i]:.1f} m",
             )
             outside = (
                 va < env.min_airspeed_m_s
@@ -576,7 +678,7 @@ class JsbsimPlant(Plant):
                 i,
                 ENVELOPE_EVENT,
                 outside,
-                f"airspeed {va:.1f} m/s, bank {math.degrees(roll):.0f} deg, "
+                lambda va=va, roll=roll, pitch=pitch: f"airspeed {va:.1f} m/s, bank {math.degrees(roll):.0f} deg, "
                 f"pitch {math.degrees(pitch):.0f} deg",
             )
 

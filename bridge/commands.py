@@ -10,6 +10,14 @@ The endpoint turns the commands it accepted into the plant's input u = (a [m/s^2
 
 Nothing non-finite or outside the limits reaches the plant: such a command is rejected (setpoints) or DENIED
 (commands), counted by reason, and the previous command stays in force.
+
+Link-loss failsafe: once the agent has been heard (an accepted native setpoint, roll target or GUIDED speed
+command), the endpoint enters the failsafe when no agent command has been accepted for more than
+``failsafe_after_s`` of sim time (wall mode), or at once when :meth:`CommandState.enter_failsafe` is called
+(lockstep: the plant gave up waiting for the tick's command).  Failsafe = hold altitude (the plant always
+does), hold the speed flown at entry clipped to [v_min, v_max] (approached at up to a_max), wings level
+(omega = 0); the agent's old setpoints and roll target are dropped.  The next accepted agent command ends it.
+Both moments are appended to :attr:`CommandState.events` as (sim time [s], kind, text).
 """
 
 from __future__ import annotations
@@ -36,6 +44,10 @@ BOUND_REL_TOL = 1e-6
 ROLL_TIMEOUT_S = 3.0
 #: A native setpoint older than this stops acting [s of sim time]; the plant then holds speed, wings level.
 SETPOINT_TIMEOUT_S = 1.0
+#: Sim time without an accepted agent command after which the link-loss failsafe starts [s] (default).
+FAILSAFE_AFTER_S = 0.2
+FAILSAFE = "failsafe"
+LINK_REGAINED = "link_regained"
 
 
 @dataclass(frozen=True)
@@ -55,8 +67,15 @@ class CommandState:
     """The commands in force at one plant endpoint and the counts of those it refused."""
 
     def __init__(self, limits: CommandLimits, initial_speed_m_s: float,
-                 setpoint_timeout_s: float = SETPOINT_TIMEOUT_S, roll_timeout_s: float = ROLL_TIMEOUT_S) -> None:
+                 setpoint_timeout_s: float = SETPOINT_TIMEOUT_S, roll_timeout_s: float = ROLL_TIMEOUT_S,
+                 failsafe_after_s: float = FAILSAFE_AFTER_S) -> None:
         self.limits = limits
+        self.failsafe_after_s = failsafe_after_s
+        self.linked = False
+        """Has an agent command ever been accepted (the failsafe only guards a link that existed)?"""
+        self.in_failsafe = False
+        self.events: list[tuple[float, str, str]] = []
+        self._agent_at_s = -math.inf
         self.setpoint_timeout_s = setpoint_timeout_s
         self.roll_timeout_s = roll_timeout_s
         self.rejected: Counter[str] = Counter()
@@ -84,6 +103,7 @@ class CommandState:
             return self._reject("native.omega_rad_s")
         self._native, self._native_at_s = cmd, now_s
         self._speed_target = None
+        self._agent_heard(now_s)
         return True
 
     def roll(self, target: RollTarget, speed_m_s: float, now_s: float) -> bool:
@@ -93,9 +113,10 @@ class CommandState:
         if not self.limits.within(turn_for_roll(speed_m_s, target.roll_rad), self.limits.omega_max_rad_s):
             return self._reject("roll.omega_rad_s")
         self._roll_rad, self._roll_at_s = target.roll_rad, now_s
+        self._agent_heard(now_s)
         return True
 
-    def speed(self, target: SpeedTarget, guided: bool) -> int:
+    def speed(self, target: SpeedTarget, guided: bool, now_s: float | None = None) -> int:
         """Take a speed command; returns the MAV_RESULT for its COMMAND_ACK."""
         lim = self.limits
         allowed = (SPEED_TYPE_AIRSPEED,) if guided else (SPEED_TYPE_AIRSPEED, SPEED_TYPE_GROUNDSPEED)
@@ -114,12 +135,37 @@ class CommandState:
             self._reject("speed.accel_m_s2")
             return mavlink.MAV_RESULT_DENIED
         self._speed_target, self._speed_rate = v, rate
+        if guided and now_s is not None:
+            self._agent_heard(now_s)
         if not guided:
             self._native = None  # a ground station's speed command takes over from a stale stream at once
         return mavlink.MAV_RESULT_ACCEPTED
 
+    # ---- link-loss failsafe ------------------------------------------------------------------------------
+    def _agent_heard(self, now_s: float) -> None:
+        self._agent_at_s = now_s
+        self.linked = True
+        if self.in_failsafe:
+            self.in_failsafe = False
+            self.events.append((now_s, LINK_REGAINED, "agent command accepted: the agent has control again"))
+
+    def enter_failsafe(self, now_s: float, speed_m_s: float, why: str) -> None:
+        """Start the failsafe now: hold this speed (clipped to the speed bounds) and altitude, wings level."""
+        if self.in_failsafe:
+            return
+        lim = self.limits
+        self.in_failsafe = True
+        self._native = None
+        self._roll_at_s = -math.inf
+        self._speed_target = min(max(speed_m_s, lim.v_min_m_s), lim.v_max_m_s)
+        self._speed_rate = 0.0
+        self.events.append((now_s, FAILSAFE, f"link-loss failsafe ({why}): hold altitude and "
+                                             f"{self._speed_target:.2f} m/s, wings level"))
+
     def output(self, speed_m_s: float, now_s: float, dt_s: float) -> tuple[float, float]:
         """u = (a, omega) for the tick starting at ``now_s`` with measured speed ``speed_m_s``."""
+        if self.linked and not self.in_failsafe and now_s - self._agent_at_s > self.failsafe_after_s:
+            self.enter_failsafe(now_s, speed_m_s, f"no agent command for {now_s - self._agent_at_s:.3f} s")
         if self._native is not None and now_s - self._native_at_s <= self.setpoint_timeout_s:
             return self._native.a_m_s2, self._native.omega_rad_s
         if self._speed_target is None:

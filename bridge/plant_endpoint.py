@@ -7,16 +7,36 @@ commands in force in a :class:`~bridge.commands.CommandState`.  Peers are learnt
 
 Lockstep (:mod:`bridge.lockstep`): :meth:`PlantEndpoint.publish` opens tick k; the tick is *released* when a
 setpoint stamped with tick k arrives (SET_POSITION_TARGET_LOCAL_NED, or the GUIDED pair's SET_ATTITUDE_TARGET),
-accepted or rejected; :func:`wait_released` blocks until every endpoint of a process is released.
+accepted (a rejected one, e.g. a NaN stamped for the open tick, releases nothing); :func:`wait_released`
+blocks until every endpoint of a process is released.
+
+Hostile input: every datagram goes through a :class:`~bridge.guard.FrameGuard` (header walk, message-id
+whitelist, signing) before anything is decoded, then the decoded commands are checked: addressed to this
+system (``foreign_target`` otherwise), setpoints from this UAV's agent (system = UAV id, component
+MAV_COMP_ID_ONBOARD_COMPUTER; ``wrong_source`` otherwise), stamped with the open tick, values finite and inside
+the limits (:mod:`bridge.commands`).  :attr:`PlantEndpoint.rejected_packets` counts every refusal by reason.
+One :meth:`PlantEndpoint.poll` handles at most :data:`MAX_DATAGRAMS_PER_POLL` datagrams, so a flood costs
+bounded work per call and the lockstep wait keeps checking its deadlines; datagrams are served in arrival
+order, so the agent's command behind a flood is reached.  Peers (where telemetry goes) are learnt only from
+datagrams that carried at least one valid (and, with signing, authentic) frame; when :data:`MAX_PEERS` are
+known, the one heard least recently gives way.
+
+Link loss (lockstep): an endpoint whose agent has been heard but whose tick command has not come within
+``failsafe_wait_s`` of wall time is marked ``lost`` and flies on in the failsafe of :mod:`bridge.commands`;
+while lost, a tick waits at most one control period of wall time for its command (real-time pacing, so that a
+returning or restarted agent can answer an open tick); the first accepted command gives it control again.
 """
 
 from __future__ import annotations
 
+import time
+from collections import Counter
 from collections.abc import Sequence
 from dataclasses import dataclass
 from types import TracebackType
 
-from bridge.commands import CommandLimits, CommandState
+from bridge.commands import FAILSAFE_AFTER_S, CommandLimits, CommandState
+from bridge.guard import FrameGuard, sign_outgoing
 from bridge.lockstep import Deadline, TickClock
 from bridge.mapping import (
     AuxSample,
@@ -30,10 +50,19 @@ from bridge.mapping import (
     roll_target,
     speed_target,
 )
-from bridge.wire import COMP_AUTOPILOT, Address, LinkError, UdpSocket, decode, mavlink, new_codec, wait_readable
+from bridge.wire import COMP_AGENT, COMP_AUTOPILOT, Address, LinkError, UdpSocket, mavlink, new_codec, wait_readable
 
-#: At most this many peers get telemetry (the first ones heard stay).
+#: At most this many peers get telemetry (the least recently heard one gives way to a new one).
 MAX_PEERS = 8
+#: Datagrams one poll() handles at most (bounded work per call under a flood).
+MAX_DATAGRAMS_PER_POLL = 256
+#: The message ids a plant endpoint decodes; every other id is counted ``unused_msgid`` undecoded.
+PLANT_WANTS = frozenset({
+    mavlink.MAVLINK_MSG_ID_HEARTBEAT, mavlink.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED,
+    mavlink.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET, mavlink.MAVLINK_MSG_ID_COMMAND_LONG,
+    mavlink.MAVLINK_MSG_ID_COMMAND_INT,
+})
+SETPOINT_TYPES = ("SET_POSITION_TARGET_LOCAL_NED", "SET_ATTITUDE_TARGET")
 SPEED_COMMANDS = (mavlink.MAV_CMD_GUIDED_CHANGE_SPEED, mavlink.MAV_CMD_DO_CHANGE_SPEED)
 
 
@@ -55,15 +84,24 @@ class PlantEndpoint:
     """UAV ``uav_id``'s endpoint bound to ``bind``; ``initial_speed_m_s`` is the speed held before any command."""
 
     def __init__(self, uav_id: int, bind: Address, limits: CommandLimits, clock: TickClock,
-                 initial_speed_m_s: float, static_peers: Sequence[Address] = ()) -> None:
+                 initial_speed_m_s: float, static_peers: Sequence[Address] = (), signing_key: bytes | None = None,
+                 failsafe_after_s: float = FAILSAFE_AFTER_S) -> None:
         self.uav_id = uav_id
         self.clock = clock
-        self.commands = CommandState(limits, initial_speed_m_s)
+        self.commands = CommandState(limits, initial_speed_m_s, failsafe_after_s=failsafe_after_s)
         self.counters = EndpointCounters()
+        self.guard = FrameGuard(PLANT_WANTS, signing_key)
         self.socket = UdpSocket(*bind)
         self._tx = new_codec(uav_id, COMP_AUTOPILOT)
+        if signing_key is not None:
+            sign_outgoing(self._tx, signing_key)
         self._rx = new_codec(uav_id, COMP_AUTOPILOT)
+        self._static = frozenset(static_peers)
         self.peers: dict[Address, None] = dict.fromkeys(static_peers)
+        self.lost = False
+        """Lockstep: the agent stopped answering and this endpoint flies in failsafe."""
+        self.refused: Counter[str] = Counter()
+        """Refusals of the endpoint itself (foreign_target, wrong_source, stale/future setpoints)."""
         self.tick = -1
         self.released = False
         self.speed_m_s = initial_speed_m_s
@@ -89,71 +127,119 @@ class PlantEndpoint:
             self.socket.send(self._last, peer)
 
     # ---- receiving ----------------------------------------------------------------------------------
-    def poll(self) -> None:
-        """Handle every datagram waiting."""
-        while (got := self.socket.receive()) is not None:
+    @property
+    def rejected_packets(self) -> Counter[str]:
+        """Every refused datagram, frame or command of this endpoint, by reason."""
+        out = Counter(self.guard.rejected)
+        out.update(self.refused)
+        out.update(self.commands.rejected)
+        return out
+
+    def poll(self, budget: int = MAX_DATAGRAMS_PER_POLL) -> int:
+        """Handle up to ``budget`` waiting datagrams; returns how many were handled."""
+        handled = 0
+        while handled < budget and (got := self.socket.receive()) is not None:
+            handled += 1
             data, peer = got
-            if peer not in self.peers and len(self.peers) < MAX_PEERS:
-                self.peers[peer] = None
-                if self._last:
-                    self.socket.send(self._last, peer)  # a new peer gets the open tick at once
-            for msg in decode(self._rx, data):
+            msgs = self.guard.messages(self._rx, data)
+            if not msgs:
+                continue
+            self._heard_from(peer)
+            for msg in msgs:
                 self._handle(msg, peer)
+        return handled
+
+    def _heard_from(self, peer: Address) -> None:
+        """A valid datagram came from ``peer``: keep it (most recent last) as a telemetry destination."""
+        if peer in self.peers:
+            if peer not in self._static:
+                del self.peers[peer]
+                self.peers[peer] = None
+            return
+        if len(self.peers) >= MAX_PEERS:
+            oldest = next((p for p in self.peers if p not in self._static), None)
+            if oldest is None:
+                return
+            del self.peers[oldest]
+        self.peers[peer] = None
+        if self._last:
+            self.socket.send(self._last, peer)  # a new peer gets the open tick at once
+
+    def _refuse(self, reason: str) -> bool:
+        self.refused[reason] += 1
+        return False
 
     def _for_me(self, msg: mavlink.MAVLink_message) -> bool:
         if msg.target_system in (0, self.uav_id):
             return True
         self.counters.foreign += 1
-        return False
+        return self._refuse("foreign_target")
+
+    def _from_agent(self, msg: mavlink.MAVLink_message) -> bool:
+        if msg.get_srcSystem() == self.uav_id and msg.get_srcComponent() == COMP_AGENT:
+            return True
+        return self._refuse("wrong_source")
 
     def _handle(self, msg: mavlink.MAVLink_message, peer: Address) -> None:
         kind = msg.get_type()
-        if kind == "BAD_DATA":
-            self.counters.bad_data += 1
-        elif kind == "SET_POSITION_TARGET_LOCAL_NED":
-            if self._for_me(msg) and self._current(msg.time_boot_ms):
-                try:
-                    cmd = native_command(msg)
-                except MappingError:
-                    self.commands.rejected["native.profile"] += 1
+        if kind in SETPOINT_TYPES:
+            if not (self._for_me(msg) and self._from_agent(msg) and self._current(msg.time_boot_ms)):
+                return
+            now_s = self.clock.time_s(self.tick)
+            try:
+                if kind == "SET_POSITION_TARGET_LOCAL_NED":
+                    ok = self.commands.native(native_command(msg), now_s)
                 else:
-                    self.commands.native(cmd, self.clock.time_s(self.tick))
-        elif kind == "SET_ATTITUDE_TARGET":
-            if self._for_me(msg) and self._current(msg.time_boot_ms):
-                try:
-                    target = roll_target(msg)
-                except MappingError:
-                    self.commands.rejected["roll.message"] += 1
-                else:
-                    self.commands.roll(target, self.speed_m_s, self.clock.time_s(self.tick))
+                    ok = self.commands.roll(roll_target(msg), self.speed_m_s, now_s)
+            except MappingError:
+                self.commands.rejected["native.profile" if kind == "SET_POSITION_TARGET_LOCAL_NED"
+                                       else "roll.message"] += 1
+                return
+            if ok:
+                self._take_tick(msg.time_boot_ms)
         elif kind in ("COMMAND_INT", "COMMAND_LONG") and self._for_me(msg):
             self._command(msg, peer)
 
     def _current(self, time_ms: int) -> bool:
-        """Is a setpoint stamped ``time_ms`` the one for the open tick?  Releases the tick when it is."""
+        """Is a setpoint stamped ``time_ms`` the one for the open tick (not yet released)?"""
         if not self.clock.lockstep:
             if time_ms < self._last_setpoint_ms:
                 self.counters.stale_setpoints += 1
-                return False
-            self._last_setpoint_ms = time_ms
+                return self._refuse("stale_setpoint")
             return True
         now_ms = self.clock.time_ms(self.tick)
         if time_ms < now_ms or (time_ms == now_ms and self.released):
             self.counters.stale_setpoints += 1
-            return False
+            return self._refuse("stale_setpoint")
         if time_ms > now_ms:
             self.counters.future_setpoints += 1
-            return False
-        self.released = True
+            return self._refuse("future_setpoint")
         return True
+
+    def _take_tick(self, time_ms: int) -> None:
+        """An accepted setpoint: it releases the open tick (lockstep) and ends a lockstep link loss."""
+        if self.clock.lockstep:
+            self.released = True
+            self.lost = False
+        else:
+            self._last_setpoint_ms = time_ms
+
+    def lose_link(self, why: str) -> None:
+        """Lockstep: stop waiting for this agent; fly the failsafe until it answers an open tick again."""
+        self.lost = True
+        self.commands.enter_failsafe(self.clock.time_s(self.tick), self.speed_m_s, why)
 
     def _command(self, msg: mavlink.MAVLink_message, peer: Address) -> None:
         if msg.command in SPEED_COMMANDS:
             guided = msg.command == mavlink.MAV_CMD_GUIDED_CHANGE_SPEED
-            result = self.commands.speed(speed_target(msg), guided=guided)
+            if guided and not self._from_agent(msg):
+                result = mavlink.MAV_RESULT_DENIED
+            else:
+                result = self.commands.speed(speed_target(msg), guided=guided, now_s=self.clock.time_s(self.tick))
         else:
             result = mavlink.MAV_RESULT_UNSUPPORTED
             self.counters.unsupported_commands += 1
+            self.refused["unsupported_command"] += 1
         ack = encode_command_ack(self._tx, msg.command, result, msg.get_srcSystem(), msg.get_srcComponent())
         self.socket.send(ack, peer)
         self.counters.acks_sent += 1
@@ -182,19 +268,39 @@ def poll_all(endpoints: Sequence[PlantEndpoint], timeout_s: float) -> None:
         by_fd[sock.fileno()].poll()
 
 
-def wait_released(endpoints: Sequence[PlantEndpoint], clock: TickClock) -> None:
-    """Block until every endpoint's open tick has its command (lockstep); LinkError after ``timeout_s``."""
+def wait_released(endpoints: Sequence[PlantEndpoint], clock: TickClock,
+                  failsafe_wait_s: float | None = None) -> None:
+    """Block until every endpoint's open tick has its command (lockstep).
+
+    Without ``failsafe_wait_s``: LinkError after ``clock.timeout_s``.  With it, an endpoint whose agent has been
+    heard before and is silent for ``failsafe_wait_s`` [s of wall time] is put in failsafe (:meth:`lose_link`)
+    instead; an endpoint already lost waits at most one control period.  An endpoint never heard from keeps
+    the ``timeout_s`` rule (an agent still starting up is not a lost link).
+    """
+    start = time.monotonic()
     deadline: Deadline | None = None
     while True:
         pending = [ep for ep in endpoints if not ep.released]
-        if not pending:
-            return
+        live = [ep for ep in pending if not ep.lost]
+        waited_s = time.monotonic() - start
+        if not live:
+            if not pending or waited_s >= clock.dt_s:
+                return
+            poll_all(endpoints, clock.dt_s - waited_s)
+            continue
         if deadline is None:
-            ids = ", ".join(str(ep.uav_id) for ep in pending)
-            deadline = Deadline(clock, f"plant endpoint(s) of UAV {ids}: command for tick {pending[0].tick}")
-        poll_all(endpoints, deadline.slice_s())
+            ids = ", ".join(str(ep.uav_id) for ep in live)
+            deadline = Deadline(clock, f"plant endpoint(s) of UAV {ids}: command for tick {live[0].tick}")
+        slice_s = deadline.slice_s()
+        if failsafe_wait_s is not None:
+            slice_s = min(slice_s, max(0.0, failsafe_wait_s - waited_s))
+        poll_all(endpoints, slice_s)
         if deadline.due_resend():
             for ep in pending:
                 ep.resend()
+        if failsafe_wait_s is not None and time.monotonic() - start >= failsafe_wait_s:
+            for ep in live:
+                if ep.commands.linked and not ep.released:
+                    ep.lose_link(f"lockstep: no command for tick {ep.tick} within {failsafe_wait_s:g} s")
         if deadline.expired():
             raise LinkError(deadline.message())

@@ -30,6 +30,10 @@ from controller.geometry import wrap_angle
 from controller.graph import CommGraph
 
 
+#: Message ages below this [s] are round-off of "made now" (stamps are sums of ticks): treated as 0.
+STAMP_TOL_S = 1e-9
+
+
 class ObserverConfigError(ValueError):
     """Observer parameters are out of range; the message names the field."""
 
@@ -49,10 +53,15 @@ class ObserverParams:
     substep_s: float = 0.01
     #: A message older than this [s] is dropped from the consensus (``controller.staleness``); inf keeps all.
     max_age_s: float = float("inf")
+    #: Super-twisting gains of follower i scale by g = 1 / (1 + age_i / gain_age_s), b_1 by g and b_2 by g^2
+    #: (the same channel on a slower time scale), age_i [s] the weighted mean age of its messages: stale data
+    #: gets a lower gain, which keeps the consensus from a delay-driven limit cycle.  inf: no scaling.
+    gain_age_s: float = float("inf")
 
     def __post_init__(self) -> None:
-        if not self.max_age_s > 0:
-            raise ObserverConfigError(f"max_age_s must be > 0, got {self.max_age_s}")
+        for name in ("max_age_s", "gain_age_s"):
+            if not getattr(self, name) > 0:
+                raise ObserverConfigError(f"{name} must be > 0, got {getattr(self, name)}")
         for name in ("alpha_m_s", "b_v1", "b_v2", "b_theta1", "b_theta2", "substep_s"):
             value = getattr(self, name)
             if not (np.isfinite(value) and value > 0):
@@ -201,6 +210,12 @@ def observer_step(est: LeaderEstimate, inbox: Inbox, t_s: float, dt_s: float,
     y = np.stack([est.speed_m_s, est.course_rad], axis=1)
     r = np.stack([est.accel_m_s2, est.course_rate_rad_s], axis=1)
     b1, b2, layer, safe_layer = _channel_gains(p)
+    if np.isfinite(p.gain_age_s):  # lower gain for stale data (ObserverParams.gain_age_s)
+        age = t_s - m.stamp_s
+        age = np.where(age > STAMP_TOL_S, age, 0.0)  # a stamp of now, up to round-off, is fresh
+        mean_age = np.einsum("nk,nk->n", w, age) / np.where(heard, w_sum, 1.0)
+        g = (1.0 / (1.0 + mean_age / p.gain_age_s))[:, None]
+        b1, b2 = b1[None, :] * g, b2[None, :] * g * g
     step_max = h * p.alpha_m_s
     sig = np.empty_like(y)
     drift = np.empty_like(x)

@@ -21,6 +21,7 @@ from aircraft.disturbance import (
     RandomDisturbance,
     SinusoidDisturbance,
 )
+from bridge.guard import SigningError, load_key
 from controller.agent import ControllerParams
 from controller.geometry import wrap_angle
 from controller.graph import CommGraph, GraphError
@@ -94,6 +95,8 @@ class ObserverSpec:
     layer_theta_rad: float = 0.05
     substep_s: float = 0.01
     converged_tol: float = 0.01
+    #: Age of neighbour data [s] at which the super-twisting gains halve (``ObserverParams.gain_age_s``).
+    gain_age_s: float = 0.1
 
 
 @dataclass(frozen=True)
@@ -192,6 +195,8 @@ class JsbsimSpec:
 
 
 CLOCK_MODES = ("lockstep", "wall")
+#: The link-loss failsafe must start within 0.5 s of sim time; one control tick is added to this bound.
+MAX_FAILSAFE_AFTER_S = 0.4
 COMMAND_PROFILES = ("native", "guided")
 
 
@@ -206,6 +211,13 @@ class MavlinkSpec:
     GLOBAL_POSITION_INT go out every ``aux_every_ticks`` ticks (1 = the control rate), HEARTBEAT at 1 Hz.
     ``plants_per_process`` / ``agents_per_process`` group several UAVs in one process.  A lockstep peer
     silent for ``resend_s`` is sent the last packets again; after ``timeout_s`` the run stops.
+
+    ``signing_key_file``: a file with a 32-byte key as 64 hex digits turns on MAVLink 2 signing of every link
+    (agent <-> plant and the swarm link; "" = off; a relative path is relative to the current directory);
+    only HEARTBEAT is accepted unsigned (``bridge.guard``).  Link loss (``bridge.commands``): a plant whose
+    agent has been heard enters the failsafe (hold altitude and speed, wings level) after ``failsafe_after_s``
+    of sim time without an agent command, or, in lockstep, once it has waited ``failsafe_wait_s`` of wall time
+    for a tick's command.
     """
 
     host: str = "127.0.0.1"
@@ -219,6 +231,13 @@ class MavlinkSpec:
     agents_per_process: int = 1
     resend_s: float = 0.5
     timeout_s: float = 20.0
+    signing_key_file: str = ""
+    failsafe_after_s: float = 0.2
+    failsafe_wait_s: float = 3.0
+
+    def signing_key(self) -> bytes | None:
+        """The signing key (None when signing is off); SigningError when the file is missing or malformed."""
+        return load_key(self.signing_key_file) if self.signing_key_file else None
 
 
 @dataclass(frozen=True)
@@ -355,6 +374,7 @@ class Scenario:
                 layer_theta_rad=o.layer_theta_rad,
                 substep_s=o.substep_s,
                 max_age_s=self.swarm_link.max_age_s,
+                gain_age_s=o.gain_age_s,
             ),
             nominal=NominalParams(
                 alpha1_m_s=n.alpha1_m_s,
@@ -430,7 +450,7 @@ def validate(s: Scenario) -> None:
         _positive(getattr(s.nominal, name), f"nominal.{name}")
     for name in ("eps_a_m_s2", "eps_w_rad_s", "layer_s_m_s", "layer_theta"):
         _positive(getattr(s.nominal, name), f"nominal.{name}", allow_zero=True)
-    for name in ("alpha_m_s", "b_v1", "b_v2", "b_theta1", "b_theta2", "substep_s", "converged_tol"):
+    for name in ("alpha_m_s", "b_v1", "b_v2", "b_theta1", "b_theta2", "substep_s", "converged_tol", "gain_age_s"):
         _positive(getattr(s.observer, name), f"observer.{name}")
     for name in ("layer_pos_m", "layer_v_m_s", "layer_theta_rad"):
         _positive(getattr(s.observer, name), f"observer.{name}", allow_zero=True)
@@ -514,8 +534,19 @@ def _validate_jsbsim_mavlink(s: Scenario) -> None:
         raise ScenarioError("mavlink.swarm_base_port: its port range overlaps mavlink.plant_base_port's")
     for name in ("aux_every_ticks", "plants_per_process", "agents_per_process"):
         _positive(getattr(m, name), f"mavlink.{name}")
-    for name in ("guided_lead_s", "resend_s", "timeout_s"):
+    for name in ("guided_lead_s", "resend_s", "timeout_s", "failsafe_after_s", "failsafe_wait_s"):
         _positive(getattr(m, name), f"mavlink.{name}")
+    if m.failsafe_after_s > MAX_FAILSAFE_AFTER_S:
+        raise ScenarioError(f"mavlink.failsafe_after_s: must be at most {MAX_FAILSAFE_AFTER_S} s (the link-loss "
+                            f"rule), got {m.failsafe_after_s}")
+    if m.failsafe_wait_s >= m.timeout_s:
+        raise ScenarioError(f"mavlink.failsafe_wait_s: must be below mavlink.timeout_s ({m.timeout_s}), "
+                            f"got {m.failsafe_wait_s}")
+    if m.signing_key_file:
+        try:
+            m.signing_key()
+        except SigningError as exc:
+            raise ScenarioError(f"mavlink.signing_key_file: {exc}") from None
     ms = s.control_dt_s * 1000.0
     if s.plant == "jsbsim" and abs(ms - round(ms)) > 1e-9:
         raise ScenarioError(f"control_dt_s: {s.control_dt_s} must be a whole number of milliseconds (time_boot_ms)")

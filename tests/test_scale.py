@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from conftest import SCENARIOS
 
 import controller.neighbours as nb
 from sitl.metrics import pairwise_separation, separation_stats, summarize
 from sitl.run import run_scenario
 from sitl.scenario import load_scenario
-from conftest import SCENARIOS
 
 
 @pytest.mark.parametrize("n", [80, 400])
