@@ -543,6 +543,12 @@ class JsbsimPlant(Plant):
             self._telemetry = PlantTelemetry(d_a.copy(), d_om.copy(), self._read_extras())
         return self._telemetry
 
+    def disturbance(self) -> tuple[np.ndarray, np.ndarray]:
+        """(v' - a_cmd [m/s^2], course' - omega_cmd [rad/s]) over the last step, shape (N,) each: the
+        disturbance of :meth:`telemetry` without reading the extras."""
+        d_a, d_om = self._disturbance
+        return d_a.copy(), d_om.copy()
+
     def events(self) -> list[PlantEvent]:
         out, self._events = self._events, []
         return out

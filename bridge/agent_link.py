@@ -3,7 +3,9 @@
 The link binds a free local port, says hello with a HEARTBEAT (so the plant learns where to send telemetry),
 keeps the LOCAL_POSITION_NED fixes it receives by tick, and sends u = (a, omega) in one of the two command
 profiles of :mod:`bridge.mapping`.  COMMAND_ACKs are counted by result.  :func:`wait_fixes` is the agent's
-lockstep wait for tick k's telemetry on all its links.
+lockstep wait for tick k's telemetry on all its links.  Received datagrams pass a
+:class:`~bridge.guard.FrameGuard` (only LOCAL_POSITION_NED and COMMAND_ACK are decoded; with a signing key,
+only authentic fresh frames); refusals are counted by reason in ``AgentLink.guard.rejected``.
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from types import TracebackType
 
+from bridge.guard import FrameGuard, sign_outgoing
 from bridge.lockstep import Deadline, TickClock
 from bridge.mapping import (
     PROFILES,
@@ -23,7 +26,7 @@ from bridge.mapping import (
     encode_native,
     planar_fix,
 )
-from bridge.wire import COMP_AGENT, Address, LinkError, UdpSocket, decode, mavlink, new_codec, wait_readable
+from bridge.wire import COMP_AGENT, Address, LinkError, UdpSocket, mavlink, new_codec, wait_readable
 
 #: What an agent decodes of its plant's traffic (the rest, ATTITUDE and so on, is skipped unread).
 AGENT_WANTS = frozenset({mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, mavlink.MAVLINK_MSG_ID_COMMAND_ACK})
@@ -47,14 +50,17 @@ class AgentLink:
     """UAV ``uav_id``'s agent talking to the plant endpoint at ``plant``."""
 
     def __init__(self, uav_id: int, plant: Address, clock: TickClock, settings: ProfileSettings,
-                 bind_host: str = "127.0.0.1") -> None:
+                 bind_host: str = "127.0.0.1", signing_key: bytes | None = None) -> None:
         self.uav_id = uav_id
         self.plant = plant
         self.clock = clock
         self.settings = settings
         self.socket = UdpSocket(bind_host, 0)
         self._tx = new_codec(uav_id, COMP_AGENT)
+        if signing_key is not None:
+            sign_outgoing(self._tx, signing_key)
         self._rx = new_codec(uav_id, COMP_AGENT)
+        self.guard = FrameGuard(AGENT_WANTS, signing_key)
         self.fixes: dict[int, PlanarFix] = {}
         self.latest: PlanarFix | None = None
         self.acks: Counter[int] = Counter()
@@ -68,7 +74,7 @@ class AgentLink:
     def poll(self) -> None:
         while (got := self.socket.receive()) is not None:
             data, _ = got
-            for msg in decode(self._rx, data, AGENT_WANTS):
+            for msg in self.guard.messages(self._rx, data):
                 kind = msg.get_type()
                 if kind == "LOCAL_POSITION_NED" and msg.get_srcSystem() == self.uav_id:
                     fix = planar_fix(msg)

@@ -155,6 +155,10 @@ class SwarmHub:
                 missing = [s for s in self.all_ids if max(need, 0) not in self._arrived[s]]
                 raise LinkError(f"{deadline.message()}; missing senders {missing}")
 
+    def join(self, tick: int) -> None:
+        """An agent that starts (or resumes) at ``tick``: ticks before it are never waited for."""
+        self._seen_tick = max(self._seen_tick, tick - 1)
+
     def view(self, tick: int) -> dict[int, dict[int, SwarmPacket]]:
         """Receiver -> sender -> the newest packet visible at tick k under the network model.
 

@@ -7,6 +7,12 @@ and send u in the scenario's command profile, stamped with tick k.  Follower i w
 virtual leader, whose trajectory every agent can compute from the scenario, through the same network model
 (sender id 0).  Agents grouped in one process run as one batched controller call: each row is still its
 own agent with its own inbox, link and sensed set, so the batch changes nothing an agent computes.
+
+Joining (lockstep): an agent answers the tick its plants are at.  At start it takes the newest tick every
+link has telemetry of (tick 0 in a normal run: a plant does not step before its agent answered), and whenever
+every link holds telemetry newer than the tick it was about to wait for (it was stopped and resumed, and the
+plant flew on in failsafe) it jumps there and starts its controller afresh.  A restarted agent so takes
+control again; in a run where nothing was lost no jump can happen, so repeatability is unchanged.
 """
 
 from __future__ import annotations
@@ -18,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bridge.agent_link import AgentLink, ProfileSettings, wait_fixes, wait_latest
+from bridge.agent_link import AgentLink, ProfileSettings, poll_links, wait_fixes, wait_latest
 from bridge.lockstep import TickClock
 from bridge.mapping import MotionCommand, PlanarFix, SwarmPacket
 from bridge.swarm import NetworkModel, SwarmHub
@@ -125,6 +131,11 @@ class _Ears:
         return SensedUavs(*out)
 
 
+def _newest_common_tick(links: list[AgentLink]) -> int:
+    """The newest tick every link has telemetry of (-1 when a link has none)."""
+    return min((max(link.fixes) if link.fixes else -1) for link in links)
+
+
 def run_agent_process(s: Scenario, opts: AgentProcessOptions) -> int:
     """Fly the agents ``opts.uav_ids`` to the end of the scenario; returns 0 when every tick was flown."""
     clock = tick_clock(s)
@@ -147,7 +158,8 @@ def run_agent_process(s: Scenario, opts: AgentProcessOptions) -> int:
     links: list[AgentLink] = []
     hub: SwarmHub | None = None
     try:
-        links = [AgentLink(i, addr, clock, settings, m.host) for i, addr in zip(ids, opts.plants, strict=True)]
+        key = m.signing_key()
+        links = [AgentLink(i, addr, clock, settings, m.host, key) for i, addr in zip(ids, opts.plants, strict=True)]
         hub = SwarmHub(ids, range(1, s.n_uav + 1), opts.swarm_bind, opts.swarm_peers, model, clock, n_ticks)
         ears = _Ears(s, ids, hub, clock)
         for link in links:
@@ -155,8 +167,17 @@ def run_agent_process(s: Scenario, opts: AgentProcessOptions) -> int:
         state = None
         last_ms = [-1] * g
         k = 0
+        if clock.lockstep:
+            k = min(f.time_ms for f in wait_latest(links, last_ms, clock)) // clock.dt_ms
+            hub.join(k)
         while k <= n_ticks:
             if clock.lockstep:
+                poll_links(links, 0.0)
+                ahead = _newest_common_tick(links)
+                if ahead > k:
+                    log.warning("agents %s: plants are at tick %d, not %d; joining there", ids, ahead, k)
+                    k, state = ahead, None
+                    hub.join(k)
                 fixes = wait_fixes(links, k, clock)
             else:
                 fixes = wait_latest(links, last_ms, clock)

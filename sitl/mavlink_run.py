@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import logging
 import signal
+import socket
 import sys
 import time
 import tomllib
@@ -21,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from bridge.commands import FAILSAFE
 from bridge.wire import Address, LinkError, parse_address
 from sitl.agent_proc import AgentProcessOptions, run_agent_process
 from sitl.leader import LeaderTrajectory
@@ -62,6 +64,8 @@ def load_scenario_with(path: str | Path, sets: Sequence[str] = ()) -> Scenario:
         table = tomllib.loads(p.read_text(encoding="utf-8"))
     except OSError as exc:
         raise ScenarioError(f"{p}: cannot read the scenario file ({exc.strerror})") from exc
+    except UnicodeDecodeError as exc:
+        raise ScenarioError(f"{p}: not valid TOML (not UTF-8 text: {exc.reason} at byte {exc.start})") from exc
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"{p}: not valid TOML ({exc})") from exc
     for keys, value in parse_set(sets):
@@ -117,6 +121,20 @@ def child_specs(s: Scenario, scenario_path: Path, sets: Sequence[str], parts: Pa
             "--swarm-bind", _addr_arg([swarm_address(s, g)]), "--swarm-peers", _addr_arg(peers) or "none",
             *set_args)))
     return specs
+
+
+def check_ports_free(s: Scenario) -> None:
+    """Every UDP port a run would bind (plant endpoints, swarm hubs) can be bound now; ScenarioError naming
+    the first one in use, before anything is started or written."""
+    wanted = [(f"mavlink.plant_base_port (UAV {i})", plant_address(s, i)) for i in range(1, s.n_uav + 1)]
+    wanted += [(f"mavlink.swarm_base_port (agents {_ids_arg(g)})", swarm_address(s, g))
+               for g in groups(s.n_uav, s.mavlink.agents_per_process)]
+    for what, (host, port) in wanted:
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+            try:
+                sock.bind((host, port))
+            except OSError as exc:
+                raise ScenarioError(f"{what}: UDP port {host}:{port} is not free ({exc.strerror})") from None
 
 
 # ---- supervision and merge ----------------------------------------------------------------------------------
@@ -194,7 +212,21 @@ def merge_parts(s: Scenario, parts: Path, wall_time_s: float) -> RunLog:
     log_.time_s[:] = np.arange(n_ticks + 1) * s.control_dt_s
     log_.ticks_done = done
     log_.wall_time_s = wall_time_s
-    return log_.truncated() if done < n_ticks else log_
+    out = log_.truncated() if done < n_ticks else log_
+    out.events = [(t, "WARN" if kind == FAILSAFE else "INFO", f"uav {uid}: {text}")  # type: ignore[attr-defined]
+                  for t, uid, kind, text in link_events(parts)]
+    return out
+
+
+def link_events(parts: Path) -> list[tuple[float, int, str, str]]:
+    """(sim time [s], UAV id, kind, text) of every plant's link events (failsafe, link regained), by time."""
+    rows = []
+    for path in sorted(parts.glob("plant_*.npz")):
+        part = read_part(path)
+        if "event_t_s" in part:
+            rows += [(float(t), int(u), str(k), str(x)) for t, u, k, x in zip(
+                part["event_t_s"], part["event_uav"], part["event_kind"], part["event_text"], strict=True)]
+    return sorted(rows)
 
 
 def mavlink_report(s: Scenario, parts: Path) -> dict[str, Any]:
@@ -207,8 +239,12 @@ def mavlink_report(s: Scenario, parts: Path) -> dict[str, Any]:
     }
     totals: dict[str, Any] = {"refused_commands": 0, "stale_setpoints": 0, "future_setpoints": 0,
                               "swarm_lost_by_model": 0, "acks_refused": 0, "acks_accepted": 0}
+    rejected: dict[str, int] = {}
     for path in sorted(parts.glob("*.npz")):
         part = read_part(path)
+        if "rejected_reasons" in part:
+            for r, n in zip(part["rejected_reasons"], part["rejected_counts"].sum(axis=0), strict=True):
+                rejected[str(r)] = rejected.get(str(r), 0) + int(n)
         if "loop_wall_s" in part:
             totals["loop_wall_s"] = max(totals.get("loop_wall_s", 0.0), float(part["loop_wall_s"]))
         if "rejected_commands" in part:
@@ -221,6 +257,12 @@ def mavlink_report(s: Scenario, parts: Path) -> dict[str, Any]:
             totals["acks_refused"] += int(part["acks_refused"].sum())
     loop = totals.get("loop_wall_s", 0.0)
     totals["loop_real_time_factor"] = s.duration_s / loop if loop > 0 else None
+    totals["signing"] = bool(s.mavlink.signing_key_file)
+    totals["rejected_packets"] = dict(sorted(rejected.items()))
+    totals["rejected_packets_total"] = sum(rejected.values())
+    events = link_events(parts)
+    totals["failsafe_events"] = sum(1 for e in events if e[2] == FAILSAFE)
+    totals["link_events"] = [{"t_s": t, "uav": u, "kind": k, "text": x} for t, u, k, x in events]
     return out | totals
 
 
@@ -257,6 +299,7 @@ def fly(s: Scenario, args: argparse.Namespace, out_dir: Path, progress: Any) -> 
     if getattr(args, "agents_per_process", None):
         sets.append(f"mavlink.agents_per_process={args.agents_per_process}")
     s = load_scenario_with(args.scenario, sets)
+    check_ports_free(s)
     log_ = run_mavlink(s, Path(args.scenario), sets, out_dir, progress)
     return log_, mavlink_report(s, out_dir / "parts") | disturbance_report(s, log_)
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import math
 import os
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -46,32 +47,60 @@ def _nearest_all_pairs(pos: np.ndarray) -> float:
     return best
 
 
-def separation_stats(position_m: np.ndarray, d_s_m: float, probe_radius_m: float) -> tuple[np.ndarray, int]:
-    """Per-sample smallest pairwise distance (T,) and the number of entries into violation (a pair closer
-    than d_s_m that was not at the previous sample, counted per pair), for positions (T, N, 2).
+@dataclass(frozen=True)
+class SeparationEpisode:
+    """UAVs i < j (0-based) closer than D_s from sample ``start`` to ``stop`` (exclusive); ``min_m`` the closest."""
+
+    i: int
+    j: int
+    start: int
+    stop: int
+    min_m: float
+
+
+def separation_events(position_m: np.ndarray, d_s_m: float, probe_radius_m: float,
+                      ) -> tuple[np.ndarray, list[SeparationEpisode]]:
+    """Per-sample smallest pairwise distance (T,) and every episode of a pair closer than d_s_m, for positions
+    (T, N, 2), without forming all N^2 pairs per sample.
 
     Pairs within ``probe_radius_m`` come from the neighbour search (a grid for large N); a sample with no pair
     that close falls back to comparing all pairs, so the result is exact for any N.
     """
     t_n, n = position_m.shape[:2]
     if n < 2:
-        return np.full(t_n, np.inf), 0
+        return np.full(t_n, np.inf), []
     radius = max(probe_radius_m, d_s_m)
     zeros = np.zeros(n)
     min_sep = np.empty(t_n)
-    previous: set[tuple[int, int]] = set()
-    episodes = 0
+    open_eps: dict[tuple[int, int], tuple[int, float]] = {}
+    episodes: list[SeparationEpisode] = []
     for k in range(t_n):
         pos = position_m[k]
         sensed = sense_uavs(pos, zeros, zeros, radius)
         d = sensed.position_m - pos[:, None, :]
         dist = np.where(sensed.valid, np.hypot(d[..., 0], d[..., 1]), np.inf)
-        min_sep[k] = dist.min() if dist.size and np.isfinite(dist.min()) else _nearest_all_pairs(pos)
+        nearest = float(dist.min()) if dist.size else np.inf
+        min_sep[k] = nearest if np.isfinite(nearest) else _nearest_all_pairs(pos)
         i_idx, slot = np.nonzero(dist < d_s_m)
-        current = {(int(min(i, j)), int(max(i, j))) for i, j in zip(i_idx, sensed.ids[i_idx, slot], strict=True)}
-        episodes += len(current - previous)
-        previous = current
+        current: dict[tuple[int, int], float] = {}
+        for i, j, dd in zip(i_idx, sensed.ids[i_idx, slot], dist[i_idx, slot], strict=True):
+            current[(int(min(i, j)), int(max(i, j)))] = float(dd)
+        for pair, dd in current.items():
+            start, low = open_eps.get(pair, (k, np.inf))
+            open_eps[pair] = (start, min(low, dd))
+        for pair in [p for p in open_eps if p not in current]:
+            start, low = open_eps.pop(pair)
+            episodes.append(SeparationEpisode(pair[0], pair[1], start, k, low))
+    episodes += [SeparationEpisode(p[0], p[1], a, t_n, low) for p, (a, low) in open_eps.items()]
+    episodes.sort(key=lambda e: (e.start, e.i, e.j))
     return min_sep, episodes
+
+
+def separation_stats(position_m: np.ndarray, d_s_m: float, probe_radius_m: float) -> tuple[np.ndarray, int]:
+    """Per-sample smallest pairwise distance (T,) and the number of entries into violation (see
+    :func:`separation_events`)."""
+    min_sep, episodes = separation_events(position_m, d_s_m, probe_radius_m)
+    return min_sep, len(episodes)
 
 
 def obstacle_clearance(position_m: np.ndarray, centres_m: np.ndarray, safe_radius_m: np.ndarray) -> np.ndarray:

@@ -4,7 +4,9 @@ Per tick k: read every plant, publish tick k on its endpoint (LOCAL_POSITION_NED
 GLOBAL_POSITION_INT every ``aux_every_ticks``; HEARTBEAT once a second of sim time), then, in lockstep, wait
 until every endpoint has tick k's command, or, in wall mode, wait for tick k + 1's wall time while serving
 commands; step each plant under its endpoint's (a, omega).  What was flown is written to an ``.npz`` part
-(true double-precision states, measured disturbance, applied commands, refused-command counts).
+(true double-precision states, measured disturbance, applied commands, refused-command counts, the refused
+datagrams / frames / commands by reason (``rejected_reasons`` (R,), ``rejected_counts`` (G, R)), and the
+link events (``event_t_s``, ``event_uav``, ``event_kind``, ``event_text``) and a per-tick ``failsafe`` flag).
 """
 
 from __future__ import annotations
@@ -53,14 +55,19 @@ def tick_clock(s: Scenario) -> TickClock:
     return TickClock.from_seconds(s.control_dt_s, m.clock, m.resend_s, m.timeout_s)
 
 
-def _samples(plant: JsbsimPlant, time_ms: int, home_alt_m: float) -> tuple[VehicleSample, AuxSample, float, float]:
-    """Tick sample, aux sample, ground speed [m/s] and course [rad] of a single-UAV plant."""
+def _samples(plant: JsbsimPlant, time_ms: int, home_alt_m: float,
+             with_aux: bool = True) -> tuple[VehicleSample, AuxSample | None, float, float]:
+    """Tick sample, aux sample (None unless ``with_aux``: the extras are read only then), ground speed [m/s]
+    and course [rad] of a single-UAV plant."""
     st = plant.state()
-    x = plant.telemetry().extras
     v_n = float(st.speed_m_s[0] * np.cos(st.course_rad[0]))
     v_e = float(st.speed_m_s[0] * np.sin(st.course_rad[0]))
-    sample = VehicleSample(time_ms, float(st.north_m[0]), float(st.east_m[0]), float(x["down_m"][0]), v_n, v_e,
-                           float(x["velocity_down_m_s"][0]))
+    down, v_down = plant.vertical()
+    sample = VehicleSample(time_ms, float(st.north_m[0]), float(st.east_m[0]), float(down[0]), v_n, v_e,
+                           float(v_down[0]))
+    if not with_aux:
+        return sample, None, float(st.speed_m_s[0]), float(st.course_rad[0])
+    x = plant.telemetry().extras
     aux = AuxSample(
         roll_rad=float(x["roll_rad"][0]), pitch_rad=float(x["pitch_rad"][0]), yaw_rad=float(x["yaw_rad"][0]),
         roll_rate_rad_s=float(x["p_rad_s"][0]), pitch_rate_rad_s=float(x["q_rad_s"][0]),
@@ -85,7 +92,7 @@ def run_plant_process(s: Scenario, opts: PlantProcessOptions) -> int:
         "speed_m_s": np.zeros((n_ticks + 1, g)), "course_rad": np.zeros((n_ticks + 1, g)),
         "altitude_m": np.zeros((n_ticks + 1, g)), "disturbance_a": np.full((n_ticks, g), np.nan),
         "disturbance_omega": np.full((n_ticks, g), np.nan), "a_applied": np.zeros((n_ticks, g)),
-        "omega_applied": np.zeros((n_ticks, g)),
+        "omega_applied": np.zeros((n_ticks, g)), "failsafe": np.zeros((n_ticks, g), dtype=bool),
     }
     done = 0
     recorded = -1  # the last tick whose state row was written
@@ -96,9 +103,11 @@ def run_plant_process(s: Scenario, opts: PlantProcessOptions) -> int:
     try:
         plants = build_plants(s, ids)
         limits = command_limits(s)
+        key = m.signing_key()
         for i, p in zip(ids, plants, strict=True):
             endpoints.append(PlantEndpoint(i, (m.host, m.plant_base_port + i), limits, clock,
-                                           float(p.state().speed_m_s[0]), opts.gcs_peers))
+                                           float(p.state().speed_m_s[0]), opts.gcs_peers, signing_key=key,
+                                           failsafe_after_s=m.failsafe_after_s))
         log.info("plants %s listening on %s:%d.. (%s)", ids, m.host, m.plant_base_port + ids[0], m.clock)
         pacer = None if clock.lockstep else WallPacer(dt)
         loop0 = time.perf_counter()
@@ -109,26 +118,27 @@ def run_plant_process(s: Scenario, opts: PlantProcessOptions) -> int:
             time_ms = clock.time_ms(k)
             rec["time_s"][k] = clock.time_s(k)
             for c, (ep, p) in enumerate(zip(endpoints, plants, strict=True)):
-                sample, aux, speed, course = _samples(p, time_ms, s.jsbsim.home_alt_m)
+                sample, aux, speed, course = _samples(p, time_ms, s.jsbsim.home_alt_m, k % m.aux_every_ticks == 0)
                 rec["position_m"][k, c] = (sample.north_m, sample.east_m)
                 rec["speed_m_s"][k, c] = speed
                 rec["course_rad"][k, c] = course
-                rec["altitude_m"][k, c] = aux.alt_rel_m
-                ep.publish(k, sample, speed, aux if k % m.aux_every_ticks == 0 else None, k % hb_every == 0)
+                rec["altitude_m"][k, c] = -sample.down_m  # the altitude above home, exactly
+                ep.publish(k, sample, speed, aux, k % hb_every == 0)
             recorded = k
             if k == n_ticks:
                 break
             if clock.lockstep:
-                wait_released(endpoints, clock)
+                wait_released(endpoints, clock, m.failsafe_wait_s)
             else:
                 poll_all(endpoints, 0.0)
             for c, (ep, p) in enumerate(zip(endpoints, plants, strict=True)):
                 a, w = ep.command(dt)
                 p.step(np.array([a]), np.array([w]), dt)
-                tel = p.telemetry()
+                d_a, d_om = p.disturbance()
                 rec["a_applied"][k, c], rec["omega_applied"][k, c] = a, w
-                rec["disturbance_a"][k, c] = tel.disturbance_a_m_s2[0]
-                rec["disturbance_omega"][k, c] = tel.disturbance_omega_rad_s[0]
+                rec["failsafe"][k, c] = ep.commands.in_failsafe
+                rec["disturbance_a"][k, c] = d_a[0]
+                rec["disturbance_omega"][k, c] = d_om[0]
             done = k + 1
             progress.update(done)
             loop_wall = time.perf_counter() - loop0
@@ -156,6 +166,19 @@ def _counts(endpoints: Sequence[PlantEndpoint], g: int) -> dict[str, np.ndarray]
         out["bad_data"][c] = ep.counters.bad_data
         out["acks_sent"][c] = ep.counters.acks_sent
         out["unsupported_commands"][c] = ep.counters.unsupported_commands
+        out["bad_data"][c] = ep.guard.rejected.get("bad_crc", 0)
         if ep.commands.rejected:
             log.warning("UAV %d refused commands: %s", ep.uav_id, dict(ep.commands.rejected))
+    rejected = [ep.rejected_packets for ep in endpoints]
+    reasons = sorted({r for c in rejected for r in c})
+    out["rejected_reasons"] = np.array(reasons, dtype=str)
+    out["rejected_counts"] = np.array([[c.get(r, 0) for r in reasons] for c in rejected], dtype=int).reshape(
+        len(endpoints), len(reasons))
+    events = [(t, ep.uav_id, kind, text) for ep in endpoints for t, kind, text in ep.commands.events]
+    for t, uid, _kind, text in events:
+        log.info("UAV %d at %.2f s: %s", uid, t, text)
+    out["event_t_s"] = np.array([e[0] for e in events], dtype=float)
+    out["event_uav"] = np.array([e[1] for e in events], dtype=int)
+    out["event_kind"] = np.array([e[2] for e in events], dtype=str)
+    out["event_text"] = np.array([e[3] for e in events], dtype=str)
     return out

@@ -15,8 +15,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from sitl.metrics import obstacle_clearance, pairwise_separation
-from sitl.recorder import RUNLOG_NAME, UAV_COLOURS, RunContext, load_run_npz
+from sitl.metrics import obstacle_clearance, separation_events
+from sitl.recorder import RUNLOG_NAME, SEPARATION_PROBE_FACTOR, UAV_COLOURS, RunContext, load_run_npz
 from sitl.run import RunLog
 
 if TYPE_CHECKING:
@@ -115,8 +115,8 @@ def distances(ctx: RunContext, log: RunLog) -> Figure:
     fig, axes = _figure(SIZE_PANEL_IN, rows)
     ax = axes[0]
     if pos.shape[1] > 1:
-        sep = pairwise_separation(pos)
-        ax.plot(t, sep.min(axis=1), color="black", label=f"min separation (min {sep.min():.3f} m)")
+        min_sep, _ = separation_events(pos, ctx.d_s_m, SEPARATION_PROBE_FACTOR * ctx.d_s_m)
+        ax.plot(t, min_sep, color="black", label=f"min separation (min {min_sep.min():.3f} m)")
     ax.axhline(ctx.d_s_m, label=f"D_s = {ctx.d_s_m:g} m", **BOUND_STYLE)
     ax.set_ylabel("distance [m]")
     ax.legend(fontsize=8)

@@ -38,9 +38,12 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from controller.geometry import wrap_angle
-from sitl.metrics import obstacle_clearance, pairwise_separation
+from sitl.metrics import obstacle_clearance, separation_events
 from sitl.run import RunLog
 from sitl.scenario import Scenario
+
+#: Neighbour-search radius of the separation checks, in units of D_s (any value is exact; larger is slower).
+SEPARATION_PROBE_FACTOR = 4.0
 
 logger = logging.getLogger(__name__)
 
@@ -428,7 +431,8 @@ class RunRecorder:
         cols = [UAV_COLOURS[i % len(UAV_COLOURS)] for i in range(n)]
         tk = t[:k]
         if n > 1:
-            self._series("sep_min", t, pairwise_separation(pos).min(axis=1), ["min separation"], [SINGLE_COLOUR], 2.0)
+            min_sep, _ = separation_events(pos, ctx.d_s_m, SEPARATION_PROBE_FACTOR * ctx.d_s_m)
+            self._series("sep_min", t, min_sep, ["min separation"], [SINGLE_COLOUR], 2.0)
             self._bound("sep_bound", t, [ctx.d_s_m], ["D_s"])
         if ctx.obstacle_centre_m.shape[0]:
             clear = obstacle_clearance(pos, ctx.obstacle_centre_m, ctx.obstacle_safe_radius_m).min(axis=2)
@@ -586,12 +590,10 @@ def run_events(ctx: RunContext, log: RunLog, t: np.ndarray, pos: np.ndarray) -> 
                         f"for {b - a} sample(s)"))
     n = pos.shape[1]
     if n > 1:
-        iu, ju = np.triu_indices(n, 1)
-        sep = pairwise_separation(pos)
-        for p in range(sep.shape[1]):
-            for a, b in _episodes(sep[:, p] < ctx.d_s_m):
-                out.append((float(t[a]), "ERROR", f"uav {ids[iu[p]]} - uav {ids[ju[p]]}: separation "
-                            f"{float(sep[a:b, p].min()):.3f} m < D_s {ctx.d_s_m} m"))
+        _, episodes = separation_events(pos, ctx.d_s_m, SEPARATION_PROBE_FACTOR * ctx.d_s_m)
+        for ep in episodes:
+            out.append((float(t[ep.start]), "ERROR", f"uav {ids[ep.i]} - uav {ids[ep.j]}: separation "
+                        f"{ep.min_m:.3f} m < D_s {ctx.d_s_m} m"))
     if ctx.obstacle_centre_m.shape[0]:
         clear = obstacle_clearance(pos, ctx.obstacle_centre_m, ctx.obstacle_safe_radius_m)
         for i, j in np.ndindex(clear.shape[1], clear.shape[2]):

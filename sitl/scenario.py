@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import logging
 import math
+import re
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -174,6 +175,8 @@ class KinematicSpec:
 
 
 TURBULENCE_KINDS = ("none", "milspec", "tustin")
+#: What an aircraft model's name may hold (it becomes a folder name).
+AIRCRAFT_NAME = re.compile(r"[A-Za-z0-9_-]+")
 
 
 @dataclass(frozen=True)
@@ -514,6 +517,8 @@ def _validate_jsbsim_mavlink(s: Scenario) -> None:
         raise ScenarioError(f"swarm_link.loss_prob: must be in [0, 1), got {s.swarm_link.loss_prob}")
     j = s.jsbsim
     _one_of(j.turbulence, TURBULENCE_KINDS, "jsbsim.turbulence")
+    if s.plant == "jsbsim":
+        _check_aircraft(j.aircraft)
     for name in ("physics_dt_s", "autopilot_rate_hz", "altitude_m"):
         _positive(getattr(j, name), f"jsbsim.{name}")
     if not 0 <= j.turbulence_severity <= 7:
@@ -552,6 +557,20 @@ def _validate_jsbsim_mavlink(s: Scenario) -> None:
         raise ScenarioError(f"control_dt_s: {s.control_dt_s} must be a whole number of milliseconds (time_boot_ms)")
     if s.plant == "jsbsim" and s.method not in ("robust_hocbf", "hocbf_nonrobust"):
         raise ScenarioError(f"method: {s.method!r} does not run over MAVLink yet; use robust_hocbf or hocbf_nonrobust")
+
+
+def _check_aircraft(name: str) -> None:
+    """``jsbsim.aircraft`` names a model of this project: ``aircraft/<name>/<name>.xml`` and its engines."""
+    from aircraft.jsbsim_plant import PROJECT_ROOT, JsbsimModelError, check_model_files  # imports jsbsim
+
+    if not AIRCRAFT_NAME.fullmatch(name):
+        raise ScenarioError(f"jsbsim.aircraft: {name!r} is not a model name (letters, digits, _ and -)")
+    try:
+        check_model_files(PROJECT_ROOT, name)
+    except JsbsimModelError as exc:
+        known = sorted(d.name for d in (PROJECT_ROOT / "aircraft").iterdir() if (d / f"{d.name}.xml").is_file())
+        raise ScenarioError(f"jsbsim.aircraft: unknown or broken aircraft {name!r} ({exc.args[0].split(':')[0]});"
+                            f" known: {', '.join(known)}") from exc
 
 
 def _validate_uavs(s: Scenario) -> None:
@@ -632,6 +651,8 @@ def load_scenario(path: str | Path) -> Scenario:
         text = p.read_text(encoding="utf-8")
     except OSError as exc:
         raise ScenarioError(f"{p}: cannot read the scenario file ({exc.strerror})") from exc
+    except UnicodeDecodeError as exc:
+        raise ScenarioError(f"{p}: not valid TOML (not UTF-8 text: {exc.reason} at byte {exc.start})") from exc
     try:
         table = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
