@@ -65,7 +65,7 @@ class AgentLink:
         self.latest: PlanarFix | None = None
         self.acks: Counter[int] = Counter()
         self.bad_data = 0
-        self._last: list[bytes] = []
+        self._last: tuple[MotionCommand, float] | None = None
 
     def hello(self) -> None:
         """Tell the plant this link exists (and keep telling it while nothing has been sent)."""
@@ -102,15 +102,16 @@ class AgentLink:
         else:
             packets = encode_guided(self._tx, self.uav_id, cmd, speed_m_s, s.guided_lead_s, s.v_min_m_s,
                                     s.v_max_m_s)
-        self._last = packets
+        self._last = (cmd, speed_m_s)
         for data in packets:
             self.socket.send(data, self.plant)
 
     def resend(self) -> None:
-        if not self._last:
+        """Send the last command again, encoded afresh (with signing, a byte-for-byte copy is a replay)."""
+        if self._last is None:
             self.hello()
-        for data in self._last:
-            self.socket.send(data, self.plant)
+        else:
+            self.send(*self._last)
 
     def close(self) -> None:
         self.socket.close()

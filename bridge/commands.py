@@ -13,7 +13,9 @@ Nothing non-finite or outside the limits reaches the plant: such a command is re
 
 Link-loss failsafe: once the agent has been heard (an accepted native setpoint, roll target or GUIDED speed
 command), the endpoint enters the failsafe when no agent command has been accepted for more than
-``failsafe_after_s`` of sim time (wall mode), or at once when :meth:`CommandState.enter_failsafe` is called
+``failsafe_after_s`` of sim time (wall mode; :class:`~bridge.plant_endpoint.PlantEndpoint` sets
+:data:`FAILSAFE_AFTER_S` unless the scenario says otherwise; a bare CommandState has no time-out), or at once
+when :meth:`CommandState.enter_failsafe` is called
 (lockstep: the plant gave up waiting for the tick's command).  Failsafe = hold altitude (the plant always
 does), hold the speed flown at entry clipped to [v_min, v_max] (approached at up to a_max), wings level
 (omega = 0); the agent's old setpoints and roll target are dropped.  The next accepted agent command ends it.
@@ -68,7 +70,7 @@ class CommandState:
 
     def __init__(self, limits: CommandLimits, initial_speed_m_s: float,
                  setpoint_timeout_s: float = SETPOINT_TIMEOUT_S, roll_timeout_s: float = ROLL_TIMEOUT_S,
-                 failsafe_after_s: float = FAILSAFE_AFTER_S) -> None:
+                 failsafe_after_s: float = math.inf) -> None:
         self.limits = limits
         self.failsafe_after_s = failsafe_after_s
         self.linked = False

@@ -46,6 +46,31 @@ Agent <-> agent: the swarm link (source system = UAV id, component MAV_COMP_ID_O
   made [us]; data[0:4] = the sender's planar state (north_m, east_m, speed_m_s, course_rad) as its plant
   reported it at that tick; data[4:10] = its observer estimate of the leader (north_m, east_m, speed_m_s,
   accel_m_s2, course_rad, course_rate_rad_s), valid at time_usec; the rest zero (MAVLink 2 trims them).
+
+What a plant refuses, signing and link loss (details in :mod:`bridge.guard`, :mod:`bridge.plant_endpoint`,
+:mod:`bridge.commands`)
+------------------------------------------------------------------------------------------------------------
+* Before decoding: datagrams that are not MAVLink 2 (``not_mavlink2``), cut frames (``truncated``), junk after
+  the last frame (``trailing_bytes``), ids a plant does not handle, unknown ones included (``unused_msgid``;
+  a plant decodes only HEARTBEAT, SET_POSITION_TARGET_LOCAL_NED, SET_ATTITUDE_TARGET, COMMAND_LONG,
+  COMMAND_INT), bad checksums (``bad_crc``).  After decoding: another target system (``foreign_target``), a
+  setpoint or GUIDED_CHANGE_SPEED not from this UAV's agent (system = UAV id, component
+  MAV_COMP_ID_ONBOARD_COMPUTER: ``wrong_source``), a setpoint stamped for another tick (``stale_setpoint``,
+  ``future_setpoint``), non-finite or out-of-bound values (``native.*``, ``roll.*``, ``speed.*``), other
+  COMMAND_LONG / COMMAND_INT (``unsupported_command``, ACKed UNSUPPORTED).  A resend of the setpoint last
+  accepted is counted apart (``duplicate_setpoints``), not refused.  All of them end in summary.json as
+  ``rejected_packets`` (by reason) and ``rejected_packets_total``; only accepted setpoints release a
+  lockstep tick.
+* Signing (``[mavlink] signing_key_file``): every frame of agent -> plant and plant -> agent is MAVLink 2
+  signed (link id 0, timestamp from the wall clock); receivers refuse ``unsigned`` frames except HEARTBEAT,
+  ``bad_signature`` and ``replayed`` (timestamp not newer than the stream's last).  The swarm link is not
+  signed yet: its hubs resend byte-for-byte copies for lost packets, which a signed receiver would refuse
+  as replays, and it carries no command; see the README.
+* Link loss: failsafe = hold altitude, hold the speed flown at entry (clipped to [v_min, v_max]), wings
+  level; entered after ``failsafe_after_s`` (0.2 s) of sim time without an agent command, or in lockstep after
+  ``failsafe_wait_s`` (3 s) of wall time waiting for a tick's command (then at the next tick: 0.02 s of sim
+  time after the last command); recorded as ``link_events`` / ``failsafe_events`` in summary.json and on
+  ``/events`` of the recording; the next accepted agent command ends it.
 """
 
 from __future__ import annotations

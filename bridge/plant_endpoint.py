@@ -74,6 +74,8 @@ class EndpointCounters:
     stale_setpoints: int = 0
     """Setpoints stamped for an earlier tick (resent duplicates in lockstep)."""
     future_setpoints: int = 0
+    duplicate_setpoints: int = 0
+    """Resends of the setpoint last accepted (same stamp, same values): harmless, not counted as refusals."""
     foreign: int = 0
     """Messages addressed to another system."""
     acks_sent: int = 0
@@ -98,6 +100,7 @@ class PlantEndpoint:
         self._rx = new_codec(uav_id, COMP_AUTOPILOT)
         self._static = frozenset(static_peers)
         self.peers: dict[Address, None] = dict.fromkeys(static_peers)
+        self._accepted: tuple[object, ...] | None = None
         self.lost = False
         """Lockstep: the agent stopped answering and this endpoint flies in failsafe."""
         self.refused: Counter[str] = Counter()
@@ -183,7 +186,13 @@ class PlantEndpoint:
     def _handle(self, msg: mavlink.MAVLink_message, peer: Address) -> None:
         kind = msg.get_type()
         if kind in SETPOINT_TYPES:
-            if not (self._for_me(msg) and self._from_agent(msg) and self._current(msg.time_boot_ms)):
+            if not (self._for_me(msg) and self._from_agent(msg)):
+                return
+            content = _setpoint_content(msg)
+            if content == self._accepted:
+                self.counters.duplicate_setpoints += 1
+                return
+            if not self._current(msg.time_boot_ms):
                 return
             now_s = self.clock.time_s(self.tick)
             try:
@@ -196,6 +205,7 @@ class PlantEndpoint:
                                        else "roll.message"] += 1
                 return
             if ok:
+                self._accepted = content
                 self._take_tick(msg.time_boot_ms)
         elif kind in ("COMMAND_INT", "COMMAND_LONG") and self._for_me(msg):
             self._command(msg, peer)
@@ -259,6 +269,14 @@ class PlantEndpoint:
         self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
     ) -> None:
         self.close()
+
+
+def _setpoint_content(msg: mavlink.MAVLink_message) -> tuple[object, ...]:
+    """What makes two setpoints the same command (a resend differs only in sequence number and signature)."""
+    if msg.get_type() == "SET_POSITION_TARGET_LOCAL_NED":
+        return (msg.get_type(), msg.time_boot_ms, msg.coordinate_frame, msg.type_mask, msg.afx, msg.afy, msg.afz,
+                msg.yaw_rate)
+    return (msg.get_type(), msg.time_boot_ms, msg.type_mask, *msg.q)
 
 
 def poll_all(endpoints: Sequence[PlantEndpoint], timeout_s: float) -> None:

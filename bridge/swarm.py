@@ -51,6 +51,13 @@ class NetworkModel:
         return out
 
 
+def as_received(p: SwarmPacket) -> SwarmPacket:
+    """The packet as a hub decodes it off the wire (DEBUG_FLOAT_ARRAY carries float32): what a local agent
+    hears of another agent of its own hub, bit for bit, without encoding and decoding a MAVLink frame."""
+    d = np.asarray([*p.state, *p.estimate], dtype=np.float32).astype(float)
+    return SwarmPacket(p.sender_id, int(p.time_us), (d[0], d[1], d[2], d[3]), (d[4], d[5], d[6], d[7], d[8], d[9]))
+
+
 @dataclass
 class SwarmCounters:
     published: int = 0
@@ -88,12 +95,13 @@ class SwarmHub:
         """Send this tick's packets of the local agents to every other hub and to the local agents."""
         batch = []
         for p in packets:
-            data = encode_swarm(self._tx[p.sender_id], p)
-            batch.append(data)
-            self._deliver(data)
-        self._recent = [*self._recent[-(self.model.delay_ticks + 1):], batch]
-        self._send(batch)
-        self.counters.published += len(batch)
+            if self.socket is not None:  # only other hubs need the bytes
+                batch.append(encode_swarm(self._tx[p.sender_id], p))
+            self._arrive(as_received(p))
+        if self.socket is not None:
+            self._recent = [*self._recent[-(self.model.delay_ticks + 1):], batch]
+            self._send(batch)
+        self.counters.published += len(packets)
 
     def _send(self, batch: list[bytes]) -> None:
         if self.socket is None:
@@ -124,8 +132,11 @@ class SwarmHub:
             if p.sender_id not in self._arrived:
                 self.counters.foreign += 1
                 continue
-            self._arrived[p.sender_id][self.clock.tick_of_us(p.time_us)] = p
-            self.counters.received += 1
+            self._arrive(p)
+
+    def _arrive(self, p: SwarmPacket) -> None:
+        self._arrived[p.sender_id][self.clock.tick_of_us(p.time_us)] = p
+        self.counters.received += 1
 
     def poll(self, timeout_s: float = 0.0) -> None:
         if self.socket is None:

@@ -29,7 +29,6 @@ import numpy as np
 from controller.geometry import wrap_angle
 from controller.graph import CommGraph
 
-
 #: Message ages below this [s] are round-off of "made now" (stamps are sums of ticks): treated as 0.
 STAMP_TOL_S = 1e-9
 

@@ -31,7 +31,7 @@ from bridge.swarm import NetworkModel, SwarmHub
 from bridge.wire import Address, mavlink
 from controller.agent import FormationController
 from controller.geometry import wrap_angle
-from controller.neighbours import SensedUavs, sense_uavs
+from controller.neighbours import GRID_MIN_UAVS, SensedUavs, sense_uavs
 from controller.observer import Inbox, InboxRouter, LeaderEstimate
 from sitl.leader import LeaderTrajectory
 from sitl.parts import write_part
@@ -61,6 +61,11 @@ def build_group_controller(s: Scenario, idx: np.ndarray) -> FormationController:
     """The scenario's controller for the followers ``idx`` (0-based)."""
     ctrl = FormationController(s.controller_params(), s.offsets_d_m()[idx])
     return ctrl if s.method == "robust_hocbf" else ctrl.with_rows(s.hocbf_params(robust=False))
+
+
+def _newest_common_tick(links: list[AgentLink]) -> int:
+    """The newest tick every link has telemetry of (-1 when a link has none): where a joining agent starts."""
+    return min((max(link.fixes) if link.fixes else -1) for link in links)
 
 
 class _Ears:
@@ -111,13 +116,18 @@ class _Ears:
 
     def sensed(self, view: dict[int, dict[int, SwarmPacket]], fixes: list[PlanarFix]) -> SensedUavs:
         n = self.n
-        rows = []
+        views = np.full((len(self.ids), n, 4), np.nan)
         for r, i in enumerate(self.ids):
-            arr = np.full((n, 4), np.nan)
+            arr = views[r]
             for sender, p in view[i].items():
                 arr[sender - 1] = p.state
             f = fixes[r]
             arr[i - 1] = (f.north_m, f.east_m, f.speed_m_s, f.course_rad)
+        if 1 < n < GRID_MIN_UAVS:
+            return self._sensed_batched(views)
+        rows = []
+        for r, i in enumerate(self.ids):
+            arr = views[r]
             full = sense_uavs(arr[:, :2], arr[:, 2], arr[:, 3], self.radius)
             rows.append(tuple(getattr(full, name)[i - 1] for name in ("position_m", "speed_m_s", "course_rad",
                                                                          "valid", "ids")))
@@ -130,10 +140,29 @@ class _Ears:
                 out[q][r, :m] = value
         return SensedUavs(*out)
 
-
-def _newest_common_tick(links: list[AgentLink]) -> int:
-    """The newest tick every link has telemetry of (-1 when a link has none)."""
-    return min((max(link.fixes) if link.fixes else -1) for link in links)
+    def _sensed_batched(self, views: np.ndarray) -> SensedUavs:
+        """What :func:`sense_uavs` (all-pairs branch) gives each local agent on its own view, row i of it,
+        for all local agents in one batch: the same elementwise arithmetic, the same stable order and the
+        same width per agent (the most UAVs any UAV of that view has within the radius), zero-padded."""
+        g, n = views.shape[0], self.n
+        pos = views[:, :, :2]
+        d = pos[:, :, None, :] - pos[:, None, :, :]
+        dist = np.hypot(d[..., 0], d[..., 1])  # (G, n, n)
+        dist[:, np.arange(n), np.arange(n)] = np.inf
+        dist = np.where(np.isfinite(dist), dist, np.inf)
+        width = np.max(np.sum(dist < self.radius, axis=2), axis=1)  # (G,)
+        rows = np.array(self.ids) - 1
+        own = dist[np.arange(g), rows]  # (G, n): each agent's own row
+        order = np.argsort(own, axis=1, kind="stable")
+        kk = max(n - 1, 1)
+        ids = order[:, :kk]  # (G, kk); slots from each agent's width on are padding
+        used = np.arange(kk)[None, :] < width[:, None]
+        rows_g = np.arange(g)[:, None]
+        valid = used & (own[rows_g, ids] < self.radius)
+        picked = views[rows_g, ids]  # (G, kk, 4)
+        picked = np.where(used[:, :, None], picked, 0.0)
+        return SensedUavs(picked[:, :, :2].copy(), picked[:, :, 2].copy(), picked[:, :, 3].copy(), valid,
+                          np.where(valid, ids, -1))
 
 
 def run_agent_process(s: Scenario, opts: AgentProcessOptions) -> int:

@@ -1,8 +1,9 @@
 """The in-process run loop: leader, N agents and a plant wired tick by tick (no math of its own).
 
 Per control tick k (t = k dt): read the plant, let the swarm link deliver the estimate messages made
-``delay_ticks`` ticks ago (and not lost, ``sitl.inproc_link``), sense the UAVs within the sensing radius, step every agent, hold the commands
-over [t, t + dt] in the plant.  Everything a run produces is kept in a :class:`RunLog` of arrays.
+``delay_ticks`` ticks ago (and not lost, ``sitl.inproc_link``), sense the UAVs within the sensing radius, step
+every agent, hold the commands over [t, t + dt] in the plant.
+Everything a run produces is kept in a :class:`RunLog` of arrays.
 """
 
 from __future__ import annotations

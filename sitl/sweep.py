@@ -136,10 +136,48 @@ def _plain(value: Any) -> str:
     return re.sub(r"[^A-Za-z0-9_.+-]", "_", str(value))
 
 
+#: ``plant = "jsbsim"`` runs of a sweep bind their own ports: slot k uses SWEEP_PORT_BASE + k * SWEEP_PORT_STRIDE
+#: (plants) and that + SWEEP_PORT_STRIDE / 2 (swarm hubs); a worker starts at the slot of its process id and moves
+#: on while a slot is in use.
+SWEEP_PORT_BASE = 45000
+SWEEP_PORT_STRIDE = 40
+SWEEP_PORT_SLOTS = 100
+
+
+def _fly_mavlink(spec: RunSpec, run_dir: Path) -> dict[str, Any]:
+    """A ``plant = "jsbsim"`` run of a sweep: plant and agent processes over MAVLink, on free ports."""
+    from sitl import mavlink_run  # imported here: the kinematic sweep does not need the MAVLink stack
+    from sitl.tomlio import dumps
+
+    run_dir.mkdir(parents=True, exist_ok=True)
+    first = os.getpid() % SWEEP_PORT_SLOTS
+    for k in range(SWEEP_PORT_SLOTS):
+        base = SWEEP_PORT_BASE + ((first + k) % SWEEP_PORT_SLOTS) * SWEEP_PORT_STRIDE
+        table = copy.deepcopy(spec.table)
+        table.setdefault("mavlink", {}).update(plant_base_port=base, swarm_base_port=base + SWEEP_PORT_STRIDE // 2)
+        s = scenario_from_dict(table)
+        try:
+            mavlink_run.check_ports_free(s)
+        except ScenarioError:
+            continue
+        path = run_dir / "scenario.toml"
+        path.write_text(dumps(table), encoding="utf-8")
+        log_ = mavlink_run.run_mavlink(s, path, [], run_dir)
+        return (summarize(s, log_) | mavlink_run.mavlink_report(s, run_dir / "parts")
+                | mavlink_run.disturbance_report(s, log_))
+    raise SweepError(f"sweep run {spec.run_id}: no free UDP port slot from {SWEEP_PORT_BASE}")
+
+
 def run_one(spec: RunSpec, out_dir: str) -> dict[str, Any]:
-    """Fly one run and write its summary; returns the summary (with the sweep's settings added)."""
+    """Fly one run and write its summary; returns the summary (with the sweep's settings added).
+
+    A ``plant = "jsbsim"`` scenario flies over MAVLink (``sitl.mavlink_run``) with its parts in the run's folder.
+    """
     s = scenario_from_dict(spec.table)
-    summary = summarize(s, run_scenario(s))
+    if s.plant == "jsbsim":
+        summary = _fly_mavlink(spec, Path(out_dir) / "runs" / spec.run_id)
+    else:
+        summary = summarize(s, run_scenario(s))
     summary["sweep"] = {"run_id": spec.run_id, **{k: v for k, v in spec.settings}}
     write_json_atomic(Path(out_dir) / "runs" / spec.run_id / "summary.json", summary)
     return summary

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from controller.observer import Inbox, LeaderEstimate, ObserverParams, observer_step
-from controller.staleness import StalenessParams, prediction_error_bound, predict_states, sense_stale
+from controller.staleness import StalenessParams, predict_states, prediction_error_bound, sense_stale
 from sitl.inproc_link import InProcessLink
 from sitl.metrics import summarize
 from sitl.run import run_scenario

@@ -1,0 +1,120 @@
+"""Bench (issue 8): real-time factor of 20 JSBSim UAVs over MAVLink in lockstep on this machine.
+
+Run from the repository root:
+
+    .venv/bin/python bench/jsbsim_scale.py                                # jsbsim_20uav, the scenario's grouping
+    .venv/bin/python bench/jsbsim_scale.py --duration 30 --groupings 20x20,10x20,20x10
+    .venv/bin/python bench/jsbsim_scale.py --bare                         # + the bare in-process loop
+
+Each grouping ``PxA`` runs ``sitl run``'s MAVLink path with ``P`` plants and ``A`` agents per process (one UDP
+endpoint per UAV either way) and prints two real-time factors: ``total`` (sim time / supervisor wall time,
+process start-up and JSBSim initialisation included) and ``loop`` (sim time / wall time of the plants' tick loop),
+with the run's safety figures (min separation against D_s, obstacle clearance).  Target: total >= 1x.
+``--bare`` adds JSBSim + autopilot + controller in one loop with no MAVLink, for reference.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+from sitl.fleet import FleetPlant, build_plants  # noqa: E402
+from sitl.mavlink_run import load_scenario_with, mavlink_report, run_mavlink  # noqa: E402
+from sitl.metrics import summarize  # noqa: E402
+from sitl.run import run_scenario  # noqa: E402
+
+TARGET_RTF = 1.0
+#: Port bases of this bench (away from the scenario's and bench/sitl_rtf.py's).
+BENCH_PLANT_PORT = 45100
+BENCH_SWARM_PORT = 45200
+
+
+def run_grouping(scenario: Path, sets: list[str], grouping: tuple[int, int]) -> tuple[float, float, dict]:
+    """(total RTF, loop RTF, summary) of one MAVLink lockstep run with ``grouping`` = (plants, agents) per process."""
+    sets = [*sets, f"mavlink.plants_per_process={grouping[0]}", f"mavlink.agents_per_process={grouping[1]}",
+            f"mavlink.plant_base_port={BENCH_PLANT_PORT}", f"mavlink.swarm_base_port={BENCH_SWARM_PORT}"]
+    s = load_scenario_with(scenario, sets)
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp)
+        t0 = time.perf_counter()
+        log = run_mavlink(s, scenario, sets, out)
+        total = time.perf_counter() - t0
+        rep = mavlink_report(s, out / "parts")
+    return s.duration_s / total, rep["loop_real_time_factor"], summarize(s, log, plant="jsbsim")
+
+
+def run_bare(scenario: Path, sets: list[str]) -> tuple[float, dict]:
+    s = load_scenario_with(scenario, sets)
+    with FleetPlant(build_plants(s, range(1, s.n_uav + 1))) as plant:
+        log = run_scenario(s, plant=plant)
+    return s.duration_s / log.wall_time_s, summarize(s, log, plant="jsbsim")
+
+
+def _safety(summary: dict, d_s_m: float) -> str:
+    sep = summary["min_separation_m"]
+    clear = summary.get("min_obstacle_clearance_m")
+    ok = sep >= d_s_m and (clear is None or clear >= 0.0)
+    clear_text = "none" if clear is None else f"{clear:.1f} m"
+    return (f"min sep {sep:.1f} m (D_s {d_s_m:.0f}), clearance {clear_text}, "
+            f"formation error {summary['final_formation_error_m']:.1f} m -> {'safe' if ok else 'NOT SAFE'}")
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--scenario", default=str(ROOT / "scenarios" / "jsbsim_20uav.toml"))
+    parser.add_argument("--duration", type=float, help="override duration_s [s] (default: the scenario's)")
+    parser.add_argument("--repeats", type=int, default=1)
+    parser.add_argument("--groupings", default="", help="plants x agents per process, e.g. 20x20,10x20 "
+                        "(default: the scenario's)")
+    parser.add_argument("--bare", action="store_true", help="also run the bare in-process loop")
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                        help="override a scenario field, e.g. --set control_dt_s=0.04")
+    args = parser.parse_args()
+    sets = [*args.set, *([f"duration_s={args.duration}"] if args.duration else [])]
+    scenario = Path(args.scenario)
+    s = load_scenario_with(scenario, sets)
+    groupings = [tuple(int(x) for x in g.split("x")) for g in args.groupings.split(",") if g] or [
+        (s.mavlink.plants_per_process, s.mavlink.agents_per_process)]
+    print(f"# {s.name}: {s.n_uav} UAVs, {s.duration_s:.0f} s sim, control {1 / s.control_dt_s:.0f} Hz, "
+          f"JSBSim dt {s.jsbsim.physics_dt_s * 1e3:.1f} ms, autopilot {s.jsbsim.autopilot_rate_hz:.0f} Hz, "
+          f"aux telemetry every {s.mavlink.aux_every_ticks} ticks, {os.cpu_count()} CPUs, "
+          f"load average {os.getloadavg()[0]:.2f} at start")
+    runs: dict[tuple[int, int], list[tuple[float, float]]] = {g: [] for g in groupings}
+    bare_rtf: list[float] = []
+    for r in range(args.repeats):
+        if args.bare:
+            rtf, summary = run_bare(scenario, sets)
+            bare_rtf.append(rtf)
+            print(f"run {r}: bare             {rtf:6.2f}x  ({_safety(summary, s.safety.d_s_m)})")
+        for g in groupings:
+            total, loop, summary = run_grouping(scenario, sets, g)
+            runs[g].append((total, loop))
+            print(f"run {r}: mavlink {g[0]}x{g[1]:<3d} total {total:6.2f}x, loop {loop:6.2f}x  "
+                  f"({_safety(summary, s.safety.d_s_m)})")
+    print(f"\nmedian over {args.repeats} run(s); target: {s.n_uav} UAVs over MAVLink lockstep >= {TARGET_RTF:.0f}x "
+          "real time (total)")
+    if bare_rtf:
+        print(f"  bare loop                 {float(np.median(bare_rtf)):6.2f}x real time")
+    for g, values in runs.items():
+        total = float(np.median([t for t, _ in values]))
+        loop = float(np.median([lo for _, lo in values]))
+        n_proc = -(-s.n_uav // g[0]) + -(-s.n_uav // g[1])
+        ok = "meets" if total >= TARGET_RTF else "MISSES"
+        print(f"  mavlink lockstep {g[0]}x{g[1]:<3d} ({n_proc} processes) {total:6.2f}x total, {loop:6.2f}x loop "
+              f"-> {ok} the target")
+    print(f"load average {os.getloadavg()[0]:.2f} at end")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
