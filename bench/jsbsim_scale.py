@@ -35,8 +35,8 @@ from sitl.run import run_scenario  # noqa: E402
 
 TARGET_RTF = 1.0
 #: Port bases of this bench (away from the scenario's and bench/sitl_rtf.py's).
-BENCH_PLANT_PORT = 45100
-BENCH_SWARM_PORT = 45200
+BENCH_PLANT_PORT = 16100
+BENCH_SWARM_PORT = 16200
 
 
 def run_grouping(scenario: Path, sets: list[str], grouping: tuple[int, int]) -> tuple[float, float, dict]:

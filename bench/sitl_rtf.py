@@ -35,8 +35,8 @@ from sitl.run import run_scenario  # noqa: E402
 TARGET_RTF = 10.0
 TARGET_FRACTION = 0.6
 #: Port bases of the bench (away from the scenario's defaults, so a bench can run beside a `make run`).
-BENCH_PLANT_PORT = 45600
-BENCH_SWARM_PORT = 45700
+BENCH_PLANT_PORT = 16600
+BENCH_SWARM_PORT = 16700
 
 
 def bare(scenario: Path, sets: list[str]) -> tuple[float, np.ndarray, dict]:

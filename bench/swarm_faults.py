@@ -29,7 +29,7 @@ PAPER_CASES = (
     ("20% loss", ("swarm_link.delay_ticks=0", "swarm_link.loss_prob=0.2")),
     ("100 ms delay + 20% loss", ("swarm_link.delay_ticks=2", "swarm_link.loss_prob=0.2")),
 )
-JSBSIM_PORTS = ("mavlink.plant_base_port=43900", "mavlink.swarm_base_port=43950")
+JSBSIM_PORTS = ("mavlink.plant_base_port=17900", "mavlink.swarm_base_port=17950")
 JSBSIM_CASES = (
     ("ideal", ("swarm_link.delay_ticks=0", "swarm_link.loss_prob=0.0")),
     ("100 ms delay + 20% loss", ("swarm_link.delay_ticks=5", "swarm_link.loss_prob=0.2")),

@@ -139,7 +139,7 @@ def _plain(value: Any) -> str:
 #: ``plant = "jsbsim"`` runs of a sweep bind their own ports: slot k uses SWEEP_PORT_BASE + k * SWEEP_PORT_STRIDE
 #: (plants) and that + SWEEP_PORT_STRIDE / 2 (swarm hubs); a worker starts at the slot of its process id and moves
 #: on while a slot is in use.
-SWEEP_PORT_BASE = 45000
+SWEEP_PORT_BASE = 21000  # 21000-24999: below the kernel's ephemeral range (32768-60999)
 SWEEP_PORT_STRIDE = 40
 SWEEP_PORT_SLOTS = 100
 

@@ -21,8 +21,8 @@ from bridge.mapping import NATIVE_FRAME, NATIVE_TYPE_MASK
 from bridge.wire import COMP_AGENT, COMP_AUTOPILOT, HEADER_V2, MAGIC_V2, mavlink, new_codec
 
 ROOT = Path(__file__).resolve().parent.parent
-#: Port bases of this module's tests (41000-41999, in steps of PORT_STEP).
-PORT_BASES = range(41000, 42000, 40)
+#: Port bases of this module's tests (19000-19999, in steps of PORT_STEP; below the ephemeral range).
+PORT_BASES = range(19000, 20000, 40)
 PORT_STEP = 20
 MAX_RANDOM_BYTES = 300
 #: The plant's socket queue the sender lets build up before it waits [bytes] (the kernel grants about 2 MB).

@@ -16,7 +16,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 SCENARIO = ROOT / "scenarios" / "jsbsim_5uav.toml"
 #: Port bases are drawn from here, in steps of PORT_STRIDE (each test takes two ranges of N + 1 ports).
-PORT_RANGE = (30000, 60000)
+PORT_RANGE = (25000, 32000)  # below the kernel's ephemeral range (32768-60999)
 PORT_STRIDE = 20
 N_UAV = 5
 

@@ -21,7 +21,7 @@ CORPUS = Path(__file__).resolve().parent / "bad_scenarios"
 FILES = sorted(CORPUS.glob("*.toml"))
 EXPECT_PREFIX = b"# expect: "
 #: The UDP port port_in_use.toml's UAV 1 would bind (its mavlink.plant_base_port + 1).
-BUSY_PORT = ("127.0.0.1", 43801)
+BUSY_PORT = ("127.0.0.1", 18801)
 #: Generous: a bad file fails in well under a second; a file that wrongly starts a run is stopped here.
 RUN_TIMEOUT_S = 60.0
 WORKERS = 4

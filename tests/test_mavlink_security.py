@@ -41,7 +41,7 @@ def _base(offset: int) -> int:
     for base in PORT_BASES[offset::4]:
         if all(port_free(base + k) for k in range(1, 15)):
             return base
-    raise RuntimeError("no free port range in 41000-41999")
+    raise RuntimeError("no free port range in 19000-19999")
 
 
 def _fly(out: Path, scenario: Path, base: int, attack: Callable[[subprocess.Popen[str]], None] | None = None) -> dict:
