@@ -6,12 +6,14 @@ impossible values with one :class:`~sitl.schema.ScenarioError` naming the field.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 import re
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TypeVar
 
 import numpy as np
 
@@ -34,6 +36,7 @@ from controller.qp import QpParams
 from sitl.schema import ScenarioError, load_table
 
 log = logging.getLogger(__name__)
+T = TypeVar("T")
 
 PLANTS = ("kinematic", "jsbsim")
 METHODS = ("robust_hocbf", "hocbf_nonrobust", "potential_field", "dmpc")
@@ -364,31 +367,10 @@ class Scenario:
         )
 
     def controller_params(self) -> ControllerParams:
-        n, o, db = self.nominal, self.observer, self.disturbance_bounds
+        db = self.disturbance_bounds
         return ControllerParams(
-            observer=ObserverParams(
-                alpha_m_s=o.alpha_m_s,
-                b_v1=o.b_v1,
-                b_v2=o.b_v2,
-                b_theta1=o.b_theta1,
-                b_theta2=o.b_theta2,
-                layer_pos_m=o.layer_pos_m,
-                layer_v_m_s=o.layer_v_m_s,
-                layer_theta_rad=o.layer_theta_rad,
-                substep_s=o.substep_s,
-                max_age_s=self.swarm_link.max_age_s,
-                gain_age_s=o.gain_age_s,
-            ),
-            nominal=NominalParams(
-                alpha1_m_s=n.alpha1_m_s,
-                k3=n.k3,
-                eps_a_m_s2=n.eps_a_m_s2,
-                eps_w_rad_s=n.eps_w_rad_s,
-                da_max_m_s2=db.da_max_m_s2,
-                dw_max_rad_s=db.dw_max_rad_s,
-                layer_s_m_s=n.layer_s_m_s,
-                layer_theta=n.layer_theta,
-            ),
+            observer=_same_named(ObserverParams, self.observer, max_age_s=self.swarm_link.max_age_s),
+            nominal=_same_named(NominalParams, self.nominal, da_max_m_s2=db.da_max_m_s2, dw_max_rad_s=db.dw_max_rad_s),
             hocbf=self.hocbf_params(robust=self.method != "hocbf_nonrobust"),
             qp=QpParams(
                 a_max_m_s2=self.bounds.a_max_m_s2,
@@ -410,6 +392,12 @@ class Scenario:
             return AdversarialDisturbance(d.a_amp_m_s2, d.omega_amp_rad_s, self.safety.d_s_m, obst.centre_m,
                                           obst.safe_radius_m, adv.hold_s, adv.lookahead_s, adv.lookahead_step_s)
         return RandomDisturbance(d.a_amp_m_s2, d.omega_amp_rad_s, d.hold_s, self.n_uav, self.seed)
+
+
+def _same_named(cls: type[T], spec: object, **extra: object) -> T:
+    """``cls`` built from the fields of ``spec`` that it shares by name, plus ``extra``."""
+    shared = {f.name: getattr(spec, f.name) for f in dataclasses.fields(cls) if hasattr(spec, f.name)}
+    return cls(**{**shared, **extra})
 
 
 def _positive(value: float, path: str, allow_zero: bool = False) -> None:
