@@ -1,0 +1,99 @@
+"""The fast paths of the JSBSim / MAVLink loop give exactly what the general paths give.
+
+- ``Autopilot.update_values`` == ``Autopilot.update``; ``JsbsimPlant.vertical`` / ``disturbance`` == the
+  matching ``telemetry()`` fields;
+- a hub's local swarm delivery (``as_received``) == encoding and decoding the DEBUG_FLOAT_ARRAY frame;
+- the batched sensing of an agent process == ``sense_uavs`` on each agent's own view.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from aircraft.autopilot import FW110_GAINS, Autopilot, AutopilotInput
+from aircraft.jsbsim_plant import JsbsimPlant, JsbsimPlantConfig
+from bridge.mapping import SwarmPacket, encode_swarm, swarm_packet
+from bridge.swarm import as_received
+from bridge.wire import COMP_AGENT, decode, new_codec
+from controller.neighbours import sense_uavs
+from sitl.agent_proc import _Ears
+
+CONTROL_DT_S = 0.02
+SENSING_RADIUS_M = 100.0
+
+
+def test_update_values_is_update() -> None:
+    rng = np.random.default_rng(0)
+    a, b = Autopilot(FW110_GAINS, 0.01), Autopilot(FW110_GAINS, 0.01)
+    first = AutopilotInput(20.0, 20.0, 0.0, 100.0, 0.0, 0.0, 0.02, 0.0, 0.0, 0.0, 0.0, 0.0)
+    a.reset(first, 100.0)
+    b.reset(first, 100.0)
+    for _ in range(200):
+        m = AutopilotInput(*rng.uniform(-1, 1, 12) * (5, 5, 3, 5, 2, 0.5, 0.2, 3, 0.5, 0.5, 0.5, 0.1)
+                           + (20, 20, 0, 100, 0, 0, 0, 0, 0, 0, 0, 0))
+        cmd = rng.uniform(-1, 1, 2) * (1.0, 0.35)
+        out = a.update(m, *cmd)
+        raw = b.update_values(m.airspeed_m_s, m.ground_speed_m_s, m.course_rad, m.altitude_m, m.climb_rate_m_s,
+                              m.roll_rad, m.pitch_rad, m.yaw_rad, m.p_rad_s, m.q_rad_s, m.r_rad_s, m.sideslip_rad,
+                              m.wind_north_m_s, m.wind_east_m_s, *cmd)
+        assert (out.elevator, out.aileron, out.rudder, out.throttle) == raw
+        assert a.status == b.status
+
+
+def test_vertical_and_disturbance_match_telemetry() -> None:
+    cfg = JsbsimPlantConfig(north_m=(0.0, 100.0), east_m=(0.0, 0.0), course_rad=(0.0, math.pi / 2),
+                            speed_m_s=(20.0, 18.0))
+    with JsbsimPlant(cfg) as plant:
+        for k in range(20):
+            plant.step(np.array([0.5, -0.3]), np.array([0.1 * math.sin(k), 0.0]), CONTROL_DT_S)
+            tel = plant.telemetry()
+            down, v_down = plant.vertical()
+            d_a, d_om = plant.disturbance()
+            assert np.array_equal(down, tel.extras["down_m"])
+            assert np.array_equal(v_down, tel.extras["velocity_down_m_s"])
+            assert np.array_equal(d_a, tel.disturbance_a_m_s2)
+            assert np.array_equal(d_om, tel.disturbance_omega_rad_s)
+
+
+def test_local_swarm_delivery_is_the_wire() -> None:
+    rng = np.random.default_rng(1)
+    tx, rx = new_codec(3, COMP_AGENT), new_codec(0, COMP_AGENT)
+    for k in range(300):
+        values = rng.normal(0.0, 10.0 ** rng.integers(-3, 5), 10)
+        p = SwarmPacket(3, k * 20000, tuple(values[:4]), tuple(values[4:]))
+        wire = swarm_packet(decode(rx, encode_swarm(tx, p))[0])
+        local = as_received(p)
+        assert (wire.sender_id, wire.time_us) == (local.sender_id, local.time_us)
+        assert np.array_equal(np.array(wire.state + wire.estimate), np.array(local.state + local.estimate))
+
+
+class _SensingOnly(_Ears):
+    def __init__(self, n: int, ids: tuple[int, ...]) -> None:  # only what the sensing needs
+        self.n, self.ids, self.radius = n, ids, SENSING_RADIUS_M
+
+
+def test_batched_sensing_is_per_agent_sensing() -> None:
+    rng = np.random.default_rng(2)
+    names = ("position_m", "speed_m_s", "course_rad", "valid", "ids")
+    for trial in range(100):
+        n = int(rng.integers(2, 25))
+        ids = tuple(sorted(int(i) for i in rng.choice(np.arange(1, n + 1), size=int(rng.integers(1, n + 1)),
+                                                       replace=False)))
+        views = rng.uniform(-150.0, 150.0, (len(ids), n, 4))
+        views[rng.random(views.shape[:2]) < 0.2] = np.nan  # never heard
+        if trial % 5 == 0:
+            views[:, :, :2] = np.round(views[:, :, :2] / 50.0) * 50.0  # ties in distance
+        for r, i in enumerate(ids):
+            views[r, i - 1] = rng.uniform(-150.0, 150.0, 4)
+        got = _SensingOnly(n, ids)._sensed_batched(views)
+        width = max(n - 1, 1)
+        for r, i in enumerate(ids):
+            full = sense_uavs(views[r, :, :2], views[r, :, 2], views[r, :, 3], SENSING_RADIUS_M)
+            for name in names:
+                want = getattr(full, name)[i - 1]
+                m = want.shape[0]
+                assert np.array_equal(getattr(got, name)[r, :m], want, equal_nan=True), (trial, name)
+                pad = getattr(got, name)[r, m:width]
+                assert np.all(pad == (-1 if name == "ids" else 0)), (trial, name)
