@@ -2,7 +2,7 @@
 
     .venv/bin/python bench/scale.py [--sizes 10 100 1000] [--duration 5] [--repeats 2]
 
-Each N flies a grid formation built from scenarios/paper_5uav.toml (10 m sensing radius, 8 m spacing, one
+Each N flies a grid formation built from scenarios/paper_5uav.toml (10 m sensing radius, 12 m spacing, one
 obstacle per 50 UAVs on their tracks) for ``--duration`` seconds at the scenario's 20 Hz control rate.
 Printed per N: controller time per UAV-step (observer, nominal law, rows, QP; best of the repeats), the growth
 against the smallest N, the whole loop's time per tick (controller, neighbour search, plant, logging) and the
@@ -26,8 +26,8 @@ from sitl.timing import TimedController
 
 ROOT = Path(__file__).resolve().parent.parent
 TEMPLATE = ROOT / "scenarios" / "paper_5uav.toml"
-SPACING_M = 8.0
-UAVS_PER_OBSTACLE = 50
+SPACING_M = 12.0
+UAVS_PER_OBSTACLE = 25
 
 
 def main() -> None:

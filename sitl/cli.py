@@ -194,7 +194,7 @@ def build_parser() -> argparse.ArgumentParser:
     gen.add_argument("template", help="scenario TOML file whose bounds, gains, leader and disturbance are kept")
     gen.add_argument("--uavs", type=int, required=True, help="number of followers")
     gen.add_argument("--columns", type=int, help="followers per row (default: about sqrt(uavs))")
-    gen.add_argument("--spacing-m", type=float, default=8.0, help="grid spacing [m]")
+    gen.add_argument("--spacing-m", type=float, default=12.0, help="grid spacing [m]")
     gen.add_argument("--jitter-m", type=float, default=1.0, help="random start offset from the slot [m]")
     gen.add_argument("--obstacles", type=int, default=0, help="obstacles ahead, each in line with a follower")
     gen.add_argument("--duration-s", type=float, help="run length (default: the template's)")
@@ -214,11 +214,8 @@ def cmd_generate(args: argparse.Namespace) -> int:
         raise ScenarioError(f"--uavs must be >= 1, got {args.uavs}")
     columns = args.columns or max(1, round(math.sqrt(args.uavs)))
     data = grid_formation(Path(args.template), args.uavs, columns, args.spacing_m, args.jitter_m,
-                          args.obstacles, args.seed)
+                          args.obstacles, args.seed, duration_s=args.duration_s)
     data["seed"] = args.seed
-    if args.duration_s is not None:
-        data["duration_s"] = args.duration_s
-        data["leader"]["segments"] = [{"duration_s": args.duration_s}]
     scenario_from_dict(data)  # the file must load as it is
     out = Path(args.out)
     tmp = out.with_name(out.name + ".tmp")

@@ -29,12 +29,15 @@ def grid_formation(
     n_obstacles: int = 0,
     seed: int = 0,
     straight: bool = True,
+    duration_s: float | None = None,
 ) -> dict[str, Any]:
     """A template scenario with ``n`` followers on a grid of ``columns`` per row, ``spacing_m`` apart.
 
     With ``straight`` the leader flies straight at its start speed for the whole run, so the obstacles lie on
-    the followers' tracks."""
+    the followers' tracks; ``duration_s`` replaces the template's run length (obstacles are placed for it)."""
     data = tomllib.loads(Path(template).read_text(encoding="utf-8"))
+    if duration_s is not None:
+        data["duration_s"] = float(duration_s)
     out = copy.deepcopy(data)
     if straight:
         out["leader"]["segments"] = [{"duration_s": float(data["duration_s"])}]
