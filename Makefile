@@ -7,7 +7,7 @@ SCENARIO ?= scenarios/jsbsim_5uav.toml
 # The ground station used by the tests, without its GUI modules' dependencies (see pyproject.toml).
 MAVPROXY := mavproxy==1.8.75
 
-.PHONY: run test lint bench clean
+.PHONY: run test lint bench montecarlo clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -33,7 +33,13 @@ bench: $(STAMP)
 	$(BIN)/python bench/autopilot_tracking.py
 	$(BIN)/python bench/recording_overhead.py
 	$(BIN)/python bench/sitl_rtf.py
+	$(BIN)/python bench/jsbsim_scale.py
 	$(BIN)/python bench/scale.py
+	$(BIN)/python bench/swarm_faults.py
+
+# Long: the Monte Carlo campaigns of the README (resumable).
+montecarlo: $(STAMP)
+	$(BIN)/python bench/monte_carlo.py --paper-seeds 200 --jsbsim-seeds 20 --workers 2
 
 clean:
 	rm -rf $(VENV) runs build *.egg-info
