@@ -193,8 +193,11 @@ def observer_step(est: LeaderEstimate, inbox: Inbox, t_s: float, dt_s: float,
     finite = np.isfinite(m.position_m[..., 0] + m.position_m[..., 1] + m.speed_m_s + m.accel_m_s2 + m.course_rad
                          + m.course_rate_rad_s + m.stamp_s)
     w = np.where(finite, inbox.weight, 0.0)  # a non-finite message is not heard
-    if np.isfinite(p.max_age_s):  # nor a stale one (the consensus part of controller.staleness's rule)
-        w = np.where(np.isfinite(m.stamp_s) & (t_s - np.nan_to_num(m.stamp_s) <= p.max_age_s), w, 0.0)
+    age = t_s - m.stamp_s  # NaN where the stamp is not finite (such a message already has weight 0)
+    stale = age > STAMP_TOL_S  # a stamp of now, up to round-off, is fresh
+    any_stale = bool(stale.any())
+    if any_stale and np.isfinite(p.max_age_s):  # nor a too old one (the consensus part of controller.staleness)
+        w = np.where(age <= p.max_age_s, w, 0.0)
     w_sum = w.sum(axis=1)
     heard = w_sum > 0
     if not finite.all():
@@ -209,10 +212,8 @@ def observer_step(est: LeaderEstimate, inbox: Inbox, t_s: float, dt_s: float,
     y = np.stack([est.speed_m_s, est.course_rad], axis=1)
     r = np.stack([est.accel_m_s2, est.course_rate_rad_s], axis=1)
     b1, b2, layer, safe_layer = _channel_gains(p)
-    if np.isfinite(p.gain_age_s):  # lower gain for stale data (ObserverParams.gain_age_s)
-        age = t_s - m.stamp_s
-        age = np.where(age > STAMP_TOL_S, age, 0.0)  # a stamp of now, up to round-off, is fresh
-        mean_age = np.einsum("nk,nk->n", w, age) / np.where(heard, w_sum, 1.0)
+    if any_stale and np.isfinite(p.gain_age_s):  # lower gain for stale data (ObserverParams.gain_age_s)
+        mean_age = np.einsum("nk,nk->n", w, np.where(stale, age, 0.0)) / np.where(heard, w_sum, 1.0)
         g = (1.0 / (1.0 + mean_age / p.gain_age_s))[:, None]
         b1, b2 = b1[None, :] * g, b2[None, :] * g * g
     step_max = h * p.alpha_m_s
