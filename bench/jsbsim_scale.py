@@ -18,8 +18,6 @@ from __future__ import annotations
 import argparse
 import os
 import sys
-import tempfile
-import time
 from pathlib import Path
 
 import numpy as np
@@ -28,10 +26,8 @@ ROOT = Path(__file__).resolve().parent.parent
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from sitl.fleet import FleetPlant, build_plants  # noqa: E402
-from sitl.mavlink_run import load_scenario_with, mavlink_report, run_mavlink  # noqa: E402
-from sitl.metrics import summarize  # noqa: E402
-from sitl.run import run_scenario  # noqa: E402
+from sitl.mavlink_run import load_scenario_with  # noqa: E402
+from sitl.timing import time_bare_fleet, time_mavlink  # noqa: E402
 
 TARGET_RTF = 1.0
 #: Port bases of this bench (away from the scenario's and bench/sitl_rtf.py's).
@@ -41,23 +37,13 @@ BENCH_SWARM_PORT = 16200
 
 def run_grouping(scenario: Path, sets: list[str], grouping: tuple[int, int]) -> tuple[float, float, dict]:
     """(total RTF, loop RTF, summary) of one MAVLink lockstep run with ``grouping`` = (plants, agents) per process."""
-    sets = [*sets, f"mavlink.plants_per_process={grouping[0]}", f"mavlink.agents_per_process={grouping[1]}",
-            f"mavlink.plant_base_port={BENCH_PLANT_PORT}", f"mavlink.swarm_base_port={BENCH_SWARM_PORT}"]
-    s = load_scenario_with(scenario, sets)
-    with tempfile.TemporaryDirectory() as tmp:
-        out = Path(tmp)
-        t0 = time.perf_counter()
-        log = run_mavlink(s, scenario, sets, out)
-        total = time.perf_counter() - t0
-        rep = mavlink_report(s, out / "parts")
-    return s.duration_s / total, rep["loop_real_time_factor"], summarize(s, log, plant="jsbsim")
+    run = time_mavlink(scenario, sets, grouping, (BENCH_PLANT_PORT, BENCH_SWARM_PORT))
+    return run.rtf_total, run.rtf_loop, run.summary
 
 
 def run_bare(scenario: Path, sets: list[str]) -> tuple[float, dict]:
-    s = load_scenario_with(scenario, sets)
-    with FleetPlant(build_plants(s, range(1, s.n_uav + 1))) as plant:
-        log = run_scenario(s, plant=plant)
-    return s.duration_s / log.wall_time_s, summarize(s, log, plant="jsbsim")
+    run = time_bare_fleet(scenario, sets)
+    return run.rtf_total, run.summary
 
 
 def _safety(summary: dict, d_s_m: float) -> str:
