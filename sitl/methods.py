@@ -17,49 +17,17 @@ from dataclasses import replace
 from controller.agent import AgentController, FormationController
 from controller.dmpc import DmpcController, DmpcParams
 from controller.potential_field import PotentialFieldController, PotentialFieldParams
-from sitl.scenario import METHODS, Scenario
+from sitl.scenario import METHODS, Scenario, params_from_spec
 
 
 def potential_field_params(s: Scenario) -> PotentialFieldParams:
-    pf = s.potential_field
-    return PotentialFieldParams(
-        k_att_1_s=pf.k_att_1_s,
-        k_rep_m4_s=pf.k_rep_m4_s,
-        influence_m=pf.influence_m,
-        min_clearance_m=pf.min_clearance_m,
-        k_speed_1_s=pf.k_speed_1_s,
-        k_heading_1_s=pf.k_heading_1_s,
-        d_s_m=s.safety.d_s_m,
-        v_min_m_s=s.bounds.v_min_m_s,
-        v_max_m_s=s.bounds.v_max_m_s,
-    )
+    return params_from_spec(PotentialFieldParams, s.potential_field, d_s_m=s.safety.d_s_m,
+                            v_min_m_s=s.bounds.v_min_m_s, v_max_m_s=s.bounds.v_max_m_s)
 
 
 def dmpc_params(s: Scenario) -> DmpcParams:
-    m = s.dmpc
-    return DmpcParams(
-        horizon_steps=m.horizon_steps,
-        step_s=m.step_s,
-        sqp_iterations=m.sqp_iterations,
-        w_pos=m.w_pos,
-        w_speed=m.w_speed,
-        w_heading=m.w_heading,
-        w_a=m.w_a,
-        w_omega=m.w_omega,
-        w_da=m.w_da,
-        w_domega=m.w_domega,
-        terminal_weight=m.terminal_weight,
-        slack_l1=m.slack_l1,
-        slack_l2=m.slack_l2,
-        margin_m=m.margin_m,
-        d_s_m=s.safety.d_s_m,
-        v_min_m_s=s.bounds.v_min_m_s,
-        v_max_m_s=s.bounds.v_max_m_s,
-        delay_ticks=s.swarm_link.delay_ticks,
-        speed_margin_m_s=m.speed_margin_m_s,
-        osqp_eps=m.osqp_eps,
-        osqp_max_iter=m.osqp_max_iter,
-    )
+    return params_from_spec(DmpcParams, s.dmpc, d_s_m=s.safety.d_s_m, v_min_m_s=s.bounds.v_min_m_s,
+                            v_max_m_s=s.bounds.v_max_m_s, delay_ticks=s.swarm_link.delay_ticks)
 
 
 def build_controller(s: Scenario, method: str | None = None, record: bool = False) -> AgentController:

@@ -369,8 +369,9 @@ class Scenario:
     def controller_params(self) -> ControllerParams:
         db = self.disturbance_bounds
         return ControllerParams(
-            observer=_same_named(ObserverParams, self.observer, max_age_s=self.swarm_link.max_age_s),
-            nominal=_same_named(NominalParams, self.nominal, da_max_m_s2=db.da_max_m_s2, dw_max_rad_s=db.dw_max_rad_s),
+            observer=params_from_spec(ObserverParams, self.observer, max_age_s=self.swarm_link.max_age_s),
+            nominal=params_from_spec(NominalParams, self.nominal, da_max_m_s2=db.da_max_m_s2,
+                                     dw_max_rad_s=db.dw_max_rad_s),
             hocbf=self.hocbf_params(robust=self.method != "hocbf_nonrobust"),
             qp=QpParams(
                 a_max_m_s2=self.bounds.a_max_m_s2,
@@ -394,7 +395,7 @@ class Scenario:
         return RandomDisturbance(d.a_amp_m_s2, d.omega_amp_rad_s, d.hold_s, self.n_uav, self.seed)
 
 
-def _same_named(cls: type[T], spec: object, **extra: object) -> T:
+def params_from_spec(cls: type[T], spec: object, **extra: object) -> T:
     """``cls`` built from the fields of ``spec`` that it shares by name, plus ``extra``."""
     shared = {f.name: getattr(spec, f.name) for f in dataclasses.fields(cls) if hasattr(spec, f.name)}
     return cls(**{**shared, **extra})
