@@ -14,7 +14,7 @@ import numpy as np
 
 from aircraft.base import PlanarState, Plant, PlantEvent, PlantTelemetry
 from aircraft.jsbsim_plant import JsbsimPlant, JsbsimPlantConfig
-from sitl.scenario import Scenario
+from sitl.scenario import Scenario, params_from_spec
 
 
 def uav_seed(s: Scenario, uav_id: int) -> int:
@@ -25,24 +25,14 @@ def uav_seed(s: Scenario, uav_id: int) -> int:
 def jsbsim_config(s: Scenario, uav_id: int) -> JsbsimPlantConfig:
     """The single-UAV plant configuration of UAV ``uav_id`` (1-based)."""
     u = s.uav[uav_id - 1]
-    j = s.jsbsim
-    return JsbsimPlantConfig(
+    return params_from_spec(
+        JsbsimPlantConfig,
+        s.jsbsim,
         north_m=(u.start_ned_m[0],),
         east_m=(u.start_ned_m[1],),
         course_rad=(math.radians(u.course_deg),),
         speed_m_s=(u.speed_m_s,),
-        altitude_m=j.altitude_m,
-        aircraft=j.aircraft,
-        physics_dt_s=j.physics_dt_s,
-        autopilot_rate_hz=j.autopilot_rate_hz,
-        wind_north_m_s=j.wind_north_m_s,
-        wind_east_m_s=j.wind_east_m_s,
-        turbulence=j.turbulence,
-        turbulence_severity=j.turbulence_severity,
         seed=uav_seed(s, uav_id),
-        home_lat_deg=j.home_lat_deg,
-        home_lon_deg=j.home_lon_deg,
-        home_alt_m=j.home_alt_m,
     )
 
 
