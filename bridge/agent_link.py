@@ -125,9 +125,10 @@ class AgentLink:
         self.close()
 
 
-def poll_links(links: Sequence[AgentLink], timeout_s: float) -> None:
+def poll_links(links: Sequence[AgentLink], timeout_s: float, spin_s: float = 0.0) -> None:
+    """Wait up to ``timeout_s`` (polling for the first ``spin_s``) for telemetry on any link and take it in."""
     by_fd = {link.socket.fileno(): link for link in links}
-    for sock in wait_readable([link.socket for link in links], timeout_s):
+    for sock in wait_readable([link.socket for link in links], timeout_s, spin_s):
         by_fd[sock.fileno()].poll()
 
 
@@ -139,7 +140,7 @@ def wait_fixes(links: Sequence[AgentLink], tick: int, clock: TickClock) -> list[
         if deadline is None:
             ids = ", ".join(str(link.uav_id) for link, f in zip(links, got, strict=True) if f is None)
             deadline = Deadline(clock, f"agent link(s) of UAV {ids}: telemetry of tick {tick}")
-        poll_links(links, deadline.slice_s())
+        poll_links(links, deadline.slice_s(), clock.lockstep_spin_s)
         got = [f if f is not None else link.take(tick) for link, f in zip(links, got, strict=True)]
         if deadline.due_resend():
             for link, f in zip(links, got, strict=True):

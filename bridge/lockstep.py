@@ -5,8 +5,10 @@ Tick k holds sim time k * dt.  On the wire it is ``time_boot_ms = k * dt_ms`` (d
 stamped with tick k has arrived before it steps; an agent waits for tick k's telemetry and for the swarm
 messages it needs.  Nothing depends on arrival times, so a run is repeatable bit for bit.  A side that waits
 longer than ``resend_s`` sends its last packets again (a lost datagram costs a delay, never a deadlock); after
-``timeout_s`` it gives up with :class:`~bridge.wire.LinkError`.  In ``wall`` mode tick k starts at wall time
-start + k * dt and nobody waits for anybody (for ground stations and people).
+``timeout_s`` it gives up with :class:`~bridge.wire.LinkError`.  A lockstep wait may poll without sleeping for
+its first ``spin_s``: the hand-over between a plant and its agent then costs no process wake-up (tens of
+microseconds each, twice a tick), at the price of a busy core while waiting.  In ``wall`` mode tick k starts at
+wall time start + k * dt and nobody waits for anybody (for ground stations and people).
 """
 
 from __future__ import annotations
@@ -24,25 +26,35 @@ MS_PER_S = 1000
 
 @dataclass(frozen=True)
 class TickClock:
-    """Control period ``dt_ms`` [ms] and the waiting rules of one run."""
+    """Control period ``dt_ms`` [ms] and the waiting rules of one run: resend after ``resend_s``, give up after
+    ``timeout_s``, and poll without sleeping for the first ``spin_s`` of a lockstep wait [s of wall time]."""
 
     dt_ms: int
     mode: str = LOCKSTEP
     resend_s: float = 0.5
     timeout_s: float = 20.0
+    spin_s: float = 0.0
 
     def __post_init__(self) -> None:
         if self.dt_ms <= 0:
             raise ValueError(f"TickClock.dt_ms must be > 0, got {self.dt_ms}")
         if self.mode not in CLOCKS:
             raise ValueError(f"TickClock.mode must be one of {CLOCKS}, got {self.mode!r}")
+        if not 0.0 <= self.spin_s < float("inf"):
+            raise ValueError(f"TickClock.spin_s must be a finite number >= 0, got {self.spin_s}")
+
+    @property
+    def lockstep_spin_s(self) -> float:
+        """How long a wait polls before it sleeps [s]: ``spin_s`` in lockstep, 0 in wall mode (pacing waits)."""
+        return self.spin_s if self.mode == LOCKSTEP else 0.0
 
     @staticmethod
-    def from_seconds(dt_s: float, mode: str = LOCKSTEP, resend_s: float = 0.5, timeout_s: float = 20.0) -> TickClock:
+    def from_seconds(dt_s: float, mode: str = LOCKSTEP, resend_s: float = 0.5, timeout_s: float = 20.0,
+                     spin_s: float = 0.0) -> TickClock:
         dt_ms = round(dt_s * MS_PER_S)
         if abs(dt_ms - dt_s * MS_PER_S) > 1e-9:
             raise ValueError(f"control period {dt_s} s is not a whole number of milliseconds")
-        return TickClock(dt_ms, mode, resend_s, timeout_s)
+        return TickClock(dt_ms, mode, resend_s, timeout_s, spin_s)
 
     @property
     def lockstep(self) -> bool:

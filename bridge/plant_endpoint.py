@@ -7,8 +7,9 @@ commands in force in a :class:`~bridge.commands.CommandState`.  Peers are learnt
 
 Lockstep (:mod:`bridge.lockstep`): :meth:`PlantEndpoint.publish` opens tick k; the tick is *released* when a
 setpoint stamped with tick k arrives (SET_POSITION_TARGET_LOCAL_NED, or the GUIDED pair's SET_ATTITUDE_TARGET),
-accepted (a rejected one, e.g. a NaN stamped for the open tick, releases nothing); :func:`wait_released`
-blocks until every endpoint of a process is released.
+accepted (a rejected one, e.g. a NaN stamped for the open tick, releases nothing); :func:`wait_ready` blocks
+until some endpoint of a process can fly its tick (so each UAV steps as soon as its own command is in) and
+:func:`wait_released` until every one can.
 
 Hostile input: every datagram goes through a :class:`~bridge.guard.FrameGuard` (header walk, message-id
 whitelist, signing) before anything is decoded, then the decoded commands are checked: addressed to this
@@ -107,6 +108,8 @@ class PlantEndpoint:
         """Refusals of the endpoint itself (foreign_target, wrong_source, stale/future setpoints)."""
         self.tick = -1
         self.released = False
+        self.opened_s = time.monotonic()
+        """Wall time [s, monotonic] the open tick was published (lockstep waits count from it)."""
         self.speed_m_s = initial_speed_m_s
         self._last = b""
         self._last_setpoint_ms = -1
@@ -116,6 +119,7 @@ class PlantEndpoint:
                 heartbeat: bool = False) -> None:
         """Open tick k: send its telemetry to every peer (and remember it for :meth:`resend`)."""
         self.tick, self.released, self.speed_m_s = tick, False, speed_m_s
+        self.opened_s = time.monotonic()
         packets = [encode_local_position(self._tx, sample)]
         if aux is not None:
             packets += encode_aux(self._tx, sample, aux)
@@ -279,46 +283,64 @@ def _setpoint_content(msg: mavlink.MAVLink_message) -> tuple[object, ...]:
     return (msg.get_type(), msg.time_boot_ms, msg.type_mask, *msg.q)
 
 
-def poll_all(endpoints: Sequence[PlantEndpoint], timeout_s: float) -> None:
-    """Wait up to ``timeout_s`` for traffic on any endpoint and handle what arrived."""
+def poll_all(endpoints: Sequence[PlantEndpoint], timeout_s: float, spin_s: float = 0.0) -> None:
+    """Wait up to ``timeout_s`` (polling for the first ``spin_s``) for traffic on any endpoint and handle what
+    arrived."""
     by_fd = {ep.socket.fileno(): ep for ep in endpoints}
-    for sock in wait_readable([ep.socket for ep in endpoints], timeout_s):
+    for sock in wait_readable([ep.socket for ep in endpoints], timeout_s, spin_s):
         by_fd[sock.fileno()].poll()
+
+
+def _ready(ep: PlantEndpoint, now_s: float) -> bool:
+    """Can ``ep``'s open tick be flown: its command came, or it is lost and waited one control period?"""
+    return ep.released or (ep.lost and now_s - ep.opened_s >= ep.clock.dt_s)
+
+
+def wait_ready(endpoints: Sequence[PlantEndpoint], clock: TickClock,
+               failsafe_wait_s: float | None = None) -> list[int]:
+    """Block until at least one endpoint's open tick can be flown (lockstep); the indices of all that can.
+
+    An open tick can be flown when its command has come, or when its endpoint is lost and the tick has waited
+    one control period of wall time.  Waits count from the tick's :meth:`PlantEndpoint.publish`.  With
+    ``failsafe_wait_s``, an endpoint whose agent has been heard before and has not answered within
+    ``failsafe_wait_s`` [s of wall time] is put in failsafe (:meth:`PlantEndpoint.lose_link`).  An endpoint
+    never heard from keeps the ``clock.timeout_s`` rule (an agent still starting up is not a lost link):
+    LinkError when nothing moves for that long.  Every ``clock.resend_s`` the endpoints still waiting send
+    their telemetry again.
+    """
+    deadline: Deadline | None = None
+    while True:
+        now = time.monotonic()
+        ready = [c for c, ep in enumerate(endpoints) if _ready(ep, now)]
+        if ready:
+            return ready
+        if failsafe_wait_s is not None:
+            silent = [ep for ep in endpoints
+                      if not ep.lost and ep.commands.linked and now - ep.opened_s >= failsafe_wait_s]
+            for ep in silent:
+                ep.lose_link(f"lockstep: no command for tick {ep.tick} within {failsafe_wait_s:g} s")
+            if silent:
+                continue
+        if deadline is None:
+            ids = ", ".join(str(ep.uav_id) for ep in endpoints)
+            deadline = Deadline(clock, f"plant endpoint(s) of UAV {ids}: command for tick {endpoints[0].tick}")
+        wake_s = deadline.slice_s()
+        for ep in endpoints:  # the next moment an endpoint's state changes without traffic
+            if ep.lost:
+                wake_s = min(wake_s, ep.opened_s + clock.dt_s - now)
+            elif failsafe_wait_s is not None and ep.commands.linked:
+                wake_s = min(wake_s, ep.opened_s + failsafe_wait_s - now)
+        poll_all(endpoints, max(0.0, wake_s), clock.lockstep_spin_s)
+        if deadline.due_resend():
+            for ep in endpoints:
+                if not ep.released:
+                    ep.resend()
+        if deadline.expired() and not any(ep.lost for ep in endpoints):
+            raise LinkError(deadline.message())
 
 
 def wait_released(endpoints: Sequence[PlantEndpoint], clock: TickClock,
                   failsafe_wait_s: float | None = None) -> None:
-    """Block until every endpoint's open tick has its command (lockstep).
-
-    Without ``failsafe_wait_s``: LinkError after ``clock.timeout_s``.  With it, an endpoint whose agent has been
-    heard before and is silent for ``failsafe_wait_s`` [s of wall time] is put in failsafe (:meth:`lose_link`)
-    instead; an endpoint already lost waits at most one control period.  An endpoint never heard from keeps
-    the ``timeout_s`` rule (an agent still starting up is not a lost link).
-    """
-    start = time.monotonic()
-    deadline: Deadline | None = None
-    while True:
-        pending = [ep for ep in endpoints if not ep.released]
-        live = [ep for ep in pending if not ep.lost]
-        waited_s = time.monotonic() - start
-        if not live:
-            if not pending or waited_s >= clock.dt_s:
-                return
-            poll_all(endpoints, clock.dt_s - waited_s)
-            continue
-        if deadline is None:
-            ids = ", ".join(str(ep.uav_id) for ep in live)
-            deadline = Deadline(clock, f"plant endpoint(s) of UAV {ids}: command for tick {live[0].tick}")
-        slice_s = deadline.slice_s()
-        if failsafe_wait_s is not None:
-            slice_s = min(slice_s, max(0.0, failsafe_wait_s - waited_s))
-        poll_all(endpoints, slice_s)
-        if deadline.due_resend():
-            for ep in pending:
-                ep.resend()
-        if failsafe_wait_s is not None and time.monotonic() - start >= failsafe_wait_s:
-            for ep in live:
-                if ep.commands.linked and not ep.released:
-                    ep.lose_link(f"lockstep: no command for tick {ep.tick} within {failsafe_wait_s:g} s")
-        if deadline.expired():
-            raise LinkError(deadline.message())
+    """Block until every endpoint's open tick can be flown (lockstep), by the rules of :func:`wait_ready`."""
+    while pending := [ep for ep in endpoints if not _ready(ep, time.monotonic())]:
+        wait_ready(pending, clock, failsafe_wait_s)

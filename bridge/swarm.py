@@ -138,11 +138,12 @@ class SwarmHub:
         self._arrived[p.sender_id][self.clock.tick_of_us(p.time_us)] = p
         self.counters.received += 1
 
-    def poll(self, timeout_s: float = 0.0) -> None:
+    def poll(self, timeout_s: float = 0.0, spin_s: float = 0.0) -> None:
+        """Take in every packet waiting, after waiting up to ``timeout_s`` (polling for the first ``spin_s``)."""
         if self.socket is None:
             return
         if timeout_s > 0.0:
-            wait_readable([self.socket], timeout_s)
+            wait_readable([self.socket], timeout_s, spin_s)
         while (got := self.socket.receive()) is not None:
             self._deliver(got[0])
 
@@ -159,7 +160,7 @@ class SwarmHub:
             return
         deadline = Deadline(self.clock, f"swarm link of UAV(s) {list(self.local_ids)}: packets of tick {max(need, 0)}")
         while not self.complete(need):
-            self.poll(deadline.slice_s())
+            self.poll(deadline.slice_s(), self.clock.lockstep_spin_s)
             if deadline.due_resend():
                 self.resend()
             if deadline.expired():

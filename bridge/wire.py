@@ -15,6 +15,7 @@ import errno
 import os
 import select
 import socket
+import time
 from collections.abc import Iterable
 from types import TracebackType
 
@@ -97,9 +98,21 @@ class UdpSocket:
         self.close()
 
 
-def wait_readable(sockets: Iterable[UdpSocket], timeout_s: float) -> list[UdpSocket]:
-    """The sockets with data waiting, after at most ``timeout_s`` seconds (empty on timeout)."""
+def wait_readable(sockets: Iterable[UdpSocket], timeout_s: float, spin_s: float = 0.0) -> list[UdpSocket]:
+    """The sockets with data waiting, after at most ``timeout_s`` seconds (empty on timeout).
+
+    The first ``spin_s`` [s] of the wait poll without sleeping: data that comes then is seen at once, without
+    the tens of microseconds it takes to wake a sleeping process; the rest of the wait sleeps in select()."""
     socks = list(sockets)
+    if spin_s > 0.0 and timeout_s > 0.0:
+        spin_end = time.perf_counter() + min(spin_s, timeout_s)
+        while True:
+            ready, _, _ = select.select(socks, [], [], 0.0)
+            if ready:
+                return ready
+            if time.perf_counter() >= spin_end:
+                break
+        timeout_s -= min(spin_s, timeout_s)
     ready, _, _ = select.select(socks, [], [], max(0.0, timeout_s))
     return ready
 

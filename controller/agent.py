@@ -171,7 +171,26 @@ class FormationController:
         clock: Callable[[], float] | None = None,
     ) -> tuple[AgentState, StepOutput]:
         """One step of N agents: own position (N, 2), speed (N,), course (N,); returns the next memory and
-        the commands to hold over [t_s, t_s + dt_s]."""
+        the commands to hold over [t_s, t_s + dt_s].  The same as :meth:`act` then :meth:`advance`."""
+        state, out = self.act(state, position_m, speed_m_s, course_rad, sensed, obstacles, dt_s, clock)
+        return self.advance(state, inbox, t_s, dt_s), out
+
+    def act(
+        self,
+        state: AgentState,
+        position_m: np.ndarray,
+        speed_m_s: np.ndarray,
+        course_rad: np.ndarray,
+        sensed: SensedUavs,
+        obstacles: Obstacles,
+        dt_s: float,
+        clock: Callable[[], float] | None = None,
+    ) -> tuple[AgentState, StepOutput]:
+        """Steps 1-3 for N agents: the commands to hold over the next ``dt_s`` [s], and the memory with the
+        nominal filter advanced (the leader estimates still those of now: :meth:`advance` moves them on).
+
+        The estimates a command uses are those of now, so a process that has sent the command can run
+        :meth:`advance` while its plant flies the tick."""
         own_ok = np.isfinite(position_m[:, 0] + position_m[:, 1] + speed_m_s + course_rad)
         pos, spd, crs = position_m, speed_m_s, course_rad
         if not own_ok.all():
@@ -186,7 +205,6 @@ class FormationController:
         sol = self._qp.solve(u_nom, rows)
         qp_time = (clock() - t0) if clock is not None else 0.0
         u = np.where(np.all(np.isfinite(sol.u), axis=1)[:, None], sol.u, 0.0)
-        est_next = observer_step(state.estimate, inbox, t_s, dt_s, self.params.observer)
         phi_next = np.where(nom_ok, nom.phi_next, state.phi)
         out = StepOutput(
             u=u,
@@ -196,4 +214,9 @@ class FormationController:
             qp_time_s=qp_time,
             nonfinite_input=~nom_ok,
         )
-        return AgentState(estimate=est_next, phi=phi_next), out
+        return replace(state, phi=phi_next), out
+
+    def advance(self, state: AgentState, inbox: Inbox, t_s: float, dt_s: float) -> AgentState:
+        """Step 4: the leader estimates moved from ``t_s`` to ``t_s + dt_s`` [s] with the inbox (the neighbours'
+        messages heard at ``t_s``); nothing else changes."""
+        return replace(state, estimate=observer_step(state.estimate, inbox, t_s, dt_s, self.params.observer))

@@ -2,8 +2,10 @@
 
 Per tick k and agent i: take tick k's LOCAL_POSITION_NED from i's plant, publish i's state and leader
 estimate on the swarm link, wait for what the network model lets i hear (its graph neighbours' estimates,
-the other UAVs' states), sense the UAVs inside the sensing radius from those states, step the controller
-and send u in the scenario's command profile, stamped with tick k.  Follower i with a_i0 > 0 hears the
+the other UAVs' states), sense the UAVs inside the sensing radius from those states, compute and send u in
+the scenario's command profile, stamped with tick k; then, while the plant flies the tick, move the leader
+estimate on with the inbox (``FormationController.act`` / ``advance``: the command uses the estimate of
+now, so this order computes exactly what one ``step`` would).  Follower i with a_i0 > 0 hears the
 virtual leader, whose trajectory every agent can compute from the scenario, through the same network model
 (sender id 0).  Agents grouped in one process run as one batched controller call: each row is still its
 own agent with its own inbox, link and sensed set, so the batch changes nothing an agent computes.
@@ -222,10 +224,6 @@ def run_agent_process(s: Scenario, opts: AgentProcessOptions) -> int:
             if k == n_ticks:
                 break
             est = state.estimate
-            lead = leader.state_at_index(k)
-            rec["obs_err_pos_m"][k] = np.hypot(*(est.position_m - lead[None, :2]).T)
-            rec["obs_err_speed_m_s"][k] = np.abs(est.speed_m_s - lead[2])
-            rec["obs_err_course_rad"][k] = np.abs(wrap_angle(est.course_rad - lead[3]))
             hub.publish([
                 SwarmPacket(i, clock.time_us(k), (pos[r, 0], pos[r, 1], spd[r], crs[r]),
                             (est.position_m[r, 0], est.position_m[r, 1], est.speed_m_s[r], est.accel_m_s2[r],
@@ -238,11 +236,18 @@ def run_agent_process(s: Scenario, opts: AgentProcessOptions) -> int:
                 hub.poll()
             view = hub.view(k)
             t0 = time.perf_counter()
-            state, out = ctrl.step(state, pos, spd, crs, ears.inbox(view, k), ears.sensed(view, fixes), obstacles,
-                                   clock.time_s(k), dt, time.perf_counter)
-            rec["step_time_s"][k] = time.perf_counter() - t0
+            state, out = ctrl.act(state, pos, spd, crs, ears.sensed(view, fixes), obstacles, dt, time.perf_counter)
+            act_s = time.perf_counter() - t0
             for r, link in enumerate(links):
                 link.send(MotionCommand(fixes[r].time_ms, float(out.u[r, 0]), float(out.u[r, 1])), spd[r])
+            # the commands are out: the plants fly the tick while the estimates move on and the tick is recorded
+            t0 = time.perf_counter()
+            state = ctrl.advance(state, ears.inbox(view, k), clock.time_s(k), dt)
+            rec["step_time_s"][k] = act_s + time.perf_counter() - t0
+            lead = leader.state_at_index(k)
+            rec["obs_err_pos_m"][k] = np.hypot(*(est.position_m - lead[None, :2]).T)
+            rec["obs_err_speed_m_s"][k] = np.abs(est.speed_m_s - lead[2])
+            rec["obs_err_course_rad"][k] = np.abs(wrap_angle(est.course_rad - lead[3]))
             raw = out.u if out.u_raw is None else out.u_raw
             rec["a_cmd"][k], rec["omega_cmd"][k] = out.u[:, 0], out.u[:, 1]
             rec["a_raw"][k], rec["omega_raw"][k] = raw[:, 0], raw[:, 1]

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import os
 import signal
 import socket
 import sys
@@ -104,16 +105,24 @@ def _addr_arg(addrs: Sequence[Address]) -> str:
 
 
 def child_specs(s: Scenario, scenario_path: Path, sets: Sequence[str], parts: Path) -> list[ChildSpec]:
-    """Command lines of the plant processes (first) and agent processes of a run."""
+    """Command lines of the plant processes (first) and agent processes of a run.
+
+    When the processes outnumber the CPUs, ``mavlink.busy_wait_s`` is set to 0 for all of them (a process
+    polling for its peer would take the CPU that peer needs)."""
     m = s.mavlink
     base = [sys.executable, "-m", "sitl.cli"]
+    plant_groups = groups(s.n_uav, m.plants_per_process)
+    agent_groups = groups(s.n_uav, m.agents_per_process)
+    n_proc, cpus = len(plant_groups) + len(agent_groups), os.cpu_count() or 1
+    if m.busy_wait_s > 0 and n_proc > cpus:
+        log.info("%d processes on %d CPUs: lockstep waits sleep at once (mavlink.busy_wait_s = 0)", n_proc, cpus)
+        sets = [*sets, "mavlink.busy_wait_s=0"]
     set_args = [a for item in sets for a in ("--set", item)]
     specs = []
-    for g in groups(s.n_uav, m.plants_per_process):
+    for g in plant_groups:
         specs.append(ChildSpec(f"plant[{_ids_arg(g)}]", (
             *base, "plant", str(scenario_path), "--uav", _ids_arg(g), "--part", str(parts / f"plant_{g[0]}.npz"),
             "--progress", str(parts / f"progress_{g[0]}.txt"), *set_args)))
-    agent_groups = groups(s.n_uav, m.agents_per_process)
     for g in agent_groups:
         peers = [swarm_address(s, h) for h in agent_groups if h != g]
         specs.append(ChildSpec(f"agent[{_ids_arg(g)}]", (

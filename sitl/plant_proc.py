@@ -1,12 +1,16 @@
 """``sitl plant``: JSBSim UAVs behind their MAVLink endpoints, in one process (wiring only).
 
-Per tick k: read every plant, publish tick k on its endpoint (LOCAL_POSITION_NED every tick; ATTITUDE, VFR_HUD,
-GLOBAL_POSITION_INT every ``aux_every_ticks``; HEARTBEAT once a second of sim time), then, in lockstep, wait
-until every endpoint has tick k's command, or, in wall mode, wait for tick k + 1's wall time while serving
-commands; step each plant under its endpoint's (a, omega).  What was flown is written to an ``.npz`` part
-(true double-precision states, measured disturbance, applied commands, refused-command counts, the refused
-datagrams / frames / commands by reason (``rejected_reasons`` (R,), ``rejected_counts`` (G, R)), and the
-link events (``event_t_s``, ``event_uav``, ``event_kind``, ``event_text``) and a per-tick ``failsafe`` flag).
+Per UAV and tick k: read its plant, publish tick k on its endpoint (LOCAL_POSITION_NED every tick; ATTITUDE,
+VFR_HUD, GLOBAL_POSITION_INT every ``aux_every_ticks``; HEARTBEAT once a second of sim time), wait for tick k's
+command and step the plant under its endpoint's (a, omega).  In lockstep each UAV does so on its own: it flies
+tick k as soon as its command is in and publishes tick k + 1 at once, so one UAV's telemetry is on its way
+while the next one flies (the UAVs are independent JSBSim instances: the order changes no number).  In wall
+mode all UAVs publish tick k together, then the process serves commands until tick k + 1's wall time.
+
+What was flown is written to an ``.npz`` part (true double-precision states, measured disturbance, applied
+commands, refused-command counts, the refused datagrams / frames / commands by reason (``rejected_reasons``
+(R,), ``rejected_counts`` (G, R)), and the link events (``event_t_s``, ``event_uav``, ``event_kind``,
+``event_text``) and a per-tick ``failsafe`` flag).
 """
 
 from __future__ import annotations
@@ -23,7 +27,7 @@ from aircraft.jsbsim_plant import JsbsimPlant
 from bridge.commands import CommandLimits
 from bridge.lockstep import TickClock, WallPacer
 from bridge.mapping import AuxSample, VehicleSample
-from bridge.plant_endpoint import PlantEndpoint, poll_all, wait_released
+from bridge.plant_endpoint import PlantEndpoint, poll_all, wait_ready
 from bridge.wire import Address
 from sitl.fleet import build_plants
 from sitl.parts import ProgressWriter, write_part
@@ -52,7 +56,7 @@ def command_limits(s: Scenario) -> CommandLimits:
 
 def tick_clock(s: Scenario) -> TickClock:
     m = s.mavlink
-    return TickClock.from_seconds(s.control_dt_s, m.clock, m.resend_s, m.timeout_s)
+    return TickClock.from_seconds(s.control_dt_s, m.clock, m.resend_s, m.timeout_s, m.busy_wait_s)
 
 
 def _samples(plant: JsbsimPlant, time_ms: int, home_alt_m: float,
@@ -85,7 +89,6 @@ def run_plant_process(s: Scenario, opts: PlantProcessOptions) -> int:
     m = s.mavlink
     ids = opts.uav_ids
     n_ticks, dt = s.n_ticks, s.control_dt_s
-    hb_every = max(1, round(HEARTBEAT_PERIOD_S / dt))
     g = len(ids)
     rec = {
         "time_s": np.zeros(n_ticks + 1), "position_m": np.zeros((n_ticks + 1, g, 2)),
@@ -109,39 +112,62 @@ def run_plant_process(s: Scenario, opts: PlantProcessOptions) -> int:
                                            float(p.state().speed_m_s[0]), opts.gcs_peers, signing_key=key,
                                            failsafe_after_s=m.failsafe_after_s))
         log.info("plants %s listening on %s:%d.. (%s)", ids, m.host, m.plant_base_port + ids[0], m.clock)
-        pacer = None if clock.lockstep else WallPacer(dt)
+        hb_every = max(1, round(HEARTBEAT_PERIOD_S / dt))
+        home_alt = s.jsbsim.home_alt_m
+
+        def open_tick(c: int, k: int) -> None:  # record UAV c's state at tick k and publish it
+            sample, aux, speed, course = _samples(plants[c], clock.time_ms(k), home_alt, k % m.aux_every_ticks == 0)
+            rec["position_m"][k, c] = (sample.north_m, sample.east_m)
+            rec["speed_m_s"][k, c] = speed
+            rec["course_rad"][k, c] = course
+            rec["altitude_m"][k, c] = -sample.down_m  # the altitude above home, exactly
+            endpoints[c].publish(k, sample, speed, aux, k % hb_every == 0)
+
+        def fly_tick(c: int, k: int) -> None:  # step UAV c over tick k under its endpoint's command
+            ep, p = endpoints[c], plants[c]
+            a, w = ep.command(dt)
+            p.step(np.array([a]), np.array([w]), dt)
+            d_a, d_om = p.disturbance()
+            rec["a_applied"][k, c], rec["omega_applied"][k, c] = a, w
+            rec["failsafe"][k, c] = ep.commands.in_failsafe
+            rec["disturbance_a"][k, c] = d_a[0]
+            rec["disturbance_omega"][k, c] = d_om[0]
+
+        rec["time_s"][:] = [clock.time_s(k) for k in range(n_ticks + 1)]
         loop0 = time.perf_counter()
-        for k in range(n_ticks + 1):
-            if pacer is not None:
+        if clock.lockstep:
+            # each UAV flies its tick as soon as its own command is in, and publishes the next one at once
+            ticks = [0] * g
+            for c in range(g):
+                open_tick(c, 0)
+            recorded = 0
+            flying = list(range(g)) if n_ticks > 0 else []
+            while flying:
+                ready = [flying[j] for j in wait_ready([endpoints[c] for c in flying], clock, m.failsafe_wait_s)]
+                for c in ready:
+                    fly_tick(c, ticks[c])
+                    ticks[c] += 1
+                    open_tick(c, ticks[c])
+                flying = [c for c in flying if ticks[c] < n_ticks]
+                done = recorded = min(ticks)
+                progress.update(done)
+                loop_wall = time.perf_counter() - loop0
+        else:
+            pacer = WallPacer(dt)
+            for k in range(n_ticks + 1):
                 while (left := pacer.remaining(k)) > 0:
                     poll_all(endpoints, left)
-            time_ms = clock.time_ms(k)
-            rec["time_s"][k] = clock.time_s(k)
-            for c, (ep, p) in enumerate(zip(endpoints, plants, strict=True)):
-                sample, aux, speed, course = _samples(p, time_ms, s.jsbsim.home_alt_m, k % m.aux_every_ticks == 0)
-                rec["position_m"][k, c] = (sample.north_m, sample.east_m)
-                rec["speed_m_s"][k, c] = speed
-                rec["course_rad"][k, c] = course
-                rec["altitude_m"][k, c] = -sample.down_m  # the altitude above home, exactly
-                ep.publish(k, sample, speed, aux, k % hb_every == 0)
-            recorded = k
-            if k == n_ticks:
-                break
-            if clock.lockstep:
-                wait_released(endpoints, clock, m.failsafe_wait_s)
-            else:
+                for c in range(g):
+                    open_tick(c, k)
+                recorded = k
+                if k == n_ticks:
+                    break
                 poll_all(endpoints, 0.0)
-            for c, (ep, p) in enumerate(zip(endpoints, plants, strict=True)):
-                a, w = ep.command(dt)
-                p.step(np.array([a]), np.array([w]), dt)
-                d_a, d_om = p.disturbance()
-                rec["a_applied"][k, c], rec["omega_applied"][k, c] = a, w
-                rec["failsafe"][k, c] = ep.commands.in_failsafe
-                rec["disturbance_a"][k, c] = d_a[0]
-                rec["disturbance_omega"][k, c] = d_om[0]
-            done = k + 1
-            progress.update(done)
-            loop_wall = time.perf_counter() - loop0
+                for c in range(g):
+                    fly_tick(c, k)
+                done = k + 1
+                progress.update(done)
+                loop_wall = time.perf_counter() - loop0
         return 0
     finally:
         if opts.part_path is not None:

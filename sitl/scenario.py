@@ -224,6 +224,11 @@ class MavlinkSpec:
     agent has been heard enters the failsafe (hold altitude and speed, wings level) after ``failsafe_after_s``
     of sim time without an agent command, or, in lockstep, once it has waited ``failsafe_wait_s`` of wall time
     for a tick's command.
+
+    ``busy_wait_s``: a lockstep wait (plant for its command, agent for telemetry and swarm packets) polls
+    without sleeping for this long [s of wall time] before it sleeps, so a hand-over costs no process wake-up
+    (0 = always sleep).  ``sitl run`` sets it to 0 when its processes outnumber the CPUs (a polling process
+    would then take the CPU another one needs).
     """
 
     host: str = "127.0.0.1"
@@ -240,6 +245,7 @@ class MavlinkSpec:
     signing_key_file: str = ""
     failsafe_after_s: float = 0.2
     failsafe_wait_s: float = 3.0
+    busy_wait_s: float = 0.002
 
     def signing_key(self) -> bytes | None:
         """The signing key (None when signing is off); SigningError when the file is missing or malformed."""
@@ -533,6 +539,9 @@ def _validate_jsbsim_mavlink(s: Scenario) -> None:
     if m.failsafe_after_s > MAX_FAILSAFE_AFTER_S:
         raise ScenarioError(f"mavlink.failsafe_after_s: must be at most {MAX_FAILSAFE_AFTER_S} s (the link-loss "
                             f"rule), got {m.failsafe_after_s}")
+    if not 0.0 <= m.busy_wait_s < m.resend_s:
+        raise ScenarioError(f"mavlink.busy_wait_s: must be >= 0 and below mavlink.resend_s ({m.resend_s}), "
+                            f"got {m.busy_wait_s}")
     if m.failsafe_wait_s >= m.timeout_s:
         raise ScenarioError(f"mavlink.failsafe_wait_s: must be below mavlink.timeout_s ({m.timeout_s}), "
                             f"got {m.failsafe_wait_s}")
