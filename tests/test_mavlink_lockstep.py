@@ -36,7 +36,7 @@ def _trajectory(out: Path) -> tuple[np.ndarray, np.ndarray]:
 
 def test_same_seed_same_trajectory_bit_for_bit_whatever_the_grouping(tmp_path: Path) -> None:
     _fly(tmp_path / "a")
-    _fly(tmp_path / "b")
+    _fly(tmp_path / "b", "--set", "mavlink.busy_wait_s=0")  # waits that sleep at once instead of polling
     _fly(tmp_path / "c", "--plants-per-process", "2", "--agents-per-process", "3")
     pos_a, u_a = _trajectory(tmp_path / "a")
     for other in ("b", "c"):

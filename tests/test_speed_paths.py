@@ -3,12 +3,14 @@
 - ``Autopilot.update_values`` == ``Autopilot.update``; ``JsbsimPlant.vertical`` / ``disturbance`` == the
   matching ``telemetry()`` fields;
 - a hub's local swarm delivery (``as_received``) == encoding and decoding the DEBUG_FLOAT_ARRAY frame;
-- the batched sensing of an agent process == ``sense_uavs`` on each agent's own view.
+- the batched sensing of an agent process == ``sense_uavs`` on each agent's own view;
+- ``FormationController.act`` then ``advance`` (the agent process's order) == ``step``.
 """
 
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 
@@ -17,9 +19,13 @@ from aircraft.jsbsim_plant import JsbsimPlant, JsbsimPlantConfig
 from bridge.mapping import SwarmPacket, encode_swarm, swarm_packet
 from bridge.swarm import as_received
 from bridge.wire import COMP_AGENT, decode, new_codec
+from controller.agent import FormationController
 from controller.neighbours import sense_uavs
+from controller.observer import Inbox, InboxRouter, LeaderEstimate
 from sitl.agent_proc import _Ears
+from sitl.scenario import load_scenario
 
+ROOT = Path(__file__).resolve().parent.parent
 CONTROL_DT_S = 0.02
 SENSING_RADIUS_M = 100.0
 
@@ -97,3 +103,30 @@ def test_batched_sensing_is_per_agent_sensing() -> None:
                 assert np.array_equal(getattr(got, name)[r, :m], want, equal_nan=True), (trial, name)
                 pad = getattr(got, name)[r, m:width]
                 assert np.all(pad == (-1 if name == "ids" else 0)), (trial, name)
+
+
+def test_act_then_advance_is_step() -> None:
+    s = load_scenario(ROOT / "scenarios" / "paper_5uav.toml")
+    ctrl = FormationController(s.controller_params(), s.offsets_d_m())
+    router = InboxRouter(s.comm_graph())
+    rng = np.random.default_rng(3)
+    n = s.n_uav
+    state = ctrl.initial_state(rng.uniform(-5, 5, (n, 2)), rng.uniform(1, 2, n), rng.uniform(-1, 1, n), 0.0)
+    obstacles = s.obstacles()
+    for k in range(20):
+        t = k * s.control_dt_s
+        pos, spd, crs = rng.uniform(-5, 5, (n, 2)), rng.uniform(0.6, 2.9, n), rng.uniform(-3, 3, n)
+        kk = router.index.shape[1]
+        msgs = LeaderEstimate(rng.uniform(-5, 5, (n, kk, 2)), rng.uniform(1, 2, (n, kk)), rng.normal(0, 0.1, (n, kk)),
+                              rng.uniform(-1, 1, (n, kk)), rng.normal(0, 0.1, (n, kk)), np.full((n, kk), t))
+        inbox = Inbox(router.weight, msgs)
+        sensed = sense_uavs(pos, spd, crs, s.safety.sensing_radius_m)
+        want_state, want = ctrl.step(state, pos, spd, crs, inbox, sensed, obstacles, t, s.control_dt_s)
+        mid, got = ctrl.act(state, pos, spd, crs, sensed, obstacles, s.control_dt_s)
+        assert np.array_equal(got.u, want.u) and np.array_equal(got.u_nom, want.u_nom)
+        assert mid.estimate is state.estimate  # the command used the estimate of now
+        got_state = ctrl.advance(mid, inbox, t, s.control_dt_s)
+        assert np.array_equal(got_state.phi, want_state.phi)
+        for name in ("position_m", "speed_m_s", "accel_m_s2", "course_rad", "course_rate_rad_s", "stamp_s"):
+            assert np.array_equal(getattr(got_state.estimate, name), getattr(want_state.estimate, name)), name
+        state = want_state
