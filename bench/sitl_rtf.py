@@ -5,6 +5,7 @@ Run from the repository root (one run measures both, alternating, so a busy mach
     .venv/bin/python bench/sitl_rtf.py                                   # jsbsim_5uav, full length
     .venv/bin/python bench/sitl_rtf.py --duration 30 --repeats 3
     .venv/bin/python bench/sitl_rtf.py --groupings 1x1,5x5,3x5           # plants x agents per process
+    .venv/bin/python bench/sitl_rtf.py --variant mavlink.busy_wait_s=0   # and a run with waits that sleep at once
 
 *bare*: JSBSim + autopilot + controller in one loop, no MAVLink (``sitl.run.run_scenario`` on a ``FleetPlant``).
 *mavlink*: ``sitl run`` with separate plant and agent processes in lockstep.  Two figures per MAVLink run:
@@ -52,36 +53,42 @@ def main() -> int:
     parser.add_argument("--repeats", type=int, default=1)
     parser.add_argument("--groupings", default="", help="plants x agents per process, e.g. 1x1,5x5 "
                         "(default: the scenario's)")
+    parser.add_argument("--variant", action="append", default=[], metavar="KEY=VALUE",
+                        help="one more MAVLink row per use, with this --set (first grouping); repeatable")
     args = parser.parse_args()
     sets = [f"duration_s={args.duration}"] if args.duration else []
     scenario = Path(args.scenario)
     s = load_scenario_with(scenario, sets)
     groupings = [tuple(int(x) for x in g.split("x")) for g in args.groupings.split(",") if g] or [
         (s.mavlink.plants_per_process, s.mavlink.agents_per_process)]
+    # a row: label, grouping, extra --set items
+    rows = [(f"{g[0]}x{g[1]}", g, []) for g in groupings]
+    rows += [(f"{groupings[0][0]}x{groupings[0][1]} {v}", groupings[0], [v]) for v in args.variant]
     print(f"# {s.name}: {s.n_uav} UAVs, {s.duration_s:.0f} s sim, control {1 / s.control_dt_s:.0f} Hz, "
           f"JSBSim dt {s.jsbsim.physics_dt_s * 1e3:.1f} ms, {os.cpu_count()} CPUs, "
           f"load average {os.getloadavg()[0]:.2f} at start")
     bare_rtf: list[float] = []
-    mav: dict[tuple[int, int], list[tuple[float, float]]] = {g: [] for g in groupings}
+    mav: dict[str, list[tuple[float, float]]] = {label: [] for label, _, _ in rows}
     for r in range(args.repeats):
         rtf, pos_bare, sum_bare = bare(scenario, sets)
         bare_rtf.append(rtf)
         print(f"run {r}: bare            {rtf:6.1f}x  (min sep {sum_bare['min_separation_m']:.1f} m)")
-        for g in groupings:
-            total, loop, pos_mav, sum_mav = mavlink(scenario, sets, g)
-            mav[g].append((total, loop))
+        for label, g, extra in rows:
+            total, loop, pos_mav, sum_mav = mavlink(scenario, [*sets, *extra], g)
+            mav[label].append((total, loop))
             diff = float(np.max(np.hypot(*(pos_mav - pos_bare[: pos_mav.shape[0]]).transpose(2, 0, 1))))
-            print(f"run {r}: mavlink {g[0]}x{g[1]} total {total:6.1f}x, loop {loop:6.1f}x  "
+            print(f"run {r}: mavlink {label} total {total:6.1f}x, loop {loop:6.1f}x  "
                   f"(min sep {sum_mav['min_separation_m']:.1f} m, max |p_mavlink - p_bare| {diff:.2f} m)")
     b = float(np.median(bare_rtf))
     print(f"\nmedian over {args.repeats} run(s); targets: mavlink >= {TARGET_RTF:.0f}x and >= "
           f"{TARGET_FRACTION:.0%} of bare")
     print(f"  bare loop                 {b:6.1f}x real time")
-    for g, runs in mav.items():
+    width = max(len(label) for label in mav)
+    for label, runs in mav.items():
         total = float(np.median([t for t, _ in runs]))
         loop = float(np.median([lo for _, lo in runs]))
         ok = "meets" if total >= TARGET_RTF and total >= TARGET_FRACTION * b else "MISSES"
-        print(f"  mavlink lockstep {g[0]}x{g[1]}      {total:6.1f}x total ({total / b:.0%} of bare), "
+        print(f"  mavlink lockstep {label:<{width}s} {total:6.1f}x total ({total / b:.0%} of bare), "
               f"{loop:6.1f}x loop ({loop / b:.0%}) -> {ok} the targets (total)")
     print(f"load average {os.getloadavg()[0]:.2f} at end")
     return 0

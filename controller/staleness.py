@@ -87,7 +87,7 @@ def sense_stale(own: int, position_m: np.ndarray, speed_m_s: np.ndarray, course_
     agent's own state); a non-finite report is never sensed.  Returns one agent's row (1, K) with positions
     predicted and ``margin_m`` the inflation e of the rule (module docstring)."""
     pos, err = predict_states(position_m, speed_m_s, course_rad, age_s, p)
-    err = np.where(np.arange(err.shape[0]) == own, 0.0, err)
+    err = np.where((np.arange(err.shape[0]) == own) | ~np.isfinite(err), 0.0, err)  # a non-finite report: unsensed
     # sense by the inflated circle: widen the radius by the largest inflation, then keep those that may reach
     full = sense_uavs(pos, speed_m_s, course_rad, radius_m + float(np.max(err, initial=0.0)))
     row = {name: getattr(full, name)[own:own + 1] for name in ("position_m", "speed_m_s", "course_rad", "ids")}

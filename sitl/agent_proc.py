@@ -33,8 +33,10 @@ from bridge.swarm import NetworkModel, SwarmHub
 from bridge.wire import Address, mavlink
 from controller.agent import FormationController
 from controller.geometry import wrap_angle
-from controller.neighbours import GRID_MIN_UAVS, SensedUavs, sense_uavs
+from controller.neighbours import GRID_MIN_UAVS, SensedUavs
 from controller.observer import Inbox, InboxRouter, LeaderEstimate
+from controller.staleness import predict_states, sense_stale, stack_sensed
+from sitl.inproc_link import staleness_params
 from sitl.leader import LeaderTrajectory
 from sitl.parts import write_part
 from sitl.plant_proc import tick_clock
@@ -84,6 +86,7 @@ class _Ears:
         self.leader_lost = {i: hub.model.lost(LEADER_ID, i, s.n_ticks) for i in ids}
         self.leader_msg: dict[int, LeaderEstimate] = {}
         self.radius = s.safety.sensing_radius_m
+        self.staleness = staleness_params(s)
 
     def leader_for(self, i: int, k: int) -> LeaderEstimate:
         j = max(k - self.hub.model.delay_ticks, 0)
@@ -116,55 +119,57 @@ class _Ears:
                            for c in range(kk)] for r, i in enumerate(self.ids)])
         return Inbox(np.where(heard, self.weight, 0.0), LeaderEstimate(pos, *fields))
 
-    def sensed(self, view: dict[int, dict[int, SwarmPacket]], fixes: list[PlanarFix]) -> SensedUavs:
+    def sensed(self, view: dict[int, dict[int, SwarmPacket]], fixes: list[PlanarFix], k: int) -> SensedUavs:
+        """What each local agent senses at tick k: its own fix exact, every other UAV from the newest packet
+        it heard, predicted forward by the packet's age with the safety distance inflated by the rule of
+        :mod:`controller.staleness` (as :func:`~controller.staleness.sense_stale` on each agent's own view)."""
         n = self.n
-        views = np.full((len(self.ids), n, 4), np.nan)
+        views = np.full((len(self.ids), n, 4), np.nan)  # never heard (wall mode only): never sensed
+        ages = np.zeros((len(self.ids), n))
         for r, i in enumerate(self.ids):
-            arr = views[r]
+            arr, age = views[r], ages[r]
             for sender, p in view[i].items():
                 arr[sender - 1] = p.state
+                age[sender - 1] = (k - self.clock.tick_of_us(p.time_us)) * self.clock.dt_s
             f = fixes[r]
             arr[i - 1] = (f.north_m, f.east_m, f.speed_m_s, f.course_rad)
+            age[i - 1] = 0.0
         if 1 < n < GRID_MIN_UAVS:
-            return self._sensed_batched(views)
-        rows = []
-        for r, i in enumerate(self.ids):
-            arr = views[r]
-            full = sense_uavs(arr[:, :2], arr[:, 2], arr[:, 3], self.radius)
-            rows.append(tuple(getattr(full, name)[i - 1] for name in ("position_m", "speed_m_s", "course_rad",
-                                                                         "valid", "ids")))
-        k = max(n - 1, 1)
-        out = [np.zeros((len(rows), k, 2)), np.zeros((len(rows), k)), np.zeros((len(rows), k)),
-               np.zeros((len(rows), k), dtype=bool), np.full((len(rows), k), -1, dtype=int)]
-        for r, row in enumerate(rows):
-            m = row[3].shape[0]
-            for q, value in enumerate(row):
-                out[q][r, :m] = value
-        return SensedUavs(*out)
+            return self._sensed_batched(views, ages)
+        return stack_sensed([sense_stale(i - 1, views[r, :, :2], views[r, :, 2], views[r, :, 3], ages[r],
+                                         self.radius, self.staleness) for r, i in enumerate(self.ids)])
 
-    def _sensed_batched(self, views: np.ndarray) -> SensedUavs:
-        """What :func:`sense_uavs` (all-pairs branch) gives each local agent on its own view, row i of it,
-        for all local agents in one batch: the same elementwise arithmetic, the same stable order and the
-        same width per agent (the most UAVs any UAV of that view has within the radius), zero-padded."""
+    def _sensed_batched(self, views: np.ndarray, ages: np.ndarray) -> SensedUavs:
+        """What :func:`~controller.staleness.sense_stale` (all-pairs branch of ``sense_uavs``) gives each local
+        agent on its own view ``views`` (G, n, 4) with report ages ``ages`` (G, n) [s], for all local agents in
+        one batch: the same elementwise arithmetic, the same stable order and the same width per agent (the
+        most UAVs any UAV of that view has within the widened radius), zero-padded to n - 1 slots."""
         g, n = views.shape[0], self.n
-        pos = views[:, :, :2]
+        rows = np.array(self.ids) - 1
+        agents = np.arange(g)
+        pos, err = predict_states(views[:, :, :2], views[:, :, 2], views[:, :, 3], ages, self.staleness)
+        err = np.where(np.isfinite(err), err, 0.0)
+        err[agents, rows] = 0.0
+        radius = self.radius + np.max(err, axis=1)  # (G,): sensing by the inflated circles
         d = pos[:, :, None, :] - pos[:, None, :, :]
         dist = np.hypot(d[..., 0], d[..., 1])  # (G, n, n)
         dist[:, np.arange(n), np.arange(n)] = np.inf
         dist = np.where(np.isfinite(dist), dist, np.inf)
-        width = np.max(np.sum(dist < self.radius, axis=2), axis=1)  # (G,)
-        rows = np.array(self.ids) - 1
-        own = dist[np.arange(g), rows]  # (G, n): each agent's own row
+        width = np.max(np.sum(dist < radius[:, None, None], axis=2), axis=1)  # (G,)
+        own = dist[agents, rows]  # (G, n): each agent's own row
         order = np.argsort(own, axis=1, kind="stable")
         kk = max(n - 1, 1)
         ids = order[:, :kk]  # (G, kk); slots from each agent's width on are padding
         used = np.arange(kk)[None, :] < width[:, None]
-        rows_g = np.arange(g)[:, None]
-        valid = used & (own[rows_g, ids] < self.radius)
-        picked = views[rows_g, ids]  # (G, kk, 4)
-        picked = np.where(used[:, :, None], picked, 0.0)
-        return SensedUavs(picked[:, :, :2].copy(), picked[:, :, 2].copy(), picked[:, :, 3].copy(), valid,
-                          np.where(valid, ids, -1))
+        rows_g = agents[:, None]
+        margin = err[rows_g, ids]
+        picked_pos = np.where(used[:, :, None], pos[rows_g, ids], 0.0)
+        picked = np.where(used[:, :, None], views[rows_g, ids, 2:], 0.0)
+        gap = picked_pos - pos[agents, rows][:, None, :]
+        valid = used & (own[rows_g, ids] < radius[:, None]) & (np.hypot(gap[..., 0], gap[..., 1]) - margin
+                                                                < self.radius)
+        return SensedUavs(picked_pos, picked[:, :, 0].copy(), picked[:, :, 1].copy(), valid,
+                          np.where(valid, ids, -1), margin_m=np.where(valid, margin, 0.0))
 
 
 def run_agent_process(s: Scenario, opts: AgentProcessOptions) -> int:
@@ -236,7 +241,8 @@ def run_agent_process(s: Scenario, opts: AgentProcessOptions) -> int:
                 hub.poll()
             view = hub.view(k)
             t0 = time.perf_counter()
-            state, out = ctrl.act(state, pos, spd, crs, ears.sensed(view, fixes), obstacles, dt, time.perf_counter)
+            state, out = ctrl.act(state, pos, spd, crs, ears.sensed(view, fixes, k), obstacles, dt,
+                                   time.perf_counter)
             act_s = time.perf_counter() - t0
             for r, link in enumerate(links):
                 link.send(MotionCommand(fixes[r].time_ms, float(out.u[r, 0]), float(out.u[r, 1])), spd[r])

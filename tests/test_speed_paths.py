@@ -3,7 +3,8 @@
 - ``Autopilot.update_values`` == ``Autopilot.update``; ``JsbsimPlant.vertical`` / ``disturbance`` == the
   matching ``telemetry()`` fields;
 - a hub's local swarm delivery (``as_received``) == encoding and decoding the DEBUG_FLOAT_ARRAY frame;
-- the batched sensing of an agent process == ``sense_uavs`` on each agent's own view;
+- the batched sensing of an agent process == ``sense_uavs`` (fresh reports) and ``sense_stale`` (reports of
+  any age) on each agent's own view;
 - ``FormationController.act`` then ``advance`` (the agent process's order) == ``step``.
 """
 
@@ -13,6 +14,7 @@ import math
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from aircraft.autopilot import FW110_GAINS, Autopilot, AutopilotInput
 from aircraft.jsbsim_plant import JsbsimPlant, JsbsimPlantConfig
@@ -20,14 +22,17 @@ from bridge.mapping import SwarmPacket, encode_swarm, swarm_packet
 from bridge.swarm import as_received
 from bridge.wire import COMP_AGENT, decode, new_codec
 from controller.agent import FormationController
-from controller.neighbours import sense_uavs
+from controller.neighbours import SensedUavs, sense_uavs
 from controller.observer import Inbox, InboxRouter, LeaderEstimate
+from controller.staleness import StalenessParams, sense_stale
 from sitl.agent_proc import _Ears
 from sitl.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parent.parent
 CONTROL_DT_S = 0.02
 SENSING_RADIUS_M = 100.0
+#: fw110-like motion bounds for the staleness rule (v_max, a_max, omega_max, da, dw).
+STALENESS = StalenessParams(28.0, 1.0, 0.35, 0.18, 0.276)
 
 
 def test_update_values_is_update() -> None:
@@ -77,12 +82,16 @@ def test_local_swarm_delivery_is_the_wire() -> None:
 
 class _SensingOnly(_Ears):
     def __init__(self, n: int, ids: tuple[int, ...]) -> None:  # only what the sensing needs
-        self.n, self.ids, self.radius = n, ids, SENSING_RADIUS_M
+        self.n, self.ids, self.radius, self.staleness = n, ids, SENSING_RADIUS_M, STALENESS
 
 
-def test_batched_sensing_is_per_agent_sensing() -> None:
+@pytest.mark.parametrize("stale", [False, True])
+def test_batched_sensing_is_per_agent_sensing(stale: bool) -> None:
+    """Fresh reports: the batch is ``sense_uavs`` on each agent's view; reports of random ages: it is
+    ``sense_stale`` on each agent's view (predicted positions, inflation margins)."""
     rng = np.random.default_rng(2)
-    names = ("position_m", "speed_m_s", "course_rad", "valid", "ids")
+    names = ("position_m", "speed_m_s", "course_rad", "valid", "ids", "margin_m")
+    inflated = 0
     for trial in range(100):
         n = int(rng.integers(2, 25))
         ids = tuple(sorted(int(i) for i in rng.choice(np.arange(1, n + 1), size=int(rng.integers(1, n + 1)),
@@ -91,18 +100,30 @@ def test_batched_sensing_is_per_agent_sensing() -> None:
         views[rng.random(views.shape[:2]) < 0.2] = np.nan  # never heard
         if trial % 5 == 0:
             views[:, :, :2] = np.round(views[:, :, :2] / 50.0) * 50.0  # ties in distance
+        ages = np.zeros((len(ids), n))
+        if stale:
+            ages = CONTROL_DT_S * rng.integers(0, 30, ages.shape) * (rng.random(ages.shape) < 0.7)
         for r, i in enumerate(ids):
             views[r, i - 1] = rng.uniform(-150.0, 150.0, 4)
-        got = _SensingOnly(n, ids)._sensed_batched(views)
+            ages[r, i - 1] = 0.0
+        got = _SensingOnly(n, ids)._sensed_batched(views, ages)
         width = max(n - 1, 1)
         for r, i in enumerate(ids):
-            full = sense_uavs(views[r, :, :2], views[r, :, 2], views[r, :, 3], SENSING_RADIUS_M)
+            v = views[r]
+            if stale:
+                want_row = sense_stale(i - 1, v[:, :2], v[:, 2], v[:, 3], ages[r], SENSING_RADIUS_M, STALENESS)
+            else:
+                full = sense_uavs(v[:, :2], v[:, 2], v[:, 3], SENSING_RADIUS_M)
+                want_row = SensedUavs(*(getattr(full, name)[i - 1:i] for name in names[:5]),
+                                      margin_m=np.zeros((1, full.valid.shape[1])))
             for name in names:
-                want = getattr(full, name)[i - 1]
+                want = getattr(want_row, name)[0]
                 m = want.shape[0]
                 assert np.array_equal(getattr(got, name)[r, :m], want, equal_nan=True), (trial, name)
                 pad = getattr(got, name)[r, m:width]
                 assert np.all(pad == (-1 if name == "ids" else 0)), (trial, name)
+        inflated += int(np.sum(got.margin_m > 0))
+    assert (inflated > 100) == stale  # the stale case did exercise the inflation
 
 
 def test_act_then_advance_is_step() -> None:
