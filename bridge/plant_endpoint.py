@@ -309,6 +309,8 @@ def wait_ready(endpoints: Sequence[PlantEndpoint], clock: TickClock,
     their telemetry again.
     """
     deadline: Deadline | None = None
+    sockets = [ep.socket for ep in endpoints]
+    by_fd = {ep.socket.fileno(): ep for ep in endpoints}
     while True:
         now = time.monotonic()
         ready = [c for c, ep in enumerate(endpoints) if _ready(ep, now)]
@@ -330,7 +332,11 @@ def wait_ready(endpoints: Sequence[PlantEndpoint], clock: TickClock,
                 wake_s = min(wake_s, ep.opened_s + clock.dt_s - now)
             elif failsafe_wait_s is not None and ep.commands.linked:
                 wake_s = min(wake_s, ep.opened_s + failsafe_wait_s - now)
-        poll_all(endpoints, max(0.0, wake_s), clock.lockstep_spin_s)
+        for sock in wait_readable(sockets, max(0.0, wake_s), clock.lockstep_spin_s):
+            ep = by_fd[sock.fileno()]
+            ep.poll()
+            if ep.released:
+                break  # it flies now; what else came is read by the next call
         if deadline.due_resend():
             for ep in endpoints:
                 if not ep.released:

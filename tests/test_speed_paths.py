@@ -151,3 +151,13 @@ def test_act_then_advance_is_step() -> None:
         for name in ("position_m", "speed_m_s", "accel_m_s2", "course_rad", "course_rate_rad_s", "stamp_s"):
             assert np.array_equal(getattr(got_state.estimate, name), getattr(want_state.estimate, name)), name
         state = want_state
+
+
+def test_pymavlink_packs_with_the_fast_crc_and_it_is_the_same_crc() -> None:
+    from pymavlink.dialects.v20 import ardupilotmega as dialect
+
+    assert dialect.x25crc is dialect._x25crc_fast  # fastcrc is installed and found
+    rng = np.random.default_rng(4)
+    for n in (0, 1, 7, 64, 279):
+        data = rng.integers(0, 256, n, dtype=np.uint8).tobytes()
+        assert dialect._x25crc_fast(data).crc == dialect._x25crc_slow(data).crc
