@@ -1,11 +1,12 @@
 """``sitl agent``: the distributed controller of one or more UAVs, each on its own MAVLink link (wiring only).
 
-Per tick k and agent i: take tick k's LOCAL_POSITION_NED from i's plant, publish i's state and leader
-estimate on the swarm link, wait for what the network model lets i hear (its graph neighbours' estimates,
-the other UAVs' states), sense the UAVs inside the sensing radius from those states, compute and send u in
-the scenario's command profile, stamped with tick k; then, while the plant flies the tick, move the leader
-estimate on with the inbox (``FormationController.act`` / ``advance``: the command uses the estimate of
-now, so this order computes exactly what one ``step`` would).  Follower i with a_i0 > 0 hears the
+Per tick k and agent i: take tick k's LOCAL_POSITION_NED from i's plant, wait for what the network model lets
+i hear (its graph neighbours' estimates, the other UAVs' states), sense the UAVs inside the sensing radius
+from those states, compute and send u in the scenario's command profile, stamped with tick k; then, while
+the plant flies the tick, publish i's state and leader estimate on the swarm link and move the estimate on
+with the inbox.  The order changes nothing that is computed: a packet of tick k is heard from tick k + d on
+(d, the link's delay; with d = 0, and at tick 0, it is published before the wait), and the command uses the
+estimate of now (``FormationController.act`` then ``advance`` is one ``step``).  Follower i with a_i0 > 0 hears the
 virtual leader, whose trajectory every agent can compute from the scenario, through the same network model
 (sender id 0).  Agents grouped in one process run as one batched controller call: each row is still its
 own agent with its own inbox, link and sensed set, so the batch changes nothing an agent computes.
@@ -181,6 +182,7 @@ def run_agent_process(s: Scenario, opts: AgentProcessOptions) -> int:
     g, n_ticks, dt = len(ids), s.n_ticks, s.control_dt_s
     settings = ProfileSettings(m.command_profile, m.guided_lead_s, b.v_min_m_s, b.v_max_m_s)
     model = NetworkModel(s.swarm_link.delay_ticks, s.swarm_link.loss_prob, s.seed)
+    delay = s.swarm_link.delay_ticks
     ctrl = build_group_controller(s, idx)
     obstacles = s.obstacles()
     leader = LeaderTrajectory(s.leader, s.duration_s, dt)
@@ -229,12 +231,15 @@ def run_agent_process(s: Scenario, opts: AgentProcessOptions) -> int:
             if k == n_ticks:
                 break
             est = state.estimate
-            hub.publish([
+            packets = [
                 SwarmPacket(i, clock.time_us(k), (pos[r, 0], pos[r, 1], spd[r], crs[r]),
                             (est.position_m[r, 0], est.position_m[r, 1], est.speed_m_s[r], est.accel_m_s2[r],
                              est.course_rad[r], est.course_rate_rad_s[r]))
                 for r, i in enumerate(ids)
-            ])
+            ]
+            heard_now = max(k - delay, 0) == k  # this tick's packets are heard this tick (no delay, or tick 0)
+            if heard_now:
+                hub.publish(packets)
             if clock.lockstep:
                 hub.wait(k)
             else:
@@ -246,7 +251,10 @@ def run_agent_process(s: Scenario, opts: AgentProcessOptions) -> int:
             act_s = time.perf_counter() - t0
             for r, link in enumerate(links):
                 link.send(MotionCommand(fixes[r].time_ms, float(out.u[r, 0]), float(out.u[r, 1])), spd[r])
-            # the commands are out: the plants fly the tick while the estimates move on and the tick is recorded
+            # the commands are out: the plants fly the tick while the packets go out (heard from tick k + delay
+            # on, so sending them now changes nothing), the estimates move on and the tick is recorded
+            if not heard_now:
+                hub.publish(packets)
             t0 = time.perf_counter()
             state = ctrl.advance(state, ears.inbox(view, k), clock.time_s(k), dt)
             rec["step_time_s"][k] = act_s + time.perf_counter() - t0
