@@ -104,16 +104,18 @@ def _addr_arg(addrs: Sequence[Address]) -> str:
     return ",".join(f"{h}:{p}" for h, p in addrs)
 
 
-def child_specs(s: Scenario, scenario_path: Path, sets: Sequence[str], parts: Path) -> list[ChildSpec]:
+def child_specs(s: Scenario, scenario_path: Path, sets: Sequence[str], parts: Path,
+                concurrent_runs: int = 1) -> list[ChildSpec]:
     """Command lines of the plant processes (first) and agent processes of a run.
 
-    When the processes outnumber the CPUs, ``mavlink.busy_wait_s`` is set to 0 for all of them (a process
-    polling for its peer would take the CPU that peer needs)."""
+    When the processes of ``concurrent_runs`` such runs (a sweep's workers) outnumber the CPUs,
+    ``mavlink.busy_wait_s`` is set to 0 for all of them (a process polling for its peer would take the CPU
+    that peer needs)."""
     m = s.mavlink
     base = [sys.executable, "-m", "sitl.cli"]
     plant_groups = groups(s.n_uav, m.plants_per_process)
     agent_groups = groups(s.n_uav, m.agents_per_process)
-    n_proc, cpus = len(plant_groups) + len(agent_groups), os.cpu_count() or 1
+    n_proc, cpus = (len(plant_groups) + len(agent_groups)) * max(1, concurrent_runs), os.cpu_count() or 1
     if m.busy_wait_s > 0 and n_proc > cpus:
         log.info("%d processes on %d CPUs: lockstep waits sleep at once (mavlink.busy_wait_s = 0)", n_proc, cpus)
         sets = [*sets, "mavlink.busy_wait_s=0"]
@@ -148,8 +150,10 @@ def check_ports_free(s: Scenario) -> None:
 
 # ---- supervision and merge ----------------------------------------------------------------------------------
 def run_mavlink(s: Scenario, scenario_path: Path, sets: Sequence[str], out_dir: Path,
-                progress: Any = None) -> RunLog:
+                progress: Any = None, concurrent_runs: int = 1) -> RunLog:
     """Fly scenario ``s`` with separate plant and agent processes; returns the merged log.
+
+    ``concurrent_runs``: how many runs share the machine with this one, itself included (``child_specs``).
 
     Raises ChildFailedError when a child stops early, KeyboardInterrupt (with ``run_log`` attached: what every
     part flew) on Ctrl-C; every child is stopped and reaped in both cases.
@@ -158,7 +162,7 @@ def run_mavlink(s: Scenario, scenario_path: Path, sets: Sequence[str], out_dir: 
     parts.mkdir(parents=True, exist_ok=True)
     for old in parts.glob("*"):
         old.unlink()
-    specs = child_specs(s, scenario_path, sets, parts)
+    specs = child_specs(s, scenario_path, sets, parts, concurrent_runs)
     first_progress = parts / f"progress_{groups(s.n_uav, s.mavlink.plants_per_process)[0][0]}.txt"
 
     def tick() -> None:

@@ -144,8 +144,9 @@ SWEEP_PORT_STRIDE = 40
 SWEEP_PORT_SLOTS = 100
 
 
-def _fly_mavlink(spec: RunSpec, run_dir: Path) -> dict[str, Any]:
-    """A ``plant = "jsbsim"`` run of a sweep: plant and agent processes over MAVLink, on free ports."""
+def _fly_mavlink(spec: RunSpec, run_dir: Path, concurrent_runs: int) -> dict[str, Any]:
+    """A ``plant = "jsbsim"`` run of a sweep: plant and agent processes over MAVLink, on free ports, one of
+    ``concurrent_runs`` at a time on the machine."""
     from sitl import mavlink_run  # imported here: the kinematic sweep does not need the MAVLink stack
     from sitl.tomlio import dumps
 
@@ -162,20 +163,22 @@ def _fly_mavlink(spec: RunSpec, run_dir: Path) -> dict[str, Any]:
             continue
         path = run_dir / "scenario.toml"
         path.write_text(dumps(table), encoding="utf-8")
-        log_ = mavlink_run.run_mavlink(s, path, [], run_dir)
+        log_ = mavlink_run.run_mavlink(s, path, [], run_dir, concurrent_runs=concurrent_runs)
         return (summarize(s, log_) | mavlink_run.mavlink_report(s, run_dir / "parts")
                 | mavlink_run.disturbance_report(s, log_))
     raise SweepError(f"sweep run {spec.run_id}: no free UDP port slot from {SWEEP_PORT_BASE}")
 
 
-def run_one(spec: RunSpec, out_dir: str) -> dict[str, Any]:
+def run_one(spec: RunSpec, out_dir: str, concurrent_runs: int = 1) -> dict[str, Any]:
     """Fly one run and write its summary; returns the summary (with the sweep's settings added).
 
-    A ``plant = "jsbsim"`` scenario flies over MAVLink (``sitl.mavlink_run``) with its parts in the run's folder.
+    A ``plant = "jsbsim"`` scenario flies over MAVLink (``sitl.mavlink_run``) with its parts in the run's folder;
+    ``concurrent_runs`` is how many runs the sweep flies at once (its processes' lockstep waits poll only when
+    all of theirs fit on the CPUs).
     """
     s = scenario_from_dict(spec.table)
     if s.plant == "jsbsim":
-        summary = _fly_mavlink(spec, Path(out_dir) / "runs" / spec.run_id)
+        summary = _fly_mavlink(spec, Path(out_dir) / "runs" / spec.run_id, concurrent_runs)
     else:
         summary = summarize(s, run_scenario(s))
     summary["sweep"] = {"run_id": spec.run_id, **{k: v for k, v in spec.settings}}
@@ -224,8 +227,9 @@ def run_sweep(
 
     tick()
     if todo and backend == "local":
-        with ProcessPoolExecutor(max_workers=min(n_workers, len(todo))) as pool:
-            futures = {pool.submit(run_one, spec, str(out)): spec for spec in todo}
+        concurrent = min(n_workers, len(todo))
+        with ProcessPoolExecutor(max_workers=concurrent) as pool:
+            futures = {pool.submit(run_one, spec, str(out), concurrent): spec for spec in todo}
             for fut in as_completed(futures):
                 results[futures[fut].run_id] = fut.result()
                 tick()
@@ -248,7 +252,8 @@ def _run_on_ray(todo: list[RunSpec], out: Path, n_workers: int, address: str | N
         ray.init(include_dashboard=False, log_to_driver=False, logging_level=logging.WARNING, **kwargs)
     try:
         remote = ray.remote(run_one)
-        pending = {remote.remote(spec, str(out)): spec for spec in todo}
+        concurrent = min(n_workers, len(todo))  # per machine at most; fewer when a cluster spreads them
+        pending = {remote.remote(spec, str(out), concurrent): spec for spec in todo}
         while pending:
             ready, _ = ray.wait(list(pending), num_returns=1)
             for ref in ready:

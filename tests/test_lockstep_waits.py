@@ -129,18 +129,21 @@ def test_tick_clock_refuses_a_negative_poll_budget() -> None:
     assert TickClock(DT_MS, mode="wall", spin_s=0.5).lockstep_spin_s == 0.0  # wall mode paces, never polls
 
 
-@pytest.mark.parametrize(("grouping", "cpus", "polls"), [
-    ((5, 5), 2, True),    # one plant and one agent process on two CPUs
-    ((3, 5), 2, False),   # three processes on two CPUs: polling would starve one
-    ((1, 1), 16, True),   # ten processes on sixteen CPUs
+@pytest.mark.parametrize(("grouping", "runs", "cpus", "polls"), [
+    ((5, 5), 1, 2, True),    # one plant and one agent process on two CPUs
+    ((3, 5), 1, 2, False),   # three processes on two CPUs: polling would starve one
+    ((1, 1), 1, 16, True),   # ten processes on sixteen CPUs
+    ((5, 5), 2, 2, False),   # two runs of a sweep side by side: four processes on two CPUs
+    ((5, 5), 4, 8, True),
 ])
 def test_the_supervisor_turns_polling_off_when_processes_outnumber_cpus(
-        monkeypatch: pytest.MonkeyPatch, tmp_path: Path, grouping: tuple[int, int], cpus: int, polls: bool) -> None:
+        monkeypatch: pytest.MonkeyPatch, tmp_path: Path, grouping: tuple[int, int], runs: int, cpus: int,
+        polls: bool) -> None:
     monkeypatch.setattr(mavlink_run.os, "cpu_count", lambda: cpus)
     sets = [f"mavlink.plants_per_process={grouping[0]}", f"mavlink.agents_per_process={grouping[1]}"]
     s = load_scenario_with(SCENARIO, sets)
     assert s.mavlink.busy_wait_s > 0
-    specs = child_specs(s, SCENARIO, sets, tmp_path)
+    specs = child_specs(s, SCENARIO, sets, tmp_path, concurrent_runs=runs)
     for spec in specs:
         turned_off = "mavlink.busy_wait_s=0" in spec.argv
         assert turned_off != polls, spec.name
