@@ -333,10 +333,7 @@ def wait_ready(endpoints: Sequence[PlantEndpoint], clock: TickClock,
             elif failsafe_wait_s is not None and ep.commands.linked:
                 wake_s = min(wake_s, ep.opened_s + failsafe_wait_s - now)
         for sock in wait_readable(sockets, max(0.0, wake_s), clock.lockstep_spin_s):
-            ep = by_fd[sock.fileno()]
-            ep.poll()
-            if ep.released:
-                break  # it flies now; what else came is read by the next call
+            by_fd[sock.fileno()].poll()
         if deadline.due_resend():
             for ep in endpoints:
                 if not ep.released:

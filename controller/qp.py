@@ -27,10 +27,13 @@ from __future__ import annotations
 
 import functools
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
-import osqp
-from scipy import sparse
+
+if TYPE_CHECKING:  # OSQP and scipy are imported where they are used: the exact path needs neither
+    import osqp
+    from scipy import sparse
 
 #: Relative tolerance of the exact solver's feasibility test.
 FEAS_TOL = 1e-9
@@ -318,6 +321,9 @@ class SlackSolver:
         w = np.ones(k) if weight is None else np.asarray(weight, dtype=float)
         p_diag = np.concatenate([[2.0, 2.0], 2.0 * self._params.slack_penalty * w])
         if solver is None:
+            import osqp
+            from scipy import sparse
+
             solver = osqp.OSQP()
             p_mat = sparse.diags(p_diag).tocsc()
             solver.setup(
@@ -373,6 +379,8 @@ def _slack_matrix(k: int, data: np.ndarray) -> sparse.csc_matrix:
     rows_w = [*range(k), 2 * k, 2 * k + 2]
     indices = [rows_a, rows_w] + [[r, k + r] for r in range(k)]
     indptr = np.cumsum([0] + [len(col) for col in indices])
+    from scipy import sparse
+
     return sparse.csc_matrix((data, np.concatenate(indices).astype(int), indptr), shape=(2 * k + 3, 2 + k))
 
 
@@ -430,6 +438,8 @@ class OsqpQp:
         if k != self._k or len(self._solvers) != n:
             self._solvers = [self._setup(k) for _ in range(n)]
             self._k = k
+        import osqp
+
         u = np.full((n, 2), np.nan)
         ok = np.zeros(n, dtype=bool)
         box = [self.params.a_max_m_s2, self.params.omega_max_rad_s]
@@ -446,6 +456,9 @@ class OsqpQp:
         return _finish(self._slack, u_nom, rows, speed_c, tightened, u, ok)
 
     def _setup(self, k: int) -> osqp.OSQP:
+        import osqp
+        from scipy import sparse
+
         rows_a = [*range(k + 1), k + 1]
         rows_w = [*range(k + 1), k + 2]
         indptr = np.array([0, k + 2, 2 * k + 4])

@@ -13,11 +13,14 @@ Every method uses the scenario's observer, offsets and actuator box, so a compar
 from __future__ import annotations
 
 from dataclasses import replace
+from typing import TYPE_CHECKING
 
 from controller.agent import AgentController, FormationController
-from controller.dmpc import DmpcController, DmpcParams
 from controller.potential_field import PotentialFieldController, PotentialFieldParams
 from sitl.scenario import METHODS, Scenario, params_from_spec
+
+if TYPE_CHECKING:  # the MPC (OSQP, scipy) is imported only when a run uses it
+    from controller.dmpc import DmpcParams
 
 
 def potential_field_params(s: Scenario) -> PotentialFieldParams:
@@ -26,6 +29,8 @@ def potential_field_params(s: Scenario) -> PotentialFieldParams:
 
 
 def dmpc_params(s: Scenario) -> DmpcParams:
+    from controller.dmpc import DmpcParams
+
     return params_from_spec(DmpcParams, s.dmpc, d_s_m=s.safety.d_s_m, v_min_m_s=s.bounds.v_min_m_s,
                             v_max_m_s=s.bounds.v_max_m_s, delay_ticks=s.swarm_link.delay_ticks)
 
@@ -42,4 +47,6 @@ def build_controller(s: Scenario, method: str | None = None, record: bool = Fals
         return FormationController(robust, s.offsets_d_m()).with_rows(s.hocbf_params(robust=False))
     if name == "potential_field":
         return PotentialFieldController(potential_field_params(s), robust.observer, robust.qp, s.offsets_d_m())
+    from controller.dmpc import DmpcController
+
     return DmpcController(dmpc_params(s), robust.observer, robust.qp, s.offsets_d_m(), record=record)
