@@ -104,17 +104,18 @@ def wait_readable(sockets: Iterable[UdpSocket], timeout_s: float, spin_s: float 
     The first ``spin_s`` [s] of the wait poll without sleeping: data that comes then is seen at once, without
     the tens of microseconds it takes to wake a sleeping process; the rest of the wait sleeps in select()."""
     socks = list(sockets)
+    fds = [sock.fileno() for sock in socks]  # select() on plain fds: no Python call per socket per poll
     if spin_s > 0.0 and timeout_s > 0.0:
         spin_end = time.perf_counter() + min(spin_s, timeout_s)
         while True:
-            ready, _, _ = select.select(socks, [], [], 0.0)
+            ready, _, _ = select.select(fds, [], [], 0.0)
             if ready:
-                return ready
+                return [sock for sock, fd in zip(socks, fds, strict=True) if fd in ready]
             if time.perf_counter() >= spin_end:
                 break
         timeout_s -= min(spin_s, timeout_s)
-    ready, _, _ = select.select(socks, [], [], max(0.0, timeout_s))
-    return ready
+    ready, _, _ = select.select(fds, [], [], max(0.0, timeout_s))
+    return [sock for sock, fd in zip(socks, fds, strict=True) if fd in ready]
 
 
 #: MAVLink 2 frame layout: start byte, header length (start byte included), checksum and signature lengths.
