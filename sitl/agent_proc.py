@@ -73,6 +73,18 @@ def _newest_common_tick(links: list[AgentLink]) -> int:
     return min((max(link.fixes) if link.fixes else -1) for link in links)
 
 
+@dataclass(frozen=True)
+class Heard:
+    """What the local agents heard at a tick: views (G, n, 4) north, east, speed, course of every UAV (NaN: never
+    heard; the own rows are filled in from the fixes), report ages (G, n) [s] and, for the batched sensing,
+    the reports predicted forward (G, n, 2) [m] with their error bounds (G, n) [m]."""
+
+    views: np.ndarray
+    ages: np.ndarray
+    position_m: np.ndarray | None = None
+    error_m: np.ndarray | None = None
+
+
 class _Ears:
     """What every local agent hears: builds its inbox and sensed set from the swarm hub's view."""
 
@@ -124,6 +136,10 @@ class _Ears:
         """What each local agent senses at tick k: its own fix exact, every other UAV from the newest packet
         it heard, predicted forward by the packet's age with the safety distance inflated by the rule of
         :mod:`controller.staleness` (as :func:`~controller.staleness.sense_stale` on each agent's own view)."""
+        return self.sensed_from(self.heard(view, k), fixes)
+
+    def heard(self, view: dict[int, dict[int, SwarmPacket]], k: int) -> Heard:
+        """The part of :meth:`sensed` that needs only the swarm view of tick k (not the agents' own fixes)."""
         n = self.n
         views = np.full((len(self.ids), n, 4), np.nan)  # never heard (wall mode only): never sensed
         ages = np.zeros((len(self.ids), n))
@@ -132,25 +148,38 @@ class _Ears:
             for sender, p in view[i].items():
                 arr[sender - 1] = p.state
                 age[sender - 1] = (k - self.clock.tick_of_us(p.time_us)) * self.clock.dt_s
-            f = fixes[r]
-            arr[i - 1] = (f.north_m, f.east_m, f.speed_m_s, f.course_rad)
-            age[i - 1] = 0.0
-        if 1 < n < GRID_MIN_UAVS:
-            return self._sensed_batched(views, ages)
-        return stack_sensed([sense_stale(i - 1, views[r, :, :2], views[r, :, 2], views[r, :, 3], ages[r],
-                                         self.radius, self.staleness) for r, i in enumerate(self.ids)])
+        if not 1 < n < GRID_MIN_UAVS:
+            return Heard(views, ages)
+        pos, err = predict_states(views[:, :, :2], views[:, :, 2], views[:, :, 3], ages, self.staleness)
+        return Heard(views, ages, pos, np.where(np.isfinite(err), err, 0.0))
 
-    def _sensed_batched(self, views: np.ndarray, ages: np.ndarray) -> SensedUavs:
+    def sensed_from(self, heard: Heard, fixes: list[PlanarFix]) -> SensedUavs:
+        """:meth:`sensed` from what was heard and the agents' own fixes (exact, age 0)."""
+        views, ages = heard.views.copy(), heard.ages.copy()
+        for r, i in enumerate(self.ids):
+            f = fixes[r]
+            views[r, i - 1] = (f.north_m, f.east_m, f.speed_m_s, f.course_rad)
+            ages[r, i - 1] = 0.0
+        if heard.position_m is None or heard.error_m is None:
+            return stack_sensed([sense_stale(i - 1, views[r, :, :2], views[r, :, 2], views[r, :, 3], ages[r],
+                                             self.radius, self.staleness) for r, i in enumerate(self.ids)])
+        pos, err = heard.position_m.copy(), heard.error_m.copy()
+        rows = np.array(self.ids) - 1
+        agents = np.arange(len(self.ids))
+        pos[agents, rows] = views[agents, rows, :2]  # an own fix is not predicted (age 0)
+        err[agents, rows] = 0.0
+        return self._sensed_batched(views, pos, err)
+
+    def _sensed_batched(self, views: np.ndarray, pos: np.ndarray, err: np.ndarray) -> SensedUavs:
         """What :func:`~controller.staleness.sense_stale` (all-pairs branch of ``sense_uavs``) gives each local
-        agent on its own view ``views`` (G, n, 4) with report ages ``ages`` (G, n) [s], for all local agents in
-        one batch: the same elementwise arithmetic, the same stable order and the same width per agent (the
-        most UAVs any UAV of that view has within the widened radius), zero-padded to n - 1 slots."""
+        agent on its own view ``views`` (G, n, 4), with the reports predicted to ``pos`` (G, n, 2) and their
+        prediction error bounds ``err`` (G, n) [m] (0 for the own fix and for a non-finite report), for all
+        local agents in one batch: the same elementwise arithmetic, the same stable order and the same width
+        per agent (the most UAVs any UAV of that view has within the widened radius), zero-padded to n - 1
+        slots."""
         g, n = views.shape[0], self.n
         rows = np.array(self.ids) - 1
         agents = np.arange(g)
-        pos, err = predict_states(views[:, :, :2], views[:, :, 2], views[:, :, 3], ages, self.staleness)
-        err = np.where(np.isfinite(err), err, 0.0)
-        err[agents, rows] = 0.0
         radius = self.radius + np.max(err, axis=1)  # (G,): sensing by the inflated circles
         d = pos[:, :, None, :] - pos[:, None, :, :]
         dist = np.hypot(d[..., 0], d[..., 1])  # (G, n, n)
@@ -203,6 +232,7 @@ def run_agent_process(s: Scenario, opts: AgentProcessOptions) -> int:
         for link in links:
             link.hello()
         state = None
+        early: tuple[int, dict[int, dict[int, SwarmPacket]], Heard] | None = None
         last_ms = [-1] * g
         k = 0
         if clock.lockstep:
@@ -240,13 +270,18 @@ def run_agent_process(s: Scenario, opts: AgentProcessOptions) -> int:
             heard_now = max(k - delay, 0) == k  # this tick's packets are heard this tick (no delay, or tick 0)
             if heard_now:
                 hub.publish(packets)
-            if clock.lockstep:
-                hub.wait(k)
+            if early is not None and early[0] == k:
+                _, view, heard = early  # made while the plants flew the last tick
             else:
-                hub.poll()
-            view = hub.view(k)
+                if clock.lockstep:
+                    hub.wait(k)
+                else:
+                    hub.poll()
+                view = hub.view(k)
+                heard = ears.heard(view, k)
+            early = None
             t0 = time.perf_counter()
-            state, out = ctrl.act(state, pos, spd, crs, ears.sensed(view, fixes, k), obstacles, dt,
+            state, out = ctrl.act(state, pos, spd, crs, ears.sensed_from(heard, fixes), obstacles, dt,
                                    time.perf_counter)
             act_s = time.perf_counter() - t0
             for r, link in enumerate(links):
@@ -273,6 +308,13 @@ def run_agent_process(s: Scenario, opts: AgentProcessOptions) -> int:
             rec["nonfinite_input"][k] = out.nonfinite_input
             done = k + 1
             k += 1
+            if clock.lockstep and delay > 0 and k < n_ticks:
+                # while the plants fly: the next tick's view, if every packet it needs is already in (the
+                # same packets as after waiting for them, so the same view)
+                hub.poll()
+                if hub.complete(k - delay):
+                    view = hub.view(k)
+                    early = (k, view, ears.heard(view, k))
         return 0
     finally:
         if opts.part_path is not None:

@@ -18,7 +18,8 @@ import pytest
 
 from aircraft.autopilot import FW110_GAINS, Autopilot, AutopilotInput
 from aircraft.jsbsim_plant import JsbsimPlant, JsbsimPlantConfig
-from bridge.mapping import SwarmPacket, encode_swarm, swarm_packet
+from bridge.lockstep import TickClock
+from bridge.mapping import PlanarFix, SwarmPacket, encode_swarm, swarm_packet
 from bridge.swarm import as_received
 from bridge.wire import COMP_AGENT, decode, new_codec
 from controller.agent import FormationController
@@ -30,6 +31,8 @@ from sitl.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parent.parent
 CONTROL_DT_S = 0.02
+#: The tick the sensing tests sense at (reports are up to 29 ticks older).
+TICK = 100
 SENSING_RADIUS_M = 100.0
 #: fw110-like motion bounds for the staleness rule (v_max, a_max, omega_max, da, dw).
 STALENESS = StalenessParams(28.0, 1.0, 0.35, 0.18, 0.276)
@@ -83,6 +86,21 @@ def test_local_swarm_delivery_is_the_wire() -> None:
 class _SensingOnly(_Ears):
     def __init__(self, n: int, ids: tuple[int, ...]) -> None:  # only what the sensing needs
         self.n, self.ids, self.radius, self.staleness = n, ids, SENSING_RADIUS_M, STALENESS
+        self.clock = TickClock(round(CONTROL_DT_S * 1000))
+
+
+def _as_heard(views: np.ndarray, age_ticks: np.ndarray, ids: tuple[int, ...], k: int,
+              ) -> tuple[dict[int, dict[int, SwarmPacket]], list[PlanarFix]]:
+    """The swarm view (receiver -> sender -> packet; NaN rows never heard) and own fixes of tick k that hold
+    ``views`` (G, n, 4) with reports ``age_ticks`` (G, n) old."""
+    dt_ms = round(CONTROL_DT_S * 1000)
+    view: dict[int, dict[int, SwarmPacket]] = {}
+    fixes = []
+    for r, i in enumerate(ids):
+        view[i] = {j + 1: SwarmPacket(j + 1, int(k - age_ticks[r, j]) * dt_ms * 1000, tuple(views[r, j]), (0.0,) * 6)
+                   for j in range(views.shape[1]) if j != i - 1 and np.all(np.isfinite(views[r, j]))}
+        fixes.append(PlanarFix(i, k * dt_ms, *views[r, i - 1]))
+    return view, fixes
 
 
 @pytest.mark.parametrize("stale", [False, True])
@@ -100,13 +118,14 @@ def test_batched_sensing_is_per_agent_sensing(stale: bool) -> None:
         views[rng.random(views.shape[:2]) < 0.2] = np.nan  # never heard
         if trial % 5 == 0:
             views[:, :, :2] = np.round(views[:, :, :2] / 50.0) * 50.0  # ties in distance
-        ages = np.zeros((len(ids), n))
+        age_ticks = np.zeros((len(ids), n), dtype=int)
         if stale:
-            ages = CONTROL_DT_S * rng.integers(0, 30, ages.shape) * (rng.random(ages.shape) < 0.7)
+            age_ticks = rng.integers(0, 30, age_ticks.shape) * (rng.random(age_ticks.shape) < 0.7)
         for r, i in enumerate(ids):
             views[r, i - 1] = rng.uniform(-150.0, 150.0, 4)
-            ages[r, i - 1] = 0.0
-        got = _SensingOnly(n, ids)._sensed_batched(views, ages)
+            age_ticks[r, i - 1] = 0
+        ages = age_ticks * CONTROL_DT_S
+        got = _SensingOnly(n, ids).sensed(*_as_heard(views, age_ticks, ids, TICK), TICK)
         width = max(n - 1, 1)
         for r, i in enumerate(ids):
             v = views[r]
