@@ -52,7 +52,8 @@ def _table(summary: dict[str, Any]) -> str:
         ("method / plant", f"{summary['method']} / {summary['plant']}"),
         ("sim time / wall time", f"{summary['sim_time_s']:.1f} s / {summary['wall_time_s']:.2f} s"),
         ("min separation (D_s)", f"{summary['min_separation_m']:.3f} m ({summary['d_s_m']} m)"),
-        ("min obstacle clearance", f"{summary['min_obstacle_clearance_m']} m"),
+        ("min obstacle clearance", "none" if (clear := summary["min_obstacle_clearance_m"]) is None
+         else f"{clear:.3f} m"),
         ("collisions", summary["collisions"]),
         ("max |a| / a_max", f"{summary['max_abs_a_cmd']:.3f} / {summary['a_max']}"),
         ("max |omega| / omega_max", f"{summary['max_abs_omega_cmd']:.3f} / {summary['omega_max']}"),
