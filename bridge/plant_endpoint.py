@@ -38,7 +38,7 @@ from types import TracebackType
 
 from bridge.commands import FAILSAFE_AFTER_S, CommandLimits, CommandState
 from bridge.guard import FrameGuard, sign_outgoing
-from bridge.lockstep import Deadline, TickClock
+from bridge.lockstep import TickClock
 from bridge.mapping import (
     AuxSample,
     MappingError,
@@ -110,6 +110,8 @@ class PlantEndpoint:
         self.released = False
         self.opened_s = time.monotonic()
         """Wall time [s, monotonic] the open tick was published (lockstep waits count from it)."""
+        self.resend_at_s = self.opened_s + clock.resend_s
+        """When the open tick's telemetry is sent again if its command has not come [s, monotonic]."""
         self.speed_m_s = initial_speed_m_s
         self._last = b""
         self._last_setpoint_ms = -1
@@ -120,6 +122,7 @@ class PlantEndpoint:
         """Open tick k: send its telemetry to every peer (and remember it for :meth:`resend`)."""
         self.tick, self.released, self.speed_m_s = tick, False, speed_m_s
         self.opened_s = time.monotonic()
+        self.resend_at_s = self.opened_s + self.clock.resend_s
         packets = [encode_local_position(self._tx, sample)]
         if aux is not None:
             packets += encode_aux(self._tx, sample, aux)
@@ -130,6 +133,8 @@ class PlantEndpoint:
             self.socket.send(self._last, peer)
 
     def resend(self) -> None:
+        """Send the open tick's telemetry again (a lost datagram costs a delay, never a deadlock)."""
+        self.resend_at_s = time.monotonic() + self.clock.resend_s
         for peer in self.peers:
             self.socket.send(self._last, peer)
 
@@ -301,14 +306,13 @@ def wait_ready(endpoints: Sequence[PlantEndpoint], clock: TickClock,
     """Block until at least one endpoint's open tick can be flown (lockstep); the indices of all that can.
 
     An open tick can be flown when its command has come, or when its endpoint is lost and the tick has waited
-    one control period of wall time.  Waits count from the tick's :meth:`PlantEndpoint.publish`.  With
-    ``failsafe_wait_s``, an endpoint whose agent has been heard before and has not answered within
-    ``failsafe_wait_s`` [s of wall time] is put in failsafe (:meth:`PlantEndpoint.lose_link`).  An endpoint
-    never heard from keeps the ``clock.timeout_s`` rule (an agent still starting up is not a lost link):
-    LinkError when nothing moves for that long.  Every ``clock.resend_s`` the endpoints still waiting send
-    their telemetry again.
+    one control period of wall time.  Every wait counts per endpoint from its tick's
+    :meth:`PlantEndpoint.publish`, so a UAV that flies on does not restart another's clocks: an endpoint whose
+    tick is still open sends its telemetry again every ``clock.resend_s``; with ``failsafe_wait_s``, one whose
+    agent has been heard before and has not answered within ``failsafe_wait_s`` [s of wall time] is put in
+    failsafe (:meth:`PlantEndpoint.lose_link`); one never heard from (an agent still starting up is not a lost
+    link), or any one without ``failsafe_wait_s``, gives LinkError after ``clock.timeout_s``.
     """
-    deadline: Deadline | None = None
     sockets = [ep.socket for ep in endpoints]
     by_fd = {ep.socket.fileno(): ep for ep in endpoints}
     while True:
@@ -316,30 +320,24 @@ def wait_ready(endpoints: Sequence[PlantEndpoint], clock: TickClock,
         ready = [c for c, ep in enumerate(endpoints) if _ready(ep, now)]
         if ready:
             return ready
-        if failsafe_wait_s is not None:
-            silent = [ep for ep in endpoints
-                      if not ep.lost and ep.commands.linked and now - ep.opened_s >= failsafe_wait_s]
-            for ep in silent:
+        wake_s = float("inf")  # until the next moment an endpoint's state changes without traffic
+        for ep in endpoints:
+            waited_s = now - ep.opened_s
+            if not ep.lost and failsafe_wait_s is not None and ep.commands.linked and waited_s >= failsafe_wait_s:
                 ep.lose_link(f"lockstep: no command for tick {ep.tick} within {failsafe_wait_s:g} s")
-            if silent:
-                continue
-        if deadline is None:
-            ids = ", ".join(str(ep.uav_id) for ep in endpoints)
-            deadline = Deadline(clock, f"plant endpoint(s) of UAV {ids}: command for tick {endpoints[0].tick}")
-        wake_s = deadline.slice_s()
-        for ep in endpoints:  # the next moment an endpoint's state changes without traffic
             if ep.lost:
-                wake_s = min(wake_s, ep.opened_s + clock.dt_s - now)
-            elif failsafe_wait_s is not None and ep.commands.linked:
-                wake_s = min(wake_s, ep.opened_s + failsafe_wait_s - now)
+                wake_s = min(wake_s, clock.dt_s - waited_s)
+                continue
+            if waited_s > clock.timeout_s:
+                raise LinkError(f"plant endpoint of UAV {ep.uav_id}: command for tick {ep.tick}: nothing within "
+                                f"{clock.timeout_s:.1f} s (lockstep timeout)")
+            if now >= ep.resend_at_s:
+                ep.resend()
+            wake_s = min(wake_s, ep.resend_at_s - now, clock.timeout_s - waited_s)
+            if failsafe_wait_s is not None and ep.commands.linked:
+                wake_s = min(wake_s, failsafe_wait_s - waited_s)
         for sock in wait_readable(sockets, max(0.0, wake_s), clock.lockstep_spin_s):
             by_fd[sock.fileno()].poll()
-        if deadline.due_resend():
-            for ep in endpoints:
-                if not ep.released:
-                    ep.resend()
-        if deadline.expired() and not any(ep.lost for ep in endpoints):
-            raise LinkError(deadline.message())
 
 
 def wait_released(endpoints: Sequence[PlantEndpoint], clock: TickClock,

@@ -11,8 +11,10 @@ virtual leader, whose trajectory every agent can compute from the scenario, thro
 (sender id 0).  Agents grouped in one process run as one batched controller call: each row is still its
 own agent with its own inbox, link and sensed set, so the batch changes nothing an agent computes.
 
-Joining (lockstep): an agent answers the tick its plants are at.  At start it takes the newest tick every
-link has telemetry of (tick 0 in a normal run: a plant does not step before its agent answered), and whenever
+Joining (lockstep): an agent answers the tick its plants are at.  At start it takes the newest tick any link
+has telemetry of (tick 0 in a normal run: a plant does not step before its agent answered; a restarted agent
+is sent only the ticks open now, and UAVs in failsafe fly on each on its own clock, so the others reach that
+tick within a control period), and whenever
 every link holds telemetry newer than the tick it was about to wait for (it was stopped and resumed, and the
 plant flew on in failsafe) it jumps there and starts its controller afresh.  A restarted agent so takes
 control again; in a run where nothing was lost no jump can happen, so repeatability is unchanged.
@@ -71,6 +73,23 @@ def build_group_controller(s: Scenario, idx: np.ndarray) -> FormationController:
 def _newest_common_tick(links: list[AgentLink]) -> int:
     """The newest tick every link has telemetry of (-1 when a link has none): where a joining agent starts."""
     return min((max(link.fixes) if link.fixes else -1) for link in links)
+
+
+def _padded(sensed: SensedUavs, width: int) -> SensedUavs:
+    """``sensed`` with empty (invalid) slots up to ``width``: the same width whatever the agents' grouping."""
+    extra = width - sensed.valid.shape[1]
+    if extra <= 0:
+        return sensed
+    g = sensed.valid.shape[0]
+    margin = np.zeros_like(sensed.speed_m_s) if sensed.margin_m is None else sensed.margin_m
+    return SensedUavs(
+        np.concatenate([sensed.position_m, np.zeros((g, extra, 2))], axis=1),
+        np.concatenate([sensed.speed_m_s, np.zeros((g, extra))], axis=1),
+        np.concatenate([sensed.course_rad, np.zeros((g, extra))], axis=1),
+        np.concatenate([sensed.valid, np.zeros((g, extra), dtype=bool)], axis=1),
+        np.concatenate([sensed.ids, np.full((g, extra), -1, dtype=int)], axis=1),
+        margin_m=np.concatenate([margin, np.zeros((g, extra))], axis=1),
+    )
 
 
 @dataclass(frozen=True)
@@ -161,8 +180,9 @@ class _Ears:
             views[r, i - 1] = (f.north_m, f.east_m, f.speed_m_s, f.course_rad)
             ages[r, i - 1] = 0.0
         if heard.position_m is None or heard.error_m is None:
-            return stack_sensed([sense_stale(i - 1, views[r, :, :2], views[r, :, 2], views[r, :, 3], ages[r],
+            rows = stack_sensed([sense_stale(i - 1, views[r, :, :2], views[r, :, 2], views[r, :, 3], ages[r],
                                              self.radius, self.staleness) for r, i in enumerate(self.ids)])
+            return _padded(rows, max(self.n - 1, 1))
         pos, err = heard.position_m.copy(), heard.error_m.copy()
         rows = np.array(self.ids) - 1
         agents = np.arange(len(self.ids))
@@ -236,7 +256,7 @@ def run_agent_process(s: Scenario, opts: AgentProcessOptions) -> int:
         last_ms = [-1] * g
         k = 0
         if clock.lockstep:
-            k = min(f.time_ms for f in wait_latest(links, last_ms, clock)) // clock.dt_ms
+            k = max(f.time_ms for f in wait_latest(links, last_ms, clock)) // clock.dt_ms
             hub.join(k)
         while k <= n_ticks:
             if clock.lockstep:

@@ -104,6 +104,13 @@ def _addr_arg(addrs: Sequence[Address]) -> str:
     return ",".join(f"{h}:{p}" for h, p in addrs)
 
 
+def usable_cpus() -> int:
+    """CPUs this process may run on (its affinity mask, where the platform has one)."""
+    if hasattr(os, "sched_getaffinity"):
+        return max(1, len(os.sched_getaffinity(0)))
+    return os.cpu_count() or 1
+
+
 def child_specs(s: Scenario, scenario_path: Path, sets: Sequence[str], parts: Path,
                 concurrent_runs: int = 1) -> list[ChildSpec]:
     """Command lines of the plant processes (first) and agent processes of a run.
@@ -115,7 +122,7 @@ def child_specs(s: Scenario, scenario_path: Path, sets: Sequence[str], parts: Pa
     base = [sys.executable, "-m", "sitl.cli"]
     plant_groups = groups(s.n_uav, m.plants_per_process)
     agent_groups = groups(s.n_uav, m.agents_per_process)
-    n_proc, cpus = (len(plant_groups) + len(agent_groups)) * max(1, concurrent_runs), os.cpu_count() or 1
+    n_proc, cpus = (len(plant_groups) + len(agent_groups)) * max(1, concurrent_runs), usable_cpus()
     if m.busy_wait_s > 0 and n_proc > cpus:
         log.info("%d processes on %d CPUs: lockstep waits sleep at once (mavlink.busy_wait_s = 0)", n_proc, cpus)
         sets = [*sets, "mavlink.busy_wait_s=0"]

@@ -139,7 +139,7 @@ def test_tick_clock_refuses_a_negative_poll_budget() -> None:
 def test_the_supervisor_turns_polling_off_when_processes_outnumber_cpus(
         monkeypatch: pytest.MonkeyPatch, tmp_path: Path, grouping: tuple[int, int], runs: int, cpus: int,
         polls: bool) -> None:
-    monkeypatch.setattr(mavlink_run.os, "cpu_count", lambda: cpus)
+    monkeypatch.setattr(mavlink_run, "usable_cpus", lambda: cpus)
     sets = [f"mavlink.plants_per_process={grouping[0]}", f"mavlink.agents_per_process={grouping[1]}"]
     s = load_scenario_with(SCENARIO, sets)
     assert s.mavlink.busy_wait_s > 0
@@ -149,3 +149,41 @@ def test_the_supervisor_turns_polling_off_when_processes_outnumber_cpus(
         assert turned_off != polls, spec.name
         child = load_scenario_with(SCENARIO, [v for flag, v in pairwise(spec.argv) if flag == "--set"])
         assert (child.mavlink.busy_wait_s > 0) == polls
+
+
+def test_a_waiting_uav_keeps_resending_while_another_flies_on_in_failsafe() -> None:
+    """Each open tick has its own resend clock: a UAV whose agent has not answered (its telemetry may have been
+    lost) is sent again every resend_s, even while the other UAV of its process, in failsafe, flies a tick per
+    control period."""
+    resend_s = 0.1
+    clock = TickClock(DT_MS, resend_s=resend_s, timeout_s=5.0, spin_s=0.002)
+    base = _base()
+    with PlantEndpoint(1, ("127.0.0.1", base + 1), LIMITS, clock, SPEED_M_S) as p1, \
+            PlantEndpoint(2, ("127.0.0.1", base + 2), LIMITS, clock, SPEED_M_S) as p2:
+        a1 = AgentLink(1, ("127.0.0.1", base + 1), clock, ProfileSettings())
+        a2 = AgentLink(2, ("127.0.0.1", base + 2), clock, ProfileSettings())
+        try:
+            a1.hello()
+            a2.hello()  # UAV 2's agent is there but never answers: no failsafe, the timeout rule
+            for p in (p1, p2):
+                p.publish(0, _sample(0), SPEED_M_S)
+            _fix_of(a1, p1, 0)
+            _fix_of(a2, p2, 0)
+            a1.send(MotionCommand(0, 0.0, 0.0), SPEED_M_S)
+            assert wait_ready([p1, p2], clock, FAILSAFE_WAIT_S) == [0]
+            a1.close()  # UAV 1's agent is gone: after FAILSAFE_WAIT_S it flies on in failsafe
+            k1 = 1
+            p1.publish(k1, _sample(k1), SPEED_M_S)
+            t0 = time.monotonic()
+            while time.monotonic() - t0 < FAILSAFE_WAIT_S + 4 * resend_s:
+                assert wait_ready([p1, p2], clock, FAILSAFE_WAIT_S) == [0]  # only UAV 1 flies
+                k1 += 1
+                p1.publish(k1, _sample(k1), SPEED_M_S)
+            copies = 0
+            while a2.socket.receive() is not None:
+                copies += 1
+            assert p1.lost and k1 > 5 and not p2.lost and not p2.released
+            assert copies >= 6  # tick 0 sent once, then again every resend_s
+        finally:
+            a1.close()
+            a2.close()
