@@ -288,11 +288,10 @@ def _setpoint_content(msg: mavlink.MAVLink_message) -> tuple[object, ...]:
     return (msg.get_type(), msg.time_boot_ms, msg.type_mask, *msg.q)
 
 
-def poll_all(endpoints: Sequence[PlantEndpoint], timeout_s: float, spin_s: float = 0.0) -> None:
-    """Wait up to ``timeout_s`` (polling for the first ``spin_s``) for traffic on any endpoint and handle what
-    arrived."""
+def poll_all(endpoints: Sequence[PlantEndpoint], timeout_s: float) -> None:
+    """Wait up to ``timeout_s`` for traffic on any endpoint and handle what arrived (wall mode)."""
     by_fd = {ep.socket.fileno(): ep for ep in endpoints}
-    for sock in wait_readable([ep.socket for ep in endpoints], timeout_s, spin_s):
+    for sock in wait_readable([ep.socket for ep in endpoints], timeout_s):
         by_fd[sock.fileno()].poll()
 
 

@@ -99,10 +99,11 @@ def sense_stale(own: int, position_m: np.ndarray, speed_m_s: np.ndarray, course_
                       margin_m=np.where(valid, margin, 0.0))
 
 
-def stack_sensed(rows: list[SensedUavs]) -> SensedUavs:
-    """One (N, K) SensedUavs from N one-agent rows of different widths (empty slots invalid)."""
+def stack_sensed(rows: list[SensedUavs], width: int | None = None) -> SensedUavs:
+    """One (N, K) SensedUavs from N one-agent rows of different widths (empty slots invalid); K is ``width``
+    (at least the widest row) or, without it, the widest row."""
     n = len(rows)
-    k = max(1, max((r.valid.shape[1] for r in rows), default=1))
+    k = max(1, max((r.valid.shape[1] for r in rows), default=1), width or 0)
     pos = np.zeros((n, k, 2))
     spd, crs, margin = np.zeros((n, k)), np.zeros((n, k)), np.zeros((n, k))
     valid = np.zeros((n, k), dtype=bool)

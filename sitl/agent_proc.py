@@ -75,23 +75,6 @@ def _newest_common_tick(links: list[AgentLink]) -> int:
     return min((max(link.fixes) if link.fixes else -1) for link in links)
 
 
-def _padded(sensed: SensedUavs, width: int) -> SensedUavs:
-    """``sensed`` with empty (invalid) slots up to ``width``: the same width whatever the agents' grouping."""
-    extra = width - sensed.valid.shape[1]
-    if extra <= 0:
-        return sensed
-    g = sensed.valid.shape[0]
-    margin = np.zeros_like(sensed.speed_m_s) if sensed.margin_m is None else sensed.margin_m
-    return SensedUavs(
-        np.concatenate([sensed.position_m, np.zeros((g, extra, 2))], axis=1),
-        np.concatenate([sensed.speed_m_s, np.zeros((g, extra))], axis=1),
-        np.concatenate([sensed.course_rad, np.zeros((g, extra))], axis=1),
-        np.concatenate([sensed.valid, np.zeros((g, extra), dtype=bool)], axis=1),
-        np.concatenate([sensed.ids, np.full((g, extra), -1, dtype=int)], axis=1),
-        margin_m=np.concatenate([margin, np.zeros((g, extra))], axis=1),
-    )
-
-
 @dataclass(frozen=True)
 class Heard:
     """What the local agents heard at a tick: views (G, n, 4) north, east, speed, course of every UAV (NaN: never
@@ -151,14 +134,8 @@ class _Ears:
                            for c in range(kk)] for r, i in enumerate(self.ids)])
         return Inbox(np.where(heard, self.weight, 0.0), LeaderEstimate(pos, *fields))
 
-    def sensed(self, view: dict[int, dict[int, SwarmPacket]], fixes: list[PlanarFix], k: int) -> SensedUavs:
-        """What each local agent senses at tick k: its own fix exact, every other UAV from the newest packet
-        it heard, predicted forward by the packet's age with the safety distance inflated by the rule of
-        :mod:`controller.staleness` (as :func:`~controller.staleness.sense_stale` on each agent's own view)."""
-        return self.sensed_from(self.heard(view, k), fixes)
-
     def heard(self, view: dict[int, dict[int, SwarmPacket]], k: int) -> Heard:
-        """The part of :meth:`sensed` that needs only the swarm view of tick k (not the agents' own fixes)."""
+        """The part of :meth:`sensed_from` that needs only the swarm view of tick k (not the agents' own fixes)."""
         n = self.n
         views = np.full((len(self.ids), n, 4), np.nan)  # never heard (wall mode only): never sensed
         ages = np.zeros((len(self.ids), n))
@@ -173,16 +150,19 @@ class _Ears:
         return Heard(views, ages, pos, np.where(np.isfinite(err), err, 0.0))
 
     def sensed_from(self, heard: Heard, fixes: list[PlanarFix]) -> SensedUavs:
-        """:meth:`sensed` from what was heard and the agents' own fixes (exact, age 0)."""
+        """What each local agent senses: its own fix exact (age 0), every other UAV from the newest packet it
+        heard (:meth:`heard`), predicted forward by the packet's age with the safety distance inflated by the rule
+        of :mod:`controller.staleness` (as :func:`~controller.staleness.sense_stale` on each agent's own view)."""
         views, ages = heard.views.copy(), heard.ages.copy()
         for r, i in enumerate(self.ids):
             f = fixes[r]
             views[r, i - 1] = (f.north_m, f.east_m, f.speed_m_s, f.course_rad)
             ages[r, i - 1] = 0.0
         if heard.position_m is None or heard.error_m is None:
-            rows = stack_sensed([sense_stale(i - 1, views[r, :, :2], views[r, :, 2], views[r, :, 3], ages[r],
-                                             self.radius, self.staleness) for r, i in enumerate(self.ids)])
-            return _padded(rows, max(self.n - 1, 1))
+            # n - 1 slots, as the batched path: the same width whatever the agents' grouping
+            return stack_sensed([sense_stale(i - 1, views[r, :, :2], views[r, :, 2], views[r, :, 3], ages[r],
+                                             self.radius, self.staleness) for r, i in enumerate(self.ids)],
+                                width=max(self.n - 1, 1))
         pos, err = heard.position_m.copy(), heard.error_m.copy()
         rows = np.array(self.ids) - 1
         agents = np.arange(len(self.ids))

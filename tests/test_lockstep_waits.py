@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import threading
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from itertools import pairwise
 from pathlib import Path
 
@@ -47,66 +49,62 @@ def _fix_of(agent: AgentLink, plant: PlantEndpoint, k: int) -> None:
         agent.poll()
 
 
+def _open(k: int, plants: tuple[PlantEndpoint, ...], agents: tuple[AgentLink, ...]) -> None:
+    """Publish tick k on every plant and wait until its agent has the telemetry."""
+    for plant, agent in zip(plants, agents, strict=True):
+        plant.publish(k, _sample(k), SPEED_M_S)
+        _fix_of(agent, plant, k)
+
+
+@contextmanager
+def _two_uavs(clock: TickClock) -> Iterator[tuple[tuple[PlantEndpoint, ...], tuple[AgentLink, ...]]]:
+    """Two plant endpoints of one process and their agents' links, tick 0 open and heard by both agents."""
+    base = _base()
+    with PlantEndpoint(1, ("127.0.0.1", base + 1), LIMITS, clock, SPEED_M_S) as p1, \
+            PlantEndpoint(2, ("127.0.0.1", base + 2), LIMITS, clock, SPEED_M_S) as p2, \
+            AgentLink(1, ("127.0.0.1", base + 1), clock, ProfileSettings()) as a1, \
+            AgentLink(2, ("127.0.0.1", base + 2), clock, ProfileSettings()) as a2:
+        a1.hello()
+        a2.hello()
+        _open(0, (p1, p2), (a1, a2))
+        yield (p1, p2), (a1, a2)
+
+
 @pytest.mark.parametrize("spin_s", [0.0, 0.002])
 def test_each_endpoint_is_ready_as_soon_as_its_own_command_is_in(spin_s: float) -> None:
     clock = TickClock(DT_MS, timeout_s=5.0, spin_s=spin_s)
-    base = _base()
-    with PlantEndpoint(1, ("127.0.0.1", base + 1), LIMITS, clock, SPEED_M_S) as p1, \
-            PlantEndpoint(2, ("127.0.0.1", base + 2), LIMITS, clock, SPEED_M_S) as p2:
-        a1 = AgentLink(1, ("127.0.0.1", base + 1), clock, ProfileSettings())
-        a2 = AgentLink(2, ("127.0.0.1", base + 2), clock, ProfileSettings())
-        try:
-            a1.hello()
-            a2.hello()
-            for k in range(3):
-                p1.publish(k, _sample(k), SPEED_M_S)
-                p2.publish(k, _sample(k), SPEED_M_S)
-                _fix_of(a1, p1, k)
-                _fix_of(a2, p2, k)
-                a2.send(MotionCommand(k * DT_MS, 0.1 * k, 0.0), SPEED_M_S)
-                assert wait_ready([p1, p2], clock, FAILSAFE_WAIT_S) == [1]  # UAV 2 flies, UAV 1 still waits
-                assert not p1.released and p2.command(clock.dt_s) == pytest.approx((0.1 * k, 0.0))
-                a1.send(MotionCommand(k * DT_MS, -0.2, 0.05), SPEED_M_S)
-                assert wait_ready([p1], clock, FAILSAFE_WAIT_S) == [0]
-                wait_released([p1, p2], clock, FAILSAFE_WAIT_S)  # both in: returns at once
-                assert p1.command(clock.dt_s) == pytest.approx((-0.2, 0.05))
-                assert not p1.lost and not p2.lost
-        finally:
-            a1.close()
-            a2.close()
+    with _two_uavs(clock) as (plants, agents):
+        (p1, p2), (a1, a2) = plants, agents
+        for k in range(3):
+            if k > 0:
+                _open(k, plants, agents)
+            a2.send(MotionCommand(k * DT_MS, 0.1 * k, 0.0), SPEED_M_S)
+            assert wait_ready([p1, p2], clock, FAILSAFE_WAIT_S) == [1]  # UAV 2 flies, UAV 1 still waits
+            assert not p1.released and p2.command(clock.dt_s) == pytest.approx((0.1 * k, 0.0))
+            a1.send(MotionCommand(k * DT_MS, -0.2, 0.05), SPEED_M_S)
+            assert wait_ready([p1], clock, FAILSAFE_WAIT_S) == [0]
+            wait_released([p1, p2], clock, FAILSAFE_WAIT_S)  # both in: returns at once
+            assert p1.command(clock.dt_s) == pytest.approx((-0.2, 0.05))
+            assert not p1.lost and not p2.lost
 
 
 def test_a_silent_agent_does_not_hold_up_the_other_uav_of_its_process() -> None:
     clock = TickClock(DT_MS, timeout_s=5.0, spin_s=0.002)
-    base = _base()
-    with PlantEndpoint(1, ("127.0.0.1", base + 1), LIMITS, clock, SPEED_M_S) as p1, \
-            PlantEndpoint(2, ("127.0.0.1", base + 2), LIMITS, clock, SPEED_M_S) as p2:
-        a1 = AgentLink(1, ("127.0.0.1", base + 1), clock, ProfileSettings())
-        a2 = AgentLink(2, ("127.0.0.1", base + 2), clock, ProfileSettings())
-        try:
-            a1.hello()
-            a2.hello()
-            for p in (p1, p2):
-                p.publish(0, _sample(0), SPEED_M_S)
-            _fix_of(a1, p1, 0)
-            _fix_of(a2, p2, 0)
-            for link in (a1, a2):
-                link.send(MotionCommand(0, 0.0, 0.0), SPEED_M_S)
-            wait_released([p1, p2], clock, FAILSAFE_WAIT_S)
-            a1.close()  # UAV 1's agent goes silent; UAV 2's keeps answering
-            for p in (p1, p2):
-                p.publish(1, _sample(1), SPEED_M_S)
-            t0 = time.monotonic()
-            _fix_of(a2, p2, 1)
-            a2.send(MotionCommand(DT_MS, 0.3, 0.0), SPEED_M_S)
-            assert wait_ready([p1, p2], clock, FAILSAFE_WAIT_S) == [1]
-            assert time.monotonic() - t0 < FAILSAFE_WAIT_S and not p1.lost  # UAV 2 flies before UAV 1's failsafe
-            assert wait_ready([p1], clock, FAILSAFE_WAIT_S) == [0]  # UAV 1 flies on in failsafe
-            assert time.monotonic() - t0 >= FAILSAFE_WAIT_S
-            assert p1.lost and p1.commands.in_failsafe and not p2.lost
-        finally:
-            a1.close()
-            a2.close()
+    with _two_uavs(clock) as ((p1, p2), (a1, a2)):
+        for link in (a1, a2):
+            link.send(MotionCommand(0, 0.0, 0.0), SPEED_M_S)
+        wait_released([p1, p2], clock, FAILSAFE_WAIT_S)
+        a1.close()  # UAV 1's agent goes silent; UAV 2's keeps answering
+        for p in (p1, p2):
+            p.publish(1, _sample(1), SPEED_M_S)
+        t0 = time.monotonic()
+        _fix_of(a2, p2, 1)
+        a2.send(MotionCommand(DT_MS, 0.3, 0.0), SPEED_M_S)
+        assert wait_ready([p1, p2], clock, FAILSAFE_WAIT_S) == [1]
+        assert time.monotonic() - t0 < FAILSAFE_WAIT_S and not p1.lost  # UAV 2 flies before UAV 1's failsafe
+        assert wait_ready([p1], clock, FAILSAFE_WAIT_S) == [0]  # UAV 1 flies on in failsafe
+        assert time.monotonic() - t0 >= FAILSAFE_WAIT_S
+        assert p1.lost and p1.commands.in_failsafe and not p2.lost
 
 
 def test_a_wait_that_polls_sees_data_at_once_and_still_times_out() -> None:
@@ -157,33 +155,20 @@ def test_a_waiting_uav_keeps_resending_while_another_flies_on_in_failsafe() -> N
     control period."""
     resend_s = 0.1
     clock = TickClock(DT_MS, resend_s=resend_s, timeout_s=5.0, spin_s=0.002)
-    base = _base()
-    with PlantEndpoint(1, ("127.0.0.1", base + 1), LIMITS, clock, SPEED_M_S) as p1, \
-            PlantEndpoint(2, ("127.0.0.1", base + 2), LIMITS, clock, SPEED_M_S) as p2:
-        a1 = AgentLink(1, ("127.0.0.1", base + 1), clock, ProfileSettings())
-        a2 = AgentLink(2, ("127.0.0.1", base + 2), clock, ProfileSettings())
-        try:
-            a1.hello()
-            a2.hello()  # UAV 2's agent is there but never answers: no failsafe, the timeout rule
-            for p in (p1, p2):
-                p.publish(0, _sample(0), SPEED_M_S)
-            _fix_of(a1, p1, 0)
-            _fix_of(a2, p2, 0)
-            a1.send(MotionCommand(0, 0.0, 0.0), SPEED_M_S)
-            assert wait_ready([p1, p2], clock, FAILSAFE_WAIT_S) == [0]
-            a1.close()  # UAV 1's agent is gone: after FAILSAFE_WAIT_S it flies on in failsafe
-            k1 = 1
+    # UAV 2's agent is there but never answers: no failsafe for it, the timeout rule
+    with _two_uavs(clock) as ((p1, p2), (a1, a2)):
+        a1.send(MotionCommand(0, 0.0, 0.0), SPEED_M_S)
+        assert wait_ready([p1, p2], clock, FAILSAFE_WAIT_S) == [0]
+        a1.close()  # UAV 1's agent is gone: after FAILSAFE_WAIT_S it flies on in failsafe
+        k1 = 1
+        p1.publish(k1, _sample(k1), SPEED_M_S)
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < FAILSAFE_WAIT_S + 4 * resend_s:
+            assert wait_ready([p1, p2], clock, FAILSAFE_WAIT_S) == [0]  # only UAV 1 flies
+            k1 += 1
             p1.publish(k1, _sample(k1), SPEED_M_S)
-            t0 = time.monotonic()
-            while time.monotonic() - t0 < FAILSAFE_WAIT_S + 4 * resend_s:
-                assert wait_ready([p1, p2], clock, FAILSAFE_WAIT_S) == [0]  # only UAV 1 flies
-                k1 += 1
-                p1.publish(k1, _sample(k1), SPEED_M_S)
-            copies = 0
-            while a2.socket.receive() is not None:
-                copies += 1
-            assert p1.lost and k1 > 5 and not p2.lost and not p2.released
-            assert copies >= 6  # tick 0 sent once, then again every resend_s
-        finally:
-            a1.close()
-            a2.close()
+        copies = 0
+        while a2.socket.receive() is not None:
+            copies += 1
+        assert p1.lost and k1 > 5 and not p2.lost and not p2.released
+        assert copies >= 6  # tick 0 sent once, then again every resend_s

@@ -125,7 +125,9 @@ def test_batched_sensing_is_per_agent_sensing(stale: bool) -> None:
             views[r, i - 1] = rng.uniform(-150.0, 150.0, 4)
             age_ticks[r, i - 1] = 0
         ages = age_ticks * CONTROL_DT_S
-        got = _SensingOnly(n, ids).sensed(*_as_heard(views, age_ticks, ids, TICK), TICK)
+        ears = _SensingOnly(n, ids)
+        view, fixes = _as_heard(views, age_ticks, ids, TICK)
+        got = ears.sensed_from(ears.heard(view, TICK), fixes)
         width = max(n - 1, 1)
         for r, i in enumerate(ids):
             v = views[r]
