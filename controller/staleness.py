@@ -116,3 +116,42 @@ def stack_sensed(rows: list[SensedUavs], width: int | None = None) -> SensedUavs
             margin[i, :w] = r.margin_m[0]
     return SensedUavs(pos, spd, crs, valid, ids, margin_m=margin)
 
+
+
+def sense_stale_batch(views: np.ndarray, predicted_m: np.ndarray, error_m: np.ndarray, own: np.ndarray,
+                      radius_m: float) -> SensedUavs:
+    """:func:`sense_stale` (small swarms: the all-pairs branch of ``sense_uavs``) for G agents at once, each on
+    its own view: the same elementwise arithmetic, the same stable order and the same width per agent (the most
+    UAVs any UAV of that view has within the widened radius), zero-padded to n - 1 slots.
+
+    ``views`` (G, n, 4): north, east, speed, course of the last report of every UAV (NaN: none), agent g's own
+    state exact in row ``own[g]`` (0-based); ``predicted_m`` (G, n, 2) and ``error_m`` (G, n) [m]: the reports
+    predicted forward and their error bounds (:func:`predict_states`; a non-finite bound counts as 0, its report is
+    never sensed).  Own rows of these two are ignored: an own state is not predicted.  Returns (G, n - 1) slots
+    with ``margin_m``.
+    """
+    g, n = views.shape[0], views.shape[1]
+    agents = np.arange(g)
+    pos, err = predicted_m.copy(), np.where(np.isfinite(error_m), error_m, 0.0)
+    pos[agents, own] = views[agents, own, :2]
+    err[agents, own] = 0.0
+    radius = radius_m + np.max(err, axis=1)  # (G,): sensing by the inflated circles
+    d = pos[:, :, None, :] - pos[:, None, :, :]
+    dist = np.hypot(d[..., 0], d[..., 1])  # (G, n, n)
+    dist[:, np.arange(n), np.arange(n)] = np.inf
+    dist = np.where(np.isfinite(dist), dist, np.inf)
+    width = np.max(np.sum(dist < radius[:, None, None], axis=2), axis=1)  # (G,)
+    own_dist = dist[agents, own]  # (G, n): each agent's own row
+    order = np.argsort(own_dist, axis=1, kind="stable")
+    kk = max(n - 1, 1)
+    ids = order[:, :kk]  # (G, kk); slots from each agent's width on are padding
+    used = np.arange(kk)[None, :] < width[:, None]
+    rows_g = agents[:, None]
+    margin = err[rows_g, ids]
+    picked_pos = np.where(used[:, :, None], pos[rows_g, ids], 0.0)
+    picked = np.where(used[:, :, None], views[rows_g, ids, 2:], 0.0)
+    gap = picked_pos - pos[agents, own][:, None, :]
+    valid = used & (own_dist[rows_g, ids] < radius[:, None]) & (np.hypot(gap[..., 0], gap[..., 1]) - margin
+                                                                 < radius_m)
+    return SensedUavs(picked_pos, picked[:, :, 0].copy(), picked[:, :, 1].copy(), valid,
+                      np.where(valid, ids, -1), margin_m=np.where(valid, margin, 0.0))

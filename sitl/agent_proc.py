@@ -38,7 +38,7 @@ from controller.agent import FormationController
 from controller.geometry import wrap_angle
 from controller.neighbours import GRID_MIN_UAVS, SensedUavs
 from controller.observer import Inbox, InboxRouter, LeaderEstimate
-from controller.staleness import predict_states, sense_stale, stack_sensed
+from controller.staleness import predict_states, sense_stale, sense_stale_batch, stack_sensed
 from sitl.inproc_link import staleness_params
 from sitl.leader import LeaderTrajectory
 from sitl.parts import write_part
@@ -146,8 +146,8 @@ class _Ears:
                 age[sender - 1] = (k - self.clock.tick_of_us(p.time_us)) * self.clock.dt_s
         if not 1 < n < GRID_MIN_UAVS:
             return Heard(views, ages)
-        pos, err = predict_states(views[:, :, :2], views[:, :, 2], views[:, :, 3], ages, self.staleness)
-        return Heard(views, ages, pos, np.where(np.isfinite(err), err, 0.0))
+        return Heard(views, ages, *predict_states(views[:, :, :2], views[:, :, 2], views[:, :, 3], ages,
+                                                  self.staleness))
 
     def sensed_from(self, heard: Heard, fixes: list[PlanarFix]) -> SensedUavs:
         """What each local agent senses: its own fix exact (age 0), every other UAV from the newest packet it
@@ -163,43 +163,7 @@ class _Ears:
             return stack_sensed([sense_stale(i - 1, views[r, :, :2], views[r, :, 2], views[r, :, 3], ages[r],
                                              self.radius, self.staleness) for r, i in enumerate(self.ids)],
                                 width=max(self.n - 1, 1))
-        pos, err = heard.position_m.copy(), heard.error_m.copy()
-        rows = np.array(self.ids) - 1
-        agents = np.arange(len(self.ids))
-        pos[agents, rows] = views[agents, rows, :2]  # an own fix is not predicted (age 0)
-        err[agents, rows] = 0.0
-        return self._sensed_batched(views, pos, err)
-
-    def _sensed_batched(self, views: np.ndarray, pos: np.ndarray, err: np.ndarray) -> SensedUavs:
-        """What :func:`~controller.staleness.sense_stale` (all-pairs branch of ``sense_uavs``) gives each local
-        agent on its own view ``views`` (G, n, 4), with the reports predicted to ``pos`` (G, n, 2) and their
-        prediction error bounds ``err`` (G, n) [m] (0 for the own fix and for a non-finite report), for all
-        local agents in one batch: the same elementwise arithmetic, the same stable order and the same width
-        per agent (the most UAVs any UAV of that view has within the widened radius), zero-padded to n - 1
-        slots."""
-        g, n = views.shape[0], self.n
-        rows = np.array(self.ids) - 1
-        agents = np.arange(g)
-        radius = self.radius + np.max(err, axis=1)  # (G,): sensing by the inflated circles
-        d = pos[:, :, None, :] - pos[:, None, :, :]
-        dist = np.hypot(d[..., 0], d[..., 1])  # (G, n, n)
-        dist[:, np.arange(n), np.arange(n)] = np.inf
-        dist = np.where(np.isfinite(dist), dist, np.inf)
-        width = np.max(np.sum(dist < radius[:, None, None], axis=2), axis=1)  # (G,)
-        own = dist[agents, rows]  # (G, n): each agent's own row
-        order = np.argsort(own, axis=1, kind="stable")
-        kk = max(n - 1, 1)
-        ids = order[:, :kk]  # (G, kk); slots from each agent's width on are padding
-        used = np.arange(kk)[None, :] < width[:, None]
-        rows_g = agents[:, None]
-        margin = err[rows_g, ids]
-        picked_pos = np.where(used[:, :, None], pos[rows_g, ids], 0.0)
-        picked = np.where(used[:, :, None], views[rows_g, ids, 2:], 0.0)
-        gap = picked_pos - pos[agents, rows][:, None, :]
-        valid = used & (own[rows_g, ids] < radius[:, None]) & (np.hypot(gap[..., 0], gap[..., 1]) - margin
-                                                                < self.radius)
-        return SensedUavs(picked_pos, picked[:, :, 0].copy(), picked[:, :, 1].copy(), valid,
-                          np.where(valid, ids, -1), margin_m=np.where(valid, margin, 0.0))
+        return sense_stale_batch(views, heard.position_m, heard.error_m, np.array(self.ids) - 1, self.radius)
 
 
 def run_agent_process(s: Scenario, opts: AgentProcessOptions) -> int:
