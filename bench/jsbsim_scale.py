@@ -26,7 +26,7 @@ ROOT = Path(__file__).resolve().parent.parent
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from sitl.mavlink_run import load_scenario_with  # noqa: E402
+from sitl.scenario import load_scenario  # noqa: E402
 from sitl.timing import time_bare_fleet, time_mavlink  # noqa: E402
 
 TARGET_RTF = 1.0
@@ -68,7 +68,7 @@ def main() -> int:
     args = parser.parse_args()
     sets = [*args.set, *([f"duration_s={args.duration}"] if args.duration else [])]
     scenario = Path(args.scenario)
-    s = load_scenario_with(scenario, sets)
+    s = load_scenario(scenario, sets)
     groupings = [tuple(int(x) for x in g.split("x")) for g in args.groupings.split(",") if g] or [
         (s.mavlink.plants_per_process, s.mavlink.agents_per_process)]
     print(f"# {s.name}: {s.n_uav} UAVs, {s.duration_s:.0f} s sim, control {1 / s.control_dt_s:.0f} Hz, "

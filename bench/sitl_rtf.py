@@ -26,7 +26,7 @@ ROOT = Path(__file__).resolve().parent.parent
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from sitl.mavlink_run import load_scenario_with  # noqa: E402
+from sitl.scenario import load_scenario  # noqa: E402
 from sitl.timing import time_bare_fleet, time_mavlink  # noqa: E402
 
 TARGET_RTF = 10.0
@@ -58,7 +58,7 @@ def main() -> int:
     args = parser.parse_args()
     sets = [f"duration_s={args.duration}"] if args.duration else []
     scenario = Path(args.scenario)
-    s = load_scenario_with(scenario, sets)
+    s = load_scenario(scenario, sets)
     groupings = [tuple(int(x) for x in g.split("x")) for g in args.groupings.split(",") if g] or [
         (s.mavlink.plants_per_process, s.mavlink.agents_per_process)]
     # a row: label, grouping, extra --set items

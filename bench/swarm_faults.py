@@ -19,9 +19,9 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from sitl.mavlink_run import load_scenario_with  # noqa: E402
 from sitl.metrics import summarize  # noqa: E402
 from sitl.run import run_scenario  # noqa: E402
+from sitl.scenario import load_scenario  # noqa: E402
 
 PAPER_CASES = (
     ("ideal", ()),
@@ -58,7 +58,7 @@ def main() -> int:
     args = parser.parse_args()
     lines = [HEADER]
     for case, sets in PAPER_CASES:
-        s = load_scenario_with(ROOT / "scenarios" / "paper_5uav.toml", sets)
+        s = load_scenario(ROOT / "scenarios" / "paper_5uav.toml", sets)
         lines.append(row("paper_5uav", case, summarize(s, run_scenario(s))))
         print(lines[-1], flush=True)
     if args.jsbsim:

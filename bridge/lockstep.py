@@ -136,4 +136,6 @@ class Deadline:
         return self._now() - self.start > self._clock.timeout_s
 
     def message(self) -> str:
-        return f"{self.what}: nothing within {self._clock.timeout_s:.1f} s (lockstep timeout)"
+        kind = "lockstep" if self._clock.lockstep else "wall-clock"
+        return (f"{self.what}: nothing within {self._clock.timeout_s:.1f} s ({kind} timeout, mavlink.timeout_s); "
+                "is the peer running?")

@@ -47,6 +47,19 @@ def new_codec(system_id: int, component_id: int) -> mavlink.MAVLink:
     return codec
 
 
+def bind_udp(host: str, port: int) -> socket.socket:
+    """A UDP socket bound to (host, port) without SO_REUSEADDR; LinkError naming the port when it cannot be."""
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RECV_BUFFER_BYTES)
+        sock.bind((host, port))
+    except OSError as exc:
+        sock.close()
+        what = "is already in use" if exc.errno == errno.EADDRINUSE else f"cannot be bound ({exc.strerror})"
+        raise LinkError(f"UDP port {host}:{port} {what}") from exc
+    return sock
+
+
 def parse_address(text: str) -> Address:
     """``HOST:PORT`` -> (host, port); raises ValueError naming the text."""
     host, sep, port = text.rpartition(":")
@@ -55,18 +68,49 @@ def parse_address(text: str) -> Address:
     return host, int(port)
 
 
+class InheritedSockets:
+    """UDP sockets a parent process bound and handed down (by file descriptor), by the address they are bound to.
+
+    A supervisor that binds every port of a run before it starts the processes reserves them atomically: no other
+    run can take one in between.  The text form, for a command line, is ``HOST:PORT=FD[,HOST:PORT=FD...]``."""
+
+    def __init__(self, fds: dict[Address, int] | None = None) -> None:
+        self._fds = dict(fds or {})
+
+    @staticmethod
+    def parse(text: str) -> InheritedSockets:
+        """``HOST:PORT=FD,...`` -> the sockets; ValueError naming the item that is not of that form."""
+        fds: dict[Address, int] = {}
+        for item in filter(None, text.split(",")):
+            addr, sep, fd = item.rpartition("=")
+            if not sep or not fd.isdigit():
+                raise ValueError(f"expected HOST:PORT=FD, got {item!r}")
+            fds[parse_address(addr)] = int(fd)
+        return InheritedSockets(fds)
+
+    def format(self) -> str:
+        return ",".join(f"{h}:{p}={fd}" for (h, p), fd in self._fds.items())
+
+    def take(self, address: Address) -> socket.socket | None:
+        """The inherited socket bound to ``address`` (each is taken once), or None."""
+        fd = self._fds.pop(address, None)
+        return None if fd is None else socket.socket(socket.AF_INET, socket.SOCK_DGRAM, fileno=fd)
+
+
+#: The sockets handed down to this process (set by the ``sitl plant`` / ``sitl agent`` commands at start).
+INHERITED = InheritedSockets()
+
+
 class UdpSocket:
-    """A non-blocking UDP socket bound to (host, port); port 0 picks a free one."""
+    """A non-blocking UDP socket bound to (host, port); port 0 picks a free one.  A socket of that address in
+    :data:`INHERITED` is adopted instead of binding a new one."""
 
     def __init__(self, host: str, port: int) -> None:
-        self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        try:
-            self._sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RECV_BUFFER_BYTES)
-            self._sock.bind((host, port))
-        except OSError as exc:
-            self._sock.close()
-            what = "is already in use" if exc.errno == errno.EADDRINUSE else f"cannot be bound ({exc.strerror})"
-            raise LinkError(f"UDP port {host}:{port} {what}") from exc
+        inherited = INHERITED.take((host, port))
+        if inherited is not None:
+            self._sock = inherited
+        else:
+            self._sock = bind_udp(host, port)
         self._sock.setblocking(False)
         self.address: Address = self._sock.getsockname()
 

@@ -22,8 +22,10 @@ control again; in a run where nothing was lost no jump can happen, so repeatabil
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -34,16 +36,16 @@ from bridge.lockstep import TickClock
 from bridge.mapping import MotionCommand, PlanarFix, SwarmPacket
 from bridge.swarm import NetworkModel, SwarmHub
 from bridge.wire import Address, mavlink
-from controller.agent import FormationController
-from controller.geometry import wrap_angle
+from controller.agent import AgentState, FormationController, StepOutput
 from controller.neighbours import GRID_MIN_UAVS, SensedUavs
 from controller.observer import Inbox, InboxRouter, LeaderEstimate
 from controller.staleness import predict_states, sense_stale, sense_stale_batch, stack_sensed
 from sitl.inproc_link import staleness_params
 from sitl.leader import LeaderTrajectory
-from sitl.parts import write_part
+from sitl.parts import PartWriter
 from sitl.plant_proc import tick_clock
 from sitl.run import leader_message
+from sitl.runlog import RunLog
 from sitl.scenario import Scenario
 
 log = logging.getLogger(__name__)
@@ -62,6 +64,8 @@ class AgentProcessOptions:
     swarm_bind: Address
     swarm_peers: tuple[Address, ...]
     part_path: Path | None = None
+    signing_key: bytes | None = None  #: the run's key (from the supervisor); None: the scenario's, if any
+    report: Callable[[str], None] | None = None  #: where a started-by-hand process says what it does
 
 
 def build_group_controller(s: Scenario, idx: np.ndarray) -> FormationController:
@@ -166,132 +170,186 @@ class _Ears:
         return sense_stale_batch(views, heard.position_m, heard.error_m, np.array(self.ids) - 1, self.radius)
 
 
+@dataclass
+class _Tick:
+    """What one tick of the local agents has in hand between its phases."""
+
+    k: int
+    fixes: list[PlanarFix]
+    position_m: np.ndarray  # (G, 2)
+    speed_m_s: np.ndarray  # (G,)
+    course_rad: np.ndarray  # (G,)
+    packets: list[SwarmPacket]
+    heard_now: bool  # this tick's packets are heard this tick (no delay, or tick 0): publish before the wait
+
+
+class AgentProcess:
+    """The agents ``opts.uav_ids`` of one process, tick by tick, in named phases: :meth:`join` (the tick the plants
+    are at), :meth:`take` (tick k's fixes), :meth:`sense` (the swarm view), :meth:`act` (commands, sent at once),
+    :meth:`advance` (estimates moved on while the plants fly) and :meth:`prefetch` (the next view, if it is in).
+    Everything flown is kept in :attr:`log`, a :class:`~sitl.runlog.RunLog` of the process's G UAV columns."""
+
+    def __init__(self, s: Scenario, opts: AgentProcessOptions, links: list[AgentLink], hub: SwarmHub,
+                 clock: TickClock) -> None:
+        self.s, self.opts, self.links, self.hub, self.clock = s, opts, links, hub, clock
+        self.ids = opts.uav_ids
+        self.ctrl = build_group_controller(s, np.array(self.ids) - 1)
+        self.obstacles = s.obstacles()
+        self.leader = LeaderTrajectory(s.leader, s.duration_s, s.control_dt_s)
+        self.ears = _Ears(s, self.ids, hub, clock)
+        self.delay = s.swarm_link.delay_ticks
+        self.log = RunLog.allocate(s.n_ticks, len(self.ids))
+        self.state: AgentState | None = None
+        self._early: tuple[int, dict[int, dict[int, SwarmPacket]], Heard] | None = None
+        self._last_ms = [-1] * len(self.ids)
+
+    def join(self) -> int:
+        """The first tick to fly: in lockstep the newest tick a plant has sent (0 in a normal run), else 0."""
+        for link in self.links:
+            link.hello()
+        if not self.clock.lockstep:
+            return 0
+        k = max(f.time_ms for f in wait_latest(self.links, self._last_ms, self.clock)) // self.clock.dt_ms
+        self.hub.join(k)
+        return k
+
+    def take(self, k: int) -> _Tick | None:
+        """Tick k's fixes (lockstep; a plant found ahead moves k there) or the newest ones (wall); None past
+        the end."""
+        clock, links = self.clock, self.links
+        if clock.lockstep:
+            poll_links(links, 0.0)
+            ahead = _newest_common_tick(links)
+            if ahead > k:
+                log.warning("agents %s: plants are at tick %d, not %d; joining there", self.ids, ahead, k)
+                k, self.state = ahead, None
+                self.hub.join(k)
+            fixes = wait_fixes(links, k, clock)
+        else:
+            fixes = wait_latest(links, self._last_ms, clock)
+            k = clock.tick_of_ms(fixes[0].time_ms)
+            self._last_ms = [f.time_ms for f in fixes]
+            if k > self.s.n_ticks:
+                return None
+        pos = np.array([(f.north_m, f.east_m) for f in fixes])
+        spd = np.array([f.speed_m_s for f in fixes])
+        crs = np.array([f.course_rad for f in fixes])
+        if self.state is None:
+            self.state = self.ctrl.initial_state(pos, spd, crs, clock.time_s(k))
+        est = self.state.estimate
+        packets = [
+            SwarmPacket(i, clock.time_us(k), (pos[r, 0], pos[r, 1], spd[r], crs[r]),
+                        (est.position_m[r, 0], est.position_m[r, 1], est.speed_m_s[r], est.accel_m_s2[r],
+                         est.course_rad[r], est.course_rate_rad_s[r]))
+            for r, i in enumerate(self.ids)
+        ]
+        return _Tick(k, fixes, pos, spd, crs, packets, max(k - self.delay, 0) == k)
+
+    def sense(self, tick: _Tick) -> tuple[dict[int, dict[int, SwarmPacket]], Heard]:
+        """The swarm view of tick k: made early while the plants flew the last tick, or waited for now."""
+        k = tick.k
+        if tick.heard_now:
+            self.hub.publish(tick.packets)
+        early, self._early = self._early, None
+        if early is not None and early[0] == k:
+            return early[1], early[2]
+        if self.clock.lockstep:
+            self.hub.wait(k)
+        else:
+            self.hub.poll()
+        view = self.hub.view(k)
+        return view, self.ears.heard(view, k)
+
+    def act(self, tick: _Tick, heard: Heard) -> tuple[StepOutput, float]:
+        """The commands of tick k, sent at once; returns them and the wall time they took [s]."""
+        assert self.state is not None
+        t0 = time.perf_counter()
+        self.state, out = self.ctrl.act(self.state, tick.position_m, tick.speed_m_s, tick.course_rad,
+                                        self.ears.sensed_from(heard, tick.fixes), self.obstacles,
+                                        self.s.control_dt_s, time.perf_counter)
+        act_s = time.perf_counter() - t0
+        for r, link in enumerate(self.links):
+            link.send(MotionCommand(tick.fixes[r].time_ms, float(out.u[r, 0]), float(out.u[r, 1])),
+                      tick.speed_m_s[r])
+        return out, act_s
+
+    def advance(self, tick: _Tick, view: dict[int, dict[int, SwarmPacket]], out: StepOutput, act_s: float) -> None:
+        """While the plants fly tick k: the packets go out (heard from tick k + delay on, so sending them now
+        changes nothing), the estimates move on with the inbox and the tick is recorded."""
+        assert self.state is not None
+        k, est = tick.k, self.state.estimate
+        if not tick.heard_now:
+            self.hub.publish(tick.packets)
+        t0 = time.perf_counter()
+        self.state = self.ctrl.advance(self.state, self.ears.inbox(view, k), self.clock.time_s(k),
+                                       self.s.control_dt_s)
+        self.log.record_tick(k, out, est, self.leader.state_at_index(k), act_s + time.perf_counter() - t0)
+        self.log.ticks_done = k + 1
+
+    def prefetch(self, k: int) -> None:
+        """While the plants fly: tick k's view, if every packet it needs is already in (the same packets as after
+        waiting for them, so the same view)."""
+        if self.clock.lockstep and self.delay > 0 and k < self.s.n_ticks:
+            self.hub.poll()
+            if self.hub.complete(k - self.delay):
+                view = self.hub.view(k)
+                self._early = (k, view, self.ears.heard(view, k))
+
+    def fly(self, on_tick: Callable[[], None] = lambda: None) -> None:
+        """Every tick from :meth:`join` to the end of the scenario; ``on_tick`` after each."""
+        k = self.join()
+        while k <= self.s.n_ticks:
+            tick = self.take(k)
+            if tick is None or tick.k == self.s.n_ticks:
+                break
+            view, heard = self.sense(tick)
+            out, act_s = self.act(tick, heard)
+            self.advance(tick, view, out, act_s)
+            k = tick.k + 1
+            self.prefetch(k)
+            on_tick()
+
+    def part(self) -> dict[str, np.ndarray]:
+        """What this process has flown, for the supervisor (:mod:`sitl.parts`)."""
+        links, counters = self.links, self.hub.counters
+        accepted = np.array([link.acks.get(MAV_RESULT_ACCEPTED, 0) for link in links], dtype=int)
+        refused = np.array([sum(link.acks.values()) for link in links], dtype=int) - accepted
+        return {
+            **{name: v for name, v in self.log.arrays().items() if name not in STATE_FIELDS},
+            "uav_ids": np.array(self.ids), "ticks_done": np.array(self.log.ticks_done),
+            "acks_accepted": accepted, "acks_refused": refused,
+            "swarm_lost_by_model": np.array(counters.lost_by_model), "swarm_received": np.array(counters.received),
+        }
+
+
+#: RunLog fields the plants own (an agent part leaves them out).
+STATE_FIELDS = frozenset({"time_s", "position_m", "speed_m_s", "course_rad", "leader", "slot_m",
+                          "disturbance_a", "disturbance_omega"})
+
+
 def run_agent_process(s: Scenario, opts: AgentProcessOptions) -> int:
     """Fly the agents ``opts.uav_ids`` to the end of the scenario; returns 0 when every tick was flown."""
     clock = tick_clock(s)
     m, b = s.mavlink, s.bounds
-    ids = opts.uav_ids
-    idx = np.array(ids) - 1
-    g, n_ticks, dt = len(ids), s.n_ticks, s.control_dt_s
     settings = ProfileSettings(m.command_profile, m.guided_lead_s, b.v_min_m_s, b.v_max_m_s)
     model = NetworkModel(s.swarm_link.delay_ticks, s.swarm_link.loss_prob, s.seed)
-    delay = s.swarm_link.delay_ticks
-    ctrl = build_group_controller(s, idx)
-    obstacles = s.obstacles()
-    leader = LeaderTrajectory(s.leader, s.duration_s, dt)
-    tick_names = ("a_cmd", "omega_cmd", "a_nom", "omega_nom", "slack", "obs_err_pos_m", "obs_err_speed_m_s",
-                  "obs_err_course_rad", "a_raw", "omega_raw")
-    rec = {name: np.zeros((n_ticks, g)) for name in tick_names}
-    rec |= {"infeasible": np.zeros((n_ticks, g), dtype=bool), "active_rows": np.zeros((n_ticks, g), dtype=int),
-            "nonfinite_input": np.zeros((n_ticks, g), dtype=bool), "qp_time_s": np.zeros(n_ticks),
-            "step_time_s": np.zeros(n_ticks)}
-    done = 0
-    links: list[AgentLink] = []
-    hub: SwarmHub | None = None
-    try:
-        key = m.signing_key()
-        links = [AgentLink(i, addr, clock, settings, m.host, key) for i, addr in zip(ids, opts.plants, strict=True)]
-        hub = SwarmHub(ids, range(1, s.n_uav + 1), opts.swarm_bind, opts.swarm_peers, model, clock, n_ticks)
-        ears = _Ears(s, ids, hub, clock)
-        for link in links:
-            link.hello()
-        state = None
-        early: tuple[int, dict[int, dict[int, SwarmPacket]], Heard] | None = None
-        last_ms = [-1] * g
-        k = 0
-        if clock.lockstep:
-            k = max(f.time_ms for f in wait_latest(links, last_ms, clock)) // clock.dt_ms
-            hub.join(k)
-        while k <= n_ticks:
-            if clock.lockstep:
-                poll_links(links, 0.0)
-                ahead = _newest_common_tick(links)
-                if ahead > k:
-                    log.warning("agents %s: plants are at tick %d, not %d; joining there", ids, ahead, k)
-                    k, state = ahead, None
-                    hub.join(k)
-                fixes = wait_fixes(links, k, clock)
-            else:
-                fixes = wait_latest(links, last_ms, clock)
-                k = clock.tick_of_ms(fixes[0].time_ms)
-                last_ms = [f.time_ms for f in fixes]
-                if k > n_ticks:
-                    break
-            pos = np.array([(f.north_m, f.east_m) for f in fixes])
-            spd = np.array([f.speed_m_s for f in fixes])
-            crs = np.array([f.course_rad for f in fixes])
-            if state is None:
-                state = ctrl.initial_state(pos, spd, crs, clock.time_s(k))
-            if k == n_ticks:
-                break
-            est = state.estimate
-            packets = [
-                SwarmPacket(i, clock.time_us(k), (pos[r, 0], pos[r, 1], spd[r], crs[r]),
-                            (est.position_m[r, 0], est.position_m[r, 1], est.speed_m_s[r], est.accel_m_s2[r],
-                             est.course_rad[r], est.course_rate_rad_s[r]))
-                for r, i in enumerate(ids)
-            ]
-            heard_now = max(k - delay, 0) == k  # this tick's packets are heard this tick (no delay, or tick 0)
-            if heard_now:
-                hub.publish(packets)
-            if early is not None and early[0] == k:
-                _, view, heard = early  # made while the plants flew the last tick
-            else:
-                if clock.lockstep:
-                    hub.wait(k)
-                else:
-                    hub.poll()
-                view = hub.view(k)
-                heard = ears.heard(view, k)
-            early = None
-            t0 = time.perf_counter()
-            state, out = ctrl.act(state, pos, spd, crs, ears.sensed_from(heard, fixes), obstacles, dt,
-                                   time.perf_counter)
-            act_s = time.perf_counter() - t0
-            for r, link in enumerate(links):
-                link.send(MotionCommand(fixes[r].time_ms, float(out.u[r, 0]), float(out.u[r, 1])), spd[r])
-            # the commands are out: the plants fly the tick while the packets go out (heard from tick k + delay
-            # on, so sending them now changes nothing), the estimates move on and the tick is recorded
-            if not heard_now:
-                hub.publish(packets)
-            t0 = time.perf_counter()
-            state = ctrl.advance(state, ears.inbox(view, k), clock.time_s(k), dt)
-            rec["step_time_s"][k] = act_s + time.perf_counter() - t0
-            lead = leader.state_at_index(k)
-            rec["obs_err_pos_m"][k] = np.hypot(*(est.position_m - lead[None, :2]).T)
-            rec["obs_err_speed_m_s"][k] = np.abs(est.speed_m_s - lead[2])
-            rec["obs_err_course_rad"][k] = np.abs(wrap_angle(est.course_rad - lead[3]))
-            raw = out.u if out.u_raw is None else out.u_raw
-            rec["a_cmd"][k], rec["omega_cmd"][k] = out.u[:, 0], out.u[:, 1]
-            rec["a_raw"][k], rec["omega_raw"][k] = raw[:, 0], raw[:, 1]
-            rec["a_nom"][k], rec["omega_nom"][k] = out.u_nom[:, 0], out.u_nom[:, 1]
-            rec["infeasible"][k] = out.qp.infeasible
-            rec["active_rows"][k] = out.qp.active_rows
-            rec["slack"][k] = out.qp.slack_max
-            rec["qp_time_s"][k] = out.qp_time_s
-            rec["nonfinite_input"][k] = out.nonfinite_input
-            done = k + 1
-            k += 1
-            if clock.lockstep and delay > 0 and k < n_ticks:
-                # while the plants fly: the next tick's view, if every packet it needs is already in (the
-                # same packets as after waiting for them, so the same view)
-                hub.poll()
-                if hub.complete(k - delay):
-                    view = hub.view(k)
-                    early = (k, view, ears.heard(view, k))
-        return 0
-    finally:
-        if opts.part_path is not None:
-            accepted = np.array([link.acks.get(MAV_RESULT_ACCEPTED, 0) for link in links], dtype=int)
-            refused = np.array([sum(link.acks.values()) for link in links], dtype=int) - accepted
-            counters = hub.counters if hub is not None else None
-            write_part(opts.part_path, {
-                **rec, "uav_ids": np.array(ids), "ticks_done": np.array(done), "acks_accepted": accepted,
-                "acks_refused": refused,
-                "swarm_lost_by_model": np.array(counters.lost_by_model if counters else 0),
-                "swarm_received": np.array(counters.received if counters else 0),
-            })
-        for link in links:
-            link.close()
-        if hub is not None:
-            hub.close()
+    key = opts.signing_key if opts.signing_key is not None else m.signing_key()
+    with contextlib.ExitStack() as stack:
+        links = [stack.enter_context(AgentLink(i, addr, clock, settings, m.host, key))
+                 for i, addr in zip(opts.uav_ids, opts.plants, strict=True)]
+        hub = stack.enter_context(SwarmHub(opts.uav_ids, range(1, s.n_uav + 1), opts.swarm_bind, opts.swarm_peers,
+                                           model, clock, s.n_ticks))
+        agents = AgentProcess(s, opts, links, hub, clock)
+        writer = PartWriter(opts.part_path, agents.part)
+        if opts.report is not None:
+            opts.report(f"agent: UAV(s) {','.join(map(str, opts.uav_ids))} -> plant(s) "
+                        f"{', '.join(f'{h}:{p}' for h, p in opts.plants)}, swarm hub {opts.swarm_bind[0]}:"
+                        f"{opts.swarm_bind[1]} ({m.clock} clock, {'signed' if key else 'unsigned'} links)")
+        try:
+            agents.fly(writer.update)
+        finally:
+            writer.write()
+            if opts.report is not None:
+                opts.report(f"agent: UAV(s) {','.join(map(str, opts.uav_ids))} flew {agents.log.ticks_done} of "
+                            f"{s.n_ticks} ticks")
+    return 0

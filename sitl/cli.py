@@ -15,6 +15,7 @@ from typing import Any
 
 from sitl import mavlink_run
 from sitl.metrics import summarize, write_json_atomic
+from sitl.outputs import check_out_dir, write_text_atomic
 from sitl.run import run_scenario
 from sitl.scenario import DISTURBANCES, load_scenario
 from sitl.schema import ScenarioError
@@ -46,59 +47,73 @@ class _Progress:
             sys.stderr.flush()
 
 
+def _fmt(value: Any, spec: str, unit: str = "") -> str:
+    """A number of the table, or "n/a" where the summary has none (nothing flown to compute it from)."""
+    return "n/a" if value is None else f"{value:{spec}}{unit}"
+
+
 def _table(summary: dict[str, Any]) -> str:
+    s = summary
+    status = "completed" if s["completed"] else ("no tick flown" if not s["flown_samples"] else "NOT completed")
     rows = [
-        ("scenario", summary["scenario"]),
-        ("method / plant", f"{summary['method']} / {summary['plant']}"),
-        ("sim time / wall time", f"{summary['sim_time_s']:.1f} s / {summary['wall_time_s']:.2f} s"),
-        ("min separation (D_s)", f"{summary['min_separation_m']:.3f} m ({summary['d_s_m']} m)"),
-        ("min obstacle clearance", "none" if (clear := summary["min_obstacle_clearance_m"]) is None
-         else f"{clear:.3f} m"),
-        ("collisions", summary["collisions"]),
-        ("max |a| / a_max", f"{summary['max_abs_a_cmd']:.3f} / {summary['a_max']}"),
-        ("max |omega| / omega_max", f"{summary['max_abs_omega_cmd']:.3f} / {summary['omega_max']}"),
-        ("speed range", f"{summary['speed_min_m_s']:.3f} .. {summary['speed_max_m_s']:.3f} m/s"),
-        ("input / speed violations", f"{summary['input_violations']} / {summary['speed_violations']}"),
+        ("scenario", s["scenario"]),
+        ("method / plant", f"{s['method']} / {s['plant']}"),
+        ("sim time / wall time", f"{s['sim_time_s']:.1f} s / {s['wall_time_s']:.2f} s ({status})"),
+        ("min separation (D_s)", f"{_fmt(s['min_separation_m'], '.3f', ' m')} ({s['d_s_m']} m)"),
+        ("min obstacle clearance", _fmt(s["min_obstacle_clearance_m"], ".3f", " m")),
+        ("collisions", _fmt(s["collisions"], "d")),
+        ("max |a| / a_max", f"{_fmt(s['max_abs_a_cmd'], '.3f')} / {s['a_max']}"),
+        ("max |omega| / omega_max", f"{_fmt(s['max_abs_omega_cmd'], '.3f')} / {s['omega_max']}"),
+        ("speed range", f"{_fmt(s['speed_min_m_s'], '.3f')} .. {_fmt(s['speed_max_m_s'], '.3f', ' m/s')}"),
+        ("input / speed violations", f"{_fmt(s['input_violations'], 'd')} / {_fmt(s['speed_violations'], 'd')}"),
         ("formation error (final, last 5 s)",
-         f"{summary['final_formation_error_m']:.4f} m, {summary['mean_formation_error_last_5s_m']:.4f} m"),
-        ("observer converged", f"{summary['observer_converged_s']} s"),
-        ("QP solve p50 / p99", f"{summary['qp_solve_us_p50']:.1f} / {summary['qp_solve_us_p99']:.1f} us per agent"),
-        ("QP infeasible agent-ticks", f"{summary['qp_infeasible_count']} of {summary['agent_ticks']}"),
+         f"{_fmt(s['final_formation_error_m'], '.4f', ' m')}, "
+         f"{_fmt(s['mean_formation_error_last_5s_m'], '.4f', ' m')}"),
+        ("observer converged", "never" if s["observer_converged_s"] is None else f"{s['observer_converged_s']} s"),
+        ("QP solve p50 / p99",
+         f"{_fmt(s['qp_solve_us_p50'], '.1f')} / {_fmt(s['qp_solve_us_p99'], '.1f')} us per agent"),
+        ("QP infeasible agent-ticks", f"{_fmt(s['qp_infeasible_count'], 'd')} of {s['agent_ticks']}"),
     ]
+    if "process_died" in s:
+        died = s["process_died"]
+        rows.append(("process died", f"{died['name']} ({died['how']}) after {died['flown_until_s']:.2f} s of sim"))
+    if "disturbance_note" in s:
+        rows.append(("disturbance vs assumed bounds", s["disturbance_note"]))
     width = max(len(k) for k, _ in rows)
     return "\n".join(f"  {k.ljust(width)}  {v}" for k, v in rows)
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    scenario = mavlink_run.load_scenario_with(args.scenario, args.set or [])
-    out = Path(args.out) if args.out else Path("runs") / scenario.name
+    scenario = load_scenario(args.scenario, args.set or [])
+    out = check_out_dir(Path(args.out) if args.out else Path("runs") / scenario.name)
     progress = _Progress(scenario.name, not args.quiet)
-    try:
-        extra: dict[str, Any] = {}
-        if scenario.plant == "jsbsim":  # plants and agents as separate processes over MAVLink
-            log, extra = mavlink_run.fly(scenario, args, out, progress)
-        else:
-            log = run_scenario(scenario, progress=progress)
-    except KeyboardInterrupt as exc:
-        partial = getattr(exc, "run_log", None)
-        if partial is not None:
-            write_json_atomic(out / "summary.json", summarize(scenario, partial))
-            _write_artefacts(out, scenario, partial, args)
-        sys.stderr.write(f"interrupted; the part flown is summarised in {out / 'summary.json'}\n")
-        return EXIT_INTERRUPTED
-    summary = summarize(scenario, log) | extra
+    if scenario.plant == "jsbsim":  # plants and agents as separate processes over MAVLink
+        flight = mavlink_run.fly(scenario, args, out, progress)
+    else:
+        try:
+            flight = mavlink_run.Flight(run_scenario(scenario, progress=progress))
+        except KeyboardInterrupt as exc:
+            flight = mavlink_run.Flight(exc.run_log, interrupted=True)  # type: ignore[attr-defined]
+    summary = summarize(scenario, flight.log) | flight.extra
     write_json_atomic(out / "summary.json", summary)
-    for path in _write_artefacts(out, scenario, log, args):
+    for path in _write_artefacts(out, scenario, flight.log, args):
         sys.stdout.write(f"wrote {path}\n")
     sys.stdout.write(_table(summary) + "\n")
     sys.stdout.write(f"wrote {out / 'summary.json'}\n")
+    if flight.failure is not None:
+        sys.stderr.write(f"error: {flight.failure}; the part every process flew is summarised\n")
+        return mavlink_run.EXIT_LINK_FAILED
+    if flight.interrupted:
+        sys.stderr.write(f"interrupted; the part flown is summarised in {out / 'summary.json'}\n")
+        return EXIT_INTERRUPTED
     return 0
 
 
 def _write_artefacts(out: Path, scenario: Any, log: Any, args: argparse.Namespace) -> list[Path]:
-    """recording.rrd + runlog.npz (unless --no-record) and the PNG figures (with --plots), beside summary.json."""
+    """recording.rrd + runlog.npz (unless --no-record) and the PNG figures (with --plots), beside summary.json;
+    nothing for a log with no flown sample (there is nothing to draw)."""
     record, plots = not getattr(args, "no_record", False), getattr(args, "plots", False)
-    if not (record or plots):
+    if not (record or plots) or log.states_missing:
         return []
     from sitl.recorder import write_run_artefacts  # imports rerun (about 0.3 s): only when it is needed
 
@@ -106,10 +121,14 @@ def _write_artefacts(out: Path, scenario: Any, log: Any, args: argparse.Namespac
 
 
 def cmd_plot(args: argparse.Namespace) -> int:
-    from sitl.plots import plot_run_dir
+    from sitl.plots import FIGURES_DIR, plot_run_dir
 
+    npz_dir = Path(args.dir)
+    if not (npz_dir / "runlog.npz").is_file():
+        raise ScenarioError(f"{npz_dir / 'runlog.npz'}: no run data (was the run made with --no-record?)")
+    out = check_out_dir(Path(args.out) if args.out else npz_dir / FIGURES_DIR)
     try:
-        paths = plot_run_dir(Path(args.dir), Path(args.out) if args.out else None)
+        paths = plot_run_dir(npz_dir, out)
         if args.screenshot:
             from sitl.recorder import RECORDING_NAME, screenshot
 
@@ -138,7 +157,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
             raise ScenarioError(f"--duration: must be > 0, got {args.duration}")
         scenario = replace(scenario, duration_s=args.duration)
     model = args.disturbance or scenario.disturbance.model
-    out = Path(args.out) if args.out else Path("runs") / scenario.name / f"compare-{model}"
+    out = check_out_dir(Path(args.out) if args.out else Path("runs") / scenario.name / f"compare-{model}")
     command = " ".join(["sitl compare", args.scenario]
                        + ([f"--disturbance {args.disturbance}"] if args.disturbance else [])
                        + ([f"--methods {args.methods}"] if args.methods else [])
@@ -219,9 +238,7 @@ def cmd_generate(args: argparse.Namespace) -> int:
     data["seed"] = args.seed
     scenario_from_dict(data)  # the file must load as it is
     out = Path(args.out)
-    tmp = out.with_name(out.name + ".tmp")
-    tmp.write_text(f"# Written by `sitl generate` from {Path(args.template).name}\n" + dumps(data), encoding="utf-8")
-    tmp.replace(out)
+    write_text_atomic(out, f"# Written by `sitl generate` from {Path(args.template).name}\n" + dumps(data))
     sys.stdout.write(f"wrote {out} ({args.uavs} UAVs, {len(data['obstacle'])} obstacles)\n")
     return 0
 
@@ -234,7 +251,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     except SweepError as exc:
         raise ScenarioError(str(exc)) from exc
     name = load_scenario(args.scenario).name
-    out = Path(args.out) if args.out else Path("runs") / name / "sweep"
+    out = check_out_dir(Path(args.out) if args.out else Path("runs") / name / "sweep")
     try:
         summaries = run_sweep(specs, out, backend=args.backend, workers=args.workers,
                               ray_address=args.ray_address, progress=_Progress(f"sweep {name}", not args.quiet))

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -12,6 +11,7 @@ from typing import Any
 import numpy as np
 
 from controller.neighbours import sense_uavs
+from sitl.outputs import write_text_atomic
 from sitl.run import RunLog
 from sitl.scenario import Scenario
 
@@ -152,8 +152,33 @@ def _finite_or_none(x: float) -> float | None:
     return None if not math.isfinite(x) else float(x)
 
 
+#: Summary fields computed from flown samples: None in the summary of a run that flew none.
+FLOWN_FIELDS = (
+    "min_separation_m", "min_obstacle_clearance_m", "collisions", "max_abs_a_cmd", "max_abs_omega_cmd",
+    "input_violations", "speed_min_m_s", "speed_max_m_s", "speed_violations", "final_formation_error_m",
+    "mean_formation_error_last_5s_m", "observer_converged_s", "observer_settled_s", "qp_solve_us_p50",
+    "qp_solve_us_p99", "qp_infeasible_count", "rows_active_fraction", "rows_active_s", "max_slack",
+    "nonfinite_inputs", "real_time_factor",
+)
+
+
+def _unflown(s: Scenario, log: RunLog, method: str | None, plant: str | None) -> dict[str, Any]:
+    """The summary of a run that has no flown sample: what it is, and None wherever a figure would stand."""
+    return {
+        "scenario": s.name, "method": method or s.method, "plant": plant or s.plant, "seed": s.seed,
+        "completed": False, "flown_samples": 0, "n_uav": s.n_uav, "control_dt_s": s.control_dt_s,
+        "sim_time_s": 0.0, "wall_time_s": float(log.wall_time_s), "d_s_m": s.safety.d_s_m,
+        "a_max": s.bounds.a_max_m_s2, "omega_max": s.bounds.omega_max_rad_s, "agent_ticks": 0,
+        **dict.fromkeys(FLOWN_FIELDS),
+        "note": "no sample was flown (no plant reported a state): there is nothing to summarise",
+    }
+
+
 def summarize(s: Scenario, log: RunLog, method: str | None = None, plant: str | None = None) -> dict[str, Any]:
-    """The summary dict of DESIGN section 5, plus a few fields this stack adds."""
+    """The summary dict of DESIGN section 5, plus a few fields this stack adds.  Only flown samples count: state
+    rows 0..ticks_done and tick rows 0..ticks_done - 1; a log with no state row gives :func:`_unflown`."""
+    if log.states_missing:
+        return _unflown(s, log, method, plant)
     k = log.ticks_done
     pos = log.position_m[: k + 1]
     t = log.time_s[: k + 1]
@@ -176,6 +201,7 @@ def summarize(s: Scenario, log: RunLog, method: str | None = None, plant: str | 
         "plant": plant or s.plant,
         "seed": s.seed,
         "completed": k == s.n_ticks,
+        "flown_samples": k + 1,
         "n_uav": n,
         "control_dt_s": s.control_dt_s,
         "sim_time_s": float(t[-1]),
@@ -219,7 +245,4 @@ def summarize(s: Scenario, log: RunLog, method: str | None = None, plant: str | 
 
 def write_json_atomic(path: Path, data: dict[str, Any]) -> None:
     """Write JSON to ``path`` via a temporary file in the same folder, so no half-written file is left."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(data, indent=2, sort_keys=False) + "\n", encoding="utf-8")
-    os.replace(tmp, path)
+    write_text_atomic(path, json.dumps(data, indent=2, sort_keys=False) + "\n")

@@ -1,23 +1,54 @@
-"""Files the processes of a MAVLink run leave for the supervisor: ``.npz`` parts and a progress file."""
+"""Files the processes of a MAVLink run leave for the supervisor: ``.npz`` parts and a progress file.
+
+A part holds what one process flew: :class:`~sitl.runlog.RunLog` arrays by their field names (the process's
+UAV columns), plant extras as ``extra__<name>``, counters, ``uav_ids`` and ``ticks_done``.  A process rewrites its
+part every :data:`PART_PERIOD_S` of wall time while it flies (each time whole, through a temporary file) and
+once more at the end, so a process that is killed (even by SIGKILL) leaves what it had flown until shortly before.
+"""
 
 from __future__ import annotations
 
 import os
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 
+from sitl.outputs import write_atomic
+
 #: The progress file is rewritten at most this often [s of wall time].
 PROGRESS_PERIOD_S = 0.25
+#: A flying process rewrites its part at most this often [s of wall time].
+PART_PERIOD_S = 0.5
+#: Key prefix of the plant extras in a part.
+EXTRA_PREFIX = "extra__"
 
 
 def write_part(path: Path, arrays: dict[str, np.ndarray]) -> None:
     """Write ``arrays`` to ``path`` (.npz) through a temporary file, so a reader never sees half a file."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp.npz")
-    np.savez(tmp, **arrays)
-    os.replace(tmp, path)
+    write_atomic(path, lambda fh: np.savez(fh, **arrays))
+
+
+class PartWriter:
+    """Writes a process's part now and then while it flies (:meth:`update`) and at the end (:meth:`write`);
+    ``build`` makes the arrays of the moment.  No path: does nothing."""
+
+    def __init__(self, path: Path | None, build: Callable[[], dict[str, np.ndarray]],
+                 period_s: float = PART_PERIOD_S) -> None:
+        self.path, self.build, self.period_s = path, build, period_s
+        self._last = time.monotonic()
+
+    def update(self) -> None:
+        if self.path is None or time.monotonic() - self._last < self.period_s:
+            return
+        self.write()
+
+    def write(self) -> None:
+        if self.path is None:
+            return
+        write_part(self.path, self.build())
+        self._last = time.monotonic()
 
 
 def read_part(path: Path) -> dict[str, np.ndarray]:

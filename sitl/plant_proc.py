@@ -7,36 +7,42 @@ tick k as soon as its command is in and publishes tick k + 1 at once, so one UAV
 while the next one flies (the UAVs are independent JSBSim instances: the order changes no number).  In wall
 mode all UAVs publish tick k together, then the process serves commands until tick k + 1's wall time.
 
-What was flown is written to an ``.npz`` part (true double-precision states, measured disturbance, applied
-commands, refused-command counts, the refused datagrams / frames / commands by reason (``rejected_reasons``
-(R,), ``rejected_counts`` (G, R)), and the link events (``event_t_s``, ``event_uav``, ``event_kind``,
-``event_text``) and a per-tick ``failsafe`` flag).
+What was flown is written to an ``.npz`` part (:mod:`sitl.parts`; rewritten as it flies): true double-precision
+states and the measured disturbance under their :class:`~sitl.runlog.RunLog` names, the plant extras
+(:data:`EXTRAS`: altitude every tick; roll, airspeed and throttle on the ticks they are read, NaN between; the
+applied commands and a per-tick ``failsafe`` flag), refused-command counts, the refused datagrams / frames /
+commands by reason (``rejected_reasons`` (R,), ``rejected_counts`` (G, R)), and the link events (``event_t_s``,
+``event_uav``, ``event_kind``, ``event_text``).
 """
 
 from __future__ import annotations
 
 import logging
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from aircraft.jsbsim_plant import JsbsimPlant
-from bridge.commands import CommandLimits
+from bridge.commands import FAILSAFE, CommandLimits
 from bridge.lockstep import TickClock, WallPacer
 from bridge.mapping import AuxSample, VehicleSample
 from bridge.plant_endpoint import PlantEndpoint, poll_all, wait_ready
 from bridge.wire import Address
 from sitl.fleet import build_plants
-from sitl.parts import ProgressWriter, write_part
+from sitl.parts import EXTRA_PREFIX, PartWriter, ProgressWriter
 from sitl.scenario import Scenario
 
 log = logging.getLogger(__name__)
 
 #: A HEARTBEAT goes out every this many seconds of sim time.
 HEARTBEAT_PERIOD_S = 1.0
+#: Plant extras read with the aux telemetry (every ``mavlink.aux_every_ticks``) and kept in the part.
+AUX_EXTRAS = ("roll_rad", "airspeed_m_s", "throttle")
+#: Every extra a plant part carries: state rows (T + 1, G) first, then tick rows (T, G).
+EXTRAS = ("altitude_m", *AUX_EXTRAS, "a_applied", "omega_applied", "failsafe")
 
 
 @dataclass(frozen=True)
@@ -47,6 +53,8 @@ class PlantProcessOptions:
     gcs_peers: tuple[Address, ...] = ()
     part_path: Path | None = None
     progress_path: Path | None = None
+    signing_key: bytes | None = None  #: the run's key (from the supervisor); None: the scenario's, if any
+    report: Callable[[str], None] | None = None  #: where a started-by-hand process says what it does
 
 
 def command_limits(s: Scenario) -> CommandLimits:
@@ -93,25 +101,38 @@ def run_plant_process(s: Scenario, opts: PlantProcessOptions) -> int:
     rec = {
         "time_s": np.zeros(n_ticks + 1), "position_m": np.zeros((n_ticks + 1, g, 2)),
         "speed_m_s": np.zeros((n_ticks + 1, g)), "course_rad": np.zeros((n_ticks + 1, g)),
-        "altitude_m": np.zeros((n_ticks + 1, g)), "disturbance_a": np.full((n_ticks, g), np.nan),
-        "disturbance_omega": np.full((n_ticks, g), np.nan), "a_applied": np.zeros((n_ticks, g)),
-        "omega_applied": np.zeros((n_ticks, g)), "failsafe": np.zeros((n_ticks, g), dtype=bool),
+        "disturbance_a": np.full((n_ticks, g), np.nan), "disturbance_omega": np.full((n_ticks, g), np.nan),
     }
+    extras = {"altitude_m": np.zeros((n_ticks + 1, g)),
+              **{name: np.full((n_ticks + 1, g), np.nan) for name in AUX_EXTRAS},
+              "a_applied": np.zeros((n_ticks, g)), "omega_applied": np.zeros((n_ticks, g)),
+              "failsafe": np.zeros((n_ticks, g), dtype=bool)}
     done = 0
     recorded = -1  # the last tick whose state row was written
     loop_wall = 0.0
     plants: list[JsbsimPlant] = []
     endpoints: list[PlantEndpoint] = []
     progress = ProgressWriter(opts.progress_path, n_ticks)
+
+    def part() -> dict[str, np.ndarray]:
+        flown = max(0, min(done, recorded))  # state rows 0..flown are all written
+        return {**rec, **{EXTRA_PREFIX + k: v for k, v in extras.items()}, **_counts(endpoints, g),
+                "uav_ids": np.array(ids), "ticks_done": np.array(flown), "loop_wall_s": np.array(loop_wall)}
+
+    writer = PartWriter(opts.part_path, part)
     try:
         plants = build_plants(s, ids)
         limits = command_limits(s)
-        key = m.signing_key()
+        key = opts.signing_key if opts.signing_key is not None else m.signing_key()
         for i, p in zip(ids, plants, strict=True):
             endpoints.append(PlantEndpoint(i, (m.host, m.plant_base_port + i), limits, clock,
                                            float(p.state().speed_m_s[0]), opts.gcs_peers, signing_key=key,
                                            failsafe_after_s=m.failsafe_after_s))
-        log.info("plants %s listening on %s:%d.. (%s)", ids, m.host, m.plant_base_port + ids[0], m.clock)
+        if opts.report is not None:
+            where = ", ".join(f"UAV {i} on udp {h}:{p}" for i, (h, p) in zip(
+                ids, (ep.socket.address for ep in endpoints), strict=True))
+            opts.report(f"plant: {where} ({m.clock} clock, {'signed' if key else 'unsigned'} links, "
+                        f"{s.duration_s:g} s)")
         hb_every = max(1, round(HEARTBEAT_PERIOD_S / dt))
         home_alt = s.jsbsim.home_alt_m
 
@@ -120,7 +141,11 @@ def run_plant_process(s: Scenario, opts: PlantProcessOptions) -> int:
             rec["position_m"][k, c] = (sample.north_m, sample.east_m)
             rec["speed_m_s"][k, c] = speed
             rec["course_rad"][k, c] = course
-            rec["altitude_m"][k, c] = -sample.down_m  # the altitude above home, exactly
+            extras["altitude_m"][k, c] = -sample.down_m  # the altitude above home, exactly
+            if aux is not None:
+                extras["roll_rad"][k, c] = aux.roll_rad
+                extras["airspeed_m_s"][k, c] = aux.airspeed_m_s
+                extras["throttle"][k, c] = aux.throttle
             endpoints[c].publish(k, sample, speed, aux, k % hb_every == 0)
 
         def fly_tick(c: int, k: int) -> None:  # step UAV c over tick k under its endpoint's command
@@ -128,8 +153,8 @@ def run_plant_process(s: Scenario, opts: PlantProcessOptions) -> int:
             a, w = ep.command(dt)
             p.step(np.array([a]), np.array([w]), dt)
             d_a, d_om = p.disturbance()
-            rec["a_applied"][k, c], rec["omega_applied"][k, c] = a, w
-            rec["failsafe"][k, c] = ep.commands.in_failsafe
+            extras["a_applied"][k, c], extras["omega_applied"][k, c] = a, w
+            extras["failsafe"][k, c] = ep.commands.in_failsafe
             rec["disturbance_a"][k, c] = d_a[0]
             rec["disturbance_omega"][k, c] = d_om[0]
 
@@ -152,6 +177,7 @@ def run_plant_process(s: Scenario, opts: PlantProcessOptions) -> int:
                 done = recorded = min(ticks)
                 progress.update(done)
                 loop_wall = time.perf_counter() - loop0
+                writer.update()
         else:
             pacer = WallPacer(dt)
             for k in range(n_ticks + 1):
@@ -168,14 +194,20 @@ def run_plant_process(s: Scenario, opts: PlantProcessOptions) -> int:
                 done = k + 1
                 progress.update(done)
                 loop_wall = time.perf_counter() - loop0
+                writer.update()
         return 0
     finally:
-        if opts.part_path is not None:
-            counts = _counts(endpoints, g)
-            flown = max(0, min(done, recorded))  # state rows 0..flown are all written
-            write_part(opts.part_path, {**rec, **counts, "uav_ids": np.array(ids), "ticks_done": np.array(flown),
-                                        "loop_wall_s": np.array(loop_wall)})
+        writer.write()
+        if opts.report is not None:
+            refused = sum(sum(ep.rejected_packets.values()) for ep in endpoints)
+            failsafes = sum(1 for ep in endpoints for e in ep.commands.events if e[1] == FAILSAFE)
+            opts.report(f"plant: UAV(s) {','.join(map(str, ids))} flew {max(0, min(done, recorded))} of {n_ticks} "
+                        f"ticks; {refused} packets refused, {failsafes} failsafe(s)")
         for ep in endpoints:
+            if ep.commands.rejected:
+                log.warning("UAV %d refused commands: %s", ep.uav_id, dict(ep.commands.rejected))
+            for t, _kind, text in ep.commands.events:
+                log.info("UAV %d at %.2f s: %s", ep.uav_id, t, text)
             ep.close()
         for p in plants:
             p.close()
@@ -193,16 +225,12 @@ def _counts(endpoints: Sequence[PlantEndpoint], g: int) -> dict[str, np.ndarray]
         out["acks_sent"][c] = ep.counters.acks_sent
         out["unsupported_commands"][c] = ep.counters.unsupported_commands
         out["bad_data"][c] = ep.guard.rejected.get("bad_crc", 0)
-        if ep.commands.rejected:
-            log.warning("UAV %d refused commands: %s", ep.uav_id, dict(ep.commands.rejected))
     rejected = [ep.rejected_packets for ep in endpoints]
     reasons = sorted({r for c in rejected for r in c})
     out["rejected_reasons"] = np.array(reasons, dtype=str)
     out["rejected_counts"] = np.array([[c.get(r, 0) for r in reasons] for c in rejected], dtype=int).reshape(
         len(endpoints), len(reasons))
     events = [(t, ep.uav_id, kind, text) for ep in endpoints for t, kind, text in ep.commands.events]
-    for t, uid, _kind, text in events:
-        log.info("UAV %d at %.2f s: %s", uid, t, text)
     out["event_t_s"] = np.array([e[0] for e in events], dtype=float)
     out["event_uav"] = np.array([e[1] for e in events], dtype=int)
     out["event_kind"] = np.array([e[2] for e in events], dtype=str)

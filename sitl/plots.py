@@ -9,13 +9,13 @@ from __future__ import annotations
 
 import logging
 import math
-import os
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
 
 from sitl.metrics import obstacle_clearance, separation_events
+from sitl.outputs import write_atomic
 from sitl.recorder import RUNLOG_NAME, SEPARATION_PROBE_FACTOR, UAV_COLOURS, RunContext, load_run_npz
 from sitl.run import RunLog
 
@@ -60,10 +60,7 @@ def _save(fig: Figure, path: Path) -> Path:
     from matplotlib.backends.backend_agg import FigureCanvasAgg
 
     FigureCanvasAgg(fig)
-    tmp = path.with_name(path.stem + ".tmp.png")
-    fig.savefig(tmp, format="png")
-    os.replace(tmp, path)
-    return path
+    return write_atomic(path, lambda fh: fig.savefig(fh, format="png"))
 
 
 def _circle(ax: Axes, centre_ne: np.ndarray, radius: float, **style: object) -> None:

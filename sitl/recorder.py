@@ -16,9 +16,10 @@ Entity paths (DESIGN section 5), all on the ``sim_time`` timeline (duration, sec
 - ``/world/leader``: Points3D, with ``heading`` and ``trail``.
 - ``/plots/...``: Scalars, see :data:`PLOT_PATHS`; ``/events``: TextLog.
 
-Optional extras: any other array attribute of the log whose first axis is T + 1 or T and which has one or two axes
-is plotted under ``/plots/extra/<name>``; ``log.events`` (an iterable of ``(t_s, level, text)``, level one of
-the TextLog levels such as ``"WARN"``) is copied to ``/events`` (plant events: failsafe, link loss, envelope).
+Plant extras: every array of ``log.extras`` whose first axis is T + 1 or T and which has one or two axes is plotted
+under ``/plots/extra/<name>`` (rows that are NaN throughout, ticks on which the plant did not read it, are left out);
+``log.events`` (``(t_s, level, text)``, level one of the TextLog levels such as ``"WARN"``) is copied to ``/events``
+(plant events: failsafe, link loss, envelope, a process that died).
 """
 
 from __future__ import annotations
@@ -39,6 +40,7 @@ import rerun.blueprint as rrb
 
 from controller.geometry import wrap_angle
 from sitl.metrics import obstacle_clearance, separation_events
+from sitl.outputs import write_atomic
 from sitl.run import RunLog
 from sitl.scenario import Scenario
 
@@ -98,9 +100,11 @@ PLOT_PATHS: dict[str, str] = {
 }
 EXTRA_PREFIX = "/plots/extra"
 
-#: RunLog fields (npz round trip); the optional ones plotted in their own panels; anything else is an extra.
-_KNOWN = frozenset(f.name for f in fields(RunLog))
-_OPTIONAL_PLOTTED = frozenset({"a_raw", "omega_raw", "step_time_s"})
+#: Key prefixes of the npz round trip: plant extras, and the three columns of the events.
+_EXTRA_KEY = "extra__"
+_EVENT_KEYS = ("events_t_s", "events_level", "events_text")
+#: RunLog scalars kept in the npz.
+_SCALARS = ("wall_time_s", "ticks_done", "states_missing")
 
 #: Colours (RGB) per UAV, cycled; the leader's and the bounds'.
 UAV_COLOURS: tuple[tuple[int, int, int], ...] = (
@@ -195,25 +199,20 @@ _CTX_PREFIX = "ctx__"
 
 
 def save_run_npz(path: Path, ctx: RunContext, log: RunLog) -> Path:
-    """Write the log's arrays (extras included) and the context to ``path`` atomically (temp file + rename)."""
-    arrays: dict[str, np.ndarray] = {}
-    for name, value in vars(log).items():
-        if isinstance(value, np.ndarray):
-            arrays[name] = value
-        elif isinstance(value, int | float) and not isinstance(value, bool):
-            arrays[name] = np.asarray(value)
+    """Write the log (arrays, extras, events) and the context to ``path`` atomically (temp file + rename)."""
+    arrays: dict[str, np.ndarray] = dict(log.arrays())
+    arrays |= {name: np.asarray(getattr(log, name)) for name in _SCALARS}
+    arrays |= {_EXTRA_KEY + name: v for name, v in log.extras.items()}
+    ev = log.events
+    arrays |= dict(zip(_EVENT_KEYS, (np.array([e[0] for e in ev], dtype=float), np.array([e[1] for e in ev], dtype=str),
+                                    np.array([e[2] for e in ev], dtype=str)), strict=True))
     for f in fields(RunContext):
         arrays[_CTX_PREFIX + f.name] = np.asarray(getattr(ctx, f.name))
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    with tmp.open("wb") as fh:
-        np.savez(fh, **arrays)
-    os.replace(tmp, path)
-    return path
+    return write_atomic(path, lambda fh: np.savez(fh, **arrays))
 
 
 def load_run_npz(path: Path) -> tuple[RunContext, RunLog]:
-    """Read what :func:`save_run_npz` wrote; extra arrays come back as attributes of the log."""
+    """Read what :func:`save_run_npz` wrote."""
     with np.load(path, allow_pickle=False) as data:
         items = {k: data[k] for k in data.files}
     ctx_kw: dict[str, Any] = {}
@@ -225,12 +224,13 @@ def load_run_npz(path: Path) -> tuple[RunContext, RunLog]:
             ctx_kw[f.name] = v.item()
         else:
             ctx_kw[f.name] = v
-    known = {k: (v.item() if v.ndim == 0 else v) for k, v in items.items() if k in _KNOWN}
-    log = RunLog(**known)
-    for k, v in items.items():
-        if k not in _KNOWN:
-            setattr(log, k, v)
-    return RunContext(**ctx_kw), log
+    names = {f.name for f in fields(RunLog)}
+    known = {k: (v.item() if v.ndim == 0 else v) for k, v in items.items() if k in names}
+    known["extras"] = {k[len(_EXTRA_KEY):]: v for k, v in items.items() if k.startswith(_EXTRA_KEY)}
+    if all(k in items for k in _EVENT_KEYS):
+        known["events"] = [(float(t), str(lv), str(x)) for t, lv, x in zip(*(items[k] for k in _EVENT_KEYS),
+                                                                           strict=True)]
+    return RunContext(**ctx_kw), RunLog(**known)
 
 
 # ---- the recording --------------------------------------------------------------------------------------------------
@@ -322,7 +322,8 @@ class RunRecorder:
         k = log.ticks_done
         t = np.asarray(log.time_s[: k + 1], dtype=float)
         pos = log.position_m[: k + 1]
-        z = -np.asarray(log.altitude_m[: k + 1]) if hasattr(log, "altitude_m") else np.zeros(pos.shape[:2])
+        alt = log.extras.get("altitude_m")
+        z = -np.asarray(alt[: k + 1], dtype=float) if alt is not None else np.zeros(pos.shape[:2])
         self.rec.send_recording_name(f"{ctx.scenario} / {ctx.method} / {ctx.plant}")
         self._static_world(ctx, pos)
         self._uavs(ctx, log, t, pos, z)
@@ -463,13 +464,10 @@ class RunRecorder:
             self._series("infeasible", tk, log.infeasible[:k].sum(axis=1), ["infeasible agents"], [BOUND_COLOUR])
             self._series("solve_us", tk, log.qp_time_s[:k] / max(n, 1) * US_PER_S, ["QP solve per agent"],
                          [SINGLE_COLOUR])
-            step = getattr(log, "step_time_s", None)
-            if step is not None:
-                self._series("step_us", tk, step[:k] * US_PER_S, ["controller step, all agents"], [(90, 90, 90)])
-            for key, attr in (("a_raw", "a_raw"), ("w_raw", "omega_raw")):
-                raw = getattr(log, attr, None)
-                if raw is not None:
-                    self._series(key, tk, raw[:k], [f"{x} raw" for x in names], [NOMINAL_COLOUR] * n, 0.5)
+            self._series("step_us", tk, log.step_time_s[:k] * US_PER_S, ["controller step, all agents"],
+                         [(90, 90, 90)])
+            for key, raw in (("a_raw", log.a_raw), ("w_raw", log.omega_raw)):
+                self._series(key, tk, raw[:k], [f"{x} raw" for x in names], [NOMINAL_COLOUR] * n, 0.5)
             self._series("dist_a", tk, log.disturbance_a[:k], names, cols)
             self._bound("dist_a_bound", t, [-ctx.da_max_m_s2, ctx.da_max_m_s2], ["-da_max", "da_max"])
             self._series("dist_w", tk, log.disturbance_omega[:k], names, cols)
@@ -480,18 +478,19 @@ class RunRecorder:
 
     def _extras(self, log: RunLog, t: np.ndarray) -> None:
         for name in extra_arrays(log):
-            v = getattr(log, name)
+            v = log.extras[name]
             rows = t.size if v.shape[0] == log.time_s.shape[0] else t.size - 1
             data = np.asarray(v[:rows], dtype=float)
+            read = np.isfinite(data).reshape(rows, -1).any(axis=1)  # rows the plant read (others are NaN)
             s = 1 if data.ndim == 1 else data.shape[1]
             labels = [name] if s == 1 else [f"{name}[{j}]" for j in range(s)]
-            self._series(f"{EXTRA_PREFIX}/{name}", t, data, labels,
+            self._series(f"{EXTRA_PREFIX}/{name}", t[:rows][read], data[read], labels,
                          [UAV_COLOURS[j % len(UAV_COLOURS)] for j in range(s)])
 
     def _events(self, ctx: RunContext, log: RunLog, t: np.ndarray, pos: np.ndarray,
                 events: Iterable[tuple[float, str, str]]) -> None:
         rows = list(run_events(ctx, log, t, pos))
-        rows.extend((float(e[0]), str(e[1]), str(e[2])) for e in getattr(log, "events", ()))
+        rows.extend((float(e[0]), str(e[1]), str(e[2])) for e in log.events)
         rows.extend((float(e[0]), str(e[1]), str(e[2])) for e in events)
         rows.sort(key=lambda r: r[0])
         self._cols(EVENTS, np.array([r[0] for r in rows]), rr.TextLog.columns(
@@ -557,13 +556,11 @@ class RunRecorder:
 
 
 def extra_arrays(log: RunLog) -> list[str]:
-    """Names of the log's optional numeric arrays (first axis T + 1 or T, one or two axes)."""
+    """Names of the log's plant extras that can be plotted (numeric, first axis T + 1 or T, one or two axes)."""
     t1 = log.time_s.shape[0]
     out = []
-    for name, v in vars(log).items():
-        if name in _KNOWN or name in _OPTIONAL_PLOTTED:
-            continue
-        if not isinstance(v, np.ndarray) or v.ndim not in (1, 2):
+    for name, v in log.extras.items():
+        if v.ndim not in (1, 2):
             continue
         if v.shape[0] in (t1, t1 - 1) and (np.issubdtype(v.dtype, np.number) or v.dtype == bool):
             out.append(name)
@@ -643,6 +640,7 @@ def screenshot(rrd: Path, png: Path, window_size: tuple[int, int] = (1280, 720),
     import socket
     import subprocess
     import sys
+    import tempfile
     import time
 
     from rerun.experimental import ViewerClient
@@ -653,37 +651,51 @@ def screenshot(rrd: Path, png: Path, window_size: tuple[int, int] = (1280, 720),
             port = int(sock.getsockname()[1])
     exe = Path(sys.executable).with_name("rerun")
     exe_s = str(exe) if exe.exists() else shutil.which("rerun") or "rerun"
-    proc = subprocess.Popen(
-        [exe_s, "--headless", "--window-size", f"{window_size[0]}x{window_size[1]}", "--port", str(port),
-         "--bind", "127.0.0.1", "--hide-welcome-screen"],
-        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-    )
-    try:
-        deadline = time.monotonic() + SCREENSHOT_LOAD_TIMEOUT_S
-        client = None
-        while client is None:
-            try:
-                client = ViewerClient.connect(f"rerun+http://127.0.0.1:{port}/proxy")
-                client.get_state()
-            except Exception:  # the server is not up yet
-                client = None
-                if time.monotonic() > deadline or proc.poll() is not None:
-                    raise RuntimeError("the headless viewer did not start") from None
+    with tempfile.TemporaryFile() as err:
+        proc = subprocess.Popen(
+            [exe_s, "--headless", "--window-size", f"{window_size[0]}x{window_size[1]}", "--port", str(port),
+             "--bind", "127.0.0.1", "--hide-welcome-screen"],
+            stdout=subprocess.DEVNULL, stderr=err,
+        )
+        try:
+            deadline = time.monotonic() + SCREENSHOT_LOAD_TIMEOUT_S
+            client = None
+            while client is None:
+                try:
+                    client = ViewerClient.connect(f"rerun+http://127.0.0.1:{port}/proxy")
+                    client.get_state()
+                except Exception:  # the server is not up yet
+                    client = None
+                    if time.monotonic() > deadline or proc.poll() is not None:
+                        raise RuntimeError(_viewer_failed(err)) from None
+                    time.sleep(SCREENSHOT_POLL_S)
+            client.open(str(Path(rrd).resolve()))
+            while client.get_state().loading:
+                if time.monotonic() > deadline:
+                    raise RuntimeError(f"{rrd}: the viewer did not finish loading")
                 time.sleep(SCREENSHOT_POLL_S)
-        client.open(str(Path(rrd).resolve()))
-        while client.get_state().loading:
-            if time.monotonic() > deadline:
-                raise RuntimeError(f"{rrd}: the viewer did not finish loading")
-            time.sleep(SCREENSHOT_POLL_S)
-        time.sleep(SCREENSHOT_SETTLE_S)
-        png = Path(png).resolve()
-        png.parent.mkdir(parents=True, exist_ok=True)
-        client.save_screenshot(str(png))
-    finally:
-        if proc.poll() is None:
-            proc.terminate()
-        proc.wait(timeout=SCREENSHOT_LOAD_TIMEOUT_S)
+            time.sleep(SCREENSHOT_SETTLE_S)
+            png = Path(png).resolve()
+            png.parent.mkdir(parents=True, exist_ok=True)
+            client.save_screenshot(str(png))
+        finally:
+            if proc.poll() is None:
+                proc.terminate()
+            proc.wait(timeout=SCREENSHOT_LOAD_TIMEOUT_S)
     return png
+
+
+#: What a headless screenshot needs on a machine without a GPU (Debian package names).
+VULKAN_HINT = ("it needs a Vulkan driver: on a CPU-only Debian or Ubuntu machine `apt-get install "
+               "mesa-vulkan-drivers libvulkan1` (lavapipe)")
+
+
+def _viewer_failed(err: Any) -> str:
+    """Why the headless viewer did not start: the hint, and the last line it wrote, if any."""
+    err.seek(0)
+    lines = [ln for ln in err.read().decode(errors="replace").splitlines() if ln.strip()]
+    said = f"; the viewer said: {lines[-1].strip()}" if lines else ""
+    return f"the headless viewer did not start: {VULKAN_HINT}{said}"
 
 
 def write_run_artefacts(

@@ -10,7 +10,7 @@ import dataclasses
 import logging
 import math
 import re
-import tomllib
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TypeVar
@@ -33,6 +33,7 @@ from controller.neighbours import Obstacles
 from controller.nominal import NominalParams
 from controller.observer import ObserverParams
 from controller.qp import QpParams
+from sitl.overrides import apply_sets, read_table
 from sitl.schema import ScenarioError, load_table
 
 log = logging.getLogger(__name__)
@@ -203,6 +204,8 @@ class JsbsimSpec:
 CLOCK_MODES = ("lockstep", "wall")
 #: The link-loss failsafe must start within 0.5 s of sim time; one control tick is added to this bound.
 MAX_FAILSAFE_AFTER_S = 0.4
+#: A base port of 0: ``sitl run`` reserves a free block of ports for the run.
+AUTO_PORT = 0
 COMMAND_PROFILES = ("native", "guided")
 
 
@@ -211,16 +214,21 @@ class MavlinkSpec:
     """How a ``plant = "jsbsim"`` run is wired over MAVLink (``bridge``, ``sitl.mavlink_run``).
 
     UAV i's plant endpoint listens on ``host:plant_base_port + i``; the swarm-link socket of the agent process
-    whose first UAV is i on ``host:swarm_base_port + i``.  ``clock``: ``lockstep`` (a plant tick waits for its
+    whose first UAV is i on ``host:swarm_base_port + i``; a base of 0 lets ``sitl run`` pick a free block (so runs
+    of one scenario can fly side by side).  ``sitl run`` binds every port before it starts a process and hands the
+    sockets down, so two runs cannot race for them.  ``clock``: ``lockstep`` (a plant tick waits for its
     command; repeatable) or ``wall`` (real-time pacing).  ``command_profile``: ``native`` or ``guided``
     (``bridge.mapping``); ``guided_lead_s`` is the GUIDED speed-target lead.  ATTITUDE, VFR_HUD and
     GLOBAL_POSITION_INT go out every ``aux_every_ticks`` ticks (1 = the control rate), HEARTBEAT at 1 Hz.
     ``plants_per_process`` / ``agents_per_process`` group several UAVs in one process.  A lockstep peer
     silent for ``resend_s`` is sent the last packets again; after ``timeout_s`` the run stops.
 
-    ``signing_key_file``: a file with a 32-byte key as 64 hex digits turns on MAVLink 2 signing of every link
-    (agent <-> plant and the swarm link; "" = off; a relative path is relative to the current directory);
-    only HEARTBEAT is accepted unsigned (``bridge.guard``).  Link loss (``bridge.commands``): a plant whose
+    ``signing_key_file``: a file with a 32-byte key as 64 hex digits: the key of MAVLink 2 signing on every link
+    (agent <-> plant and the swarm link; a relative path is relative to the current directory), which an operator
+    gives a ground station to command the plants.  "" (the default): ``sitl run`` makes a fresh key for each run,
+    known only to its own processes, so links are signed all the same; a plant started by hand
+    (``sitl plant``) without a key file does not sign.  Only HEARTBEAT is accepted unsigned (``bridge.guard``).
+    Link loss (``bridge.commands``): a plant whose
     agent has been heard enters the failsafe (hold altitude and speed, wings level) after ``failsafe_after_s``
     of sim time without an agent command, or, in lockstep, once it has waited ``failsafe_wait_s`` of wall time
     for a tick's command.
@@ -528,9 +536,11 @@ def _validate_jsbsim_mavlink(s: Scenario) -> None:
     _one_of(m.command_profile, COMMAND_PROFILES, "mavlink.command_profile")
     for name in ("plant_base_port", "swarm_base_port"):
         port = getattr(m, name)
-        if not 1024 <= port <= 65535 - len(s.uav):
-            raise ScenarioError(f"mavlink.{name}: must be in 1024..{65535 - len(s.uav)}, got {port}")
-    if s.plant == "jsbsim" and abs(m.plant_base_port - m.swarm_base_port) <= len(s.uav):
+        if port != AUTO_PORT and not 1024 <= port <= 65535 - len(s.uav):
+            raise ScenarioError(f"mavlink.{name}: must be 0 (a free block) or in 1024..{65535 - len(s.uav)}, "
+                                f"got {port}")
+    if (s.plant == "jsbsim" and AUTO_PORT not in (m.plant_base_port, m.swarm_base_port)
+            and abs(m.plant_base_port - m.swarm_base_port) <= len(s.uav)):
         raise ScenarioError("mavlink.swarm_base_port: its port range overlaps mavlink.plant_base_port's")
     for name in ("aux_every_ticks", "plants_per_process", "agents_per_process"):
         _positive(getattr(m, name), f"mavlink.{name}")
@@ -642,20 +652,10 @@ def _check_initial_safety(s: Scenario) -> None:
                 log.warning("uav[%d] vs uav[%d]: psi_bar_1(0) = %.3f <= 0, outside the guaranteed set", i, j, psi)
 
 
-def load_scenario(path: str | Path) -> Scenario:
-    """Read, type-check and validate a scenario file; raises ScenarioError with the field named."""
-    p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ScenarioError(f"{p}: cannot read the scenario file ({exc.strerror})") from exc
-    except UnicodeDecodeError as exc:
-        raise ScenarioError(f"{p}: not valid TOML (not UTF-8 text: {exc.reason} at byte {exc.start})") from exc
-    try:
-        table = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"{p}: not valid TOML ({exc})") from exc
-    scenario = load_table(Scenario, table)
+def load_scenario(path: str | Path, sets: Sequence[str] = ()) -> Scenario:
+    """Read a scenario file, apply ``--set`` overrides (:mod:`sitl.overrides`), type-check and validate it;
+    raises ScenarioError with the field named."""
+    scenario = load_table(Scenario, apply_sets(read_table(path), sets))
     validate(scenario)
     return scenario
 

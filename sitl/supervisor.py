@@ -1,7 +1,8 @@
 """Child processes of a run: launch, supervision and teardown, with no orphan and no port left behind.
 
-* Every child is started with ``PR_SET_PDEATHSIG`` = SIGTERM (Linux): if the supervisor dies, even by SIGKILL,
-  the kernel tells its children to stop.
+* Every child is started in a session of its own, so a terminal's Ctrl-C (SIGINT to the whole foreground process
+  group) reaches only the supervisor, which then stops the children in order; and with ``PR_SET_PDEATHSIG`` =
+  SIGTERM (Linux): if the supervisor dies, even by SIGKILL, the kernel tells its children to stop.
 * :meth:`ProcessGroup.watch` returns when all children have exited with 0, and raises :class:`ChildFailedError`
   as soon as one exits otherwise (killed, crashed, timed out).
 * :meth:`ProcessGroup.close` (also on ``with`` exit, Ctrl-C included) sends SIGTERM to every child still
@@ -13,6 +14,7 @@ from __future__ import annotations
 
 import ctypes
 import logging
+import os
 import signal
 import subprocess
 import sys
@@ -31,7 +33,19 @@ _PR_SET_PDEATHSIG = 1
 
 
 class ChildFailedError(RuntimeError):
-    """A child process exited before the run was over; the message names it and its exit status."""
+    """A child process exited before the run was over; the message names it and its exit status.
+
+    ``name``, ``pid``, ``returncode`` (negative: the signal) and ``wall_s`` (when it was seen, from the start of
+    :meth:`ProcessGroup.watch`) say which and when."""
+
+    def __init__(self, name: str, pid: int, returncode: int, wall_s: float) -> None:
+        self.name, self.pid, self.returncode, self.wall_s = name, pid, returncode, wall_s
+        super().__init__(f"{name} (pid {pid}) stopped with {self.how}")
+
+    @property
+    def how(self) -> str:
+        code = self.returncode
+        return f"signal {-code} ({signal.Signals(-code).name})" if code < 0 else f"exit code {code}"
 
 
 def _die_with_parent() -> None:  # runs in the child between fork and exec
@@ -42,10 +56,13 @@ def _die_with_parent() -> None:  # runs in the child between fork and exec
 
 @dataclass(frozen=True)
 class ChildSpec:
-    """One child: a name for messages and its command line."""
+    """One child: a name for messages, its command line, file descriptors it inherits (sockets bound for it) and
+    environment variables it gets beyond the supervisor's."""
 
     name: str
     argv: tuple[str, ...]
+    pass_fds: tuple[int, ...] = ()
+    env: tuple[tuple[str, str], ...] = ()
 
 
 class ProcessGroup:
@@ -56,7 +73,9 @@ class ProcessGroup:
         self.children: list[tuple[ChildSpec, subprocess.Popen[bytes]]] = []
 
     def start(self, spec: ChildSpec) -> subprocess.Popen[bytes]:
-        proc = subprocess.Popen(list(spec.argv), preexec_fn=_die_with_parent)
+        env = {**os.environ, **dict(spec.env)} if spec.env else None
+        proc = subprocess.Popen(list(spec.argv), preexec_fn=_die_with_parent, start_new_session=True,
+                                pass_fds=spec.pass_fds, env=env)
         self.children.append((spec, proc))
         log.info("started %s (pid %d)", spec.name, proc.pid)
         return proc
@@ -71,6 +90,7 @@ class ProcessGroup:
 
     def watch(self, tick: Callable[[], None] | None = None) -> None:
         """Block until every child exited with 0; ChildFailedError when one did not."""
+        start = time.monotonic()
         while True:
             running = 0
             for spec, proc in self.children:
@@ -78,12 +98,19 @@ class ProcessGroup:
                 if code is None:
                     running += 1
                 elif code != 0:
-                    how = f"signal {-code} ({signal.Signals(-code).name})" if code < 0 else f"exit code {code}"
-                    raise ChildFailedError(f"{spec.name} (pid {proc.pid}) stopped with {how}; the run was torn down")
+                    raise ChildFailedError(spec.name, proc.pid, code, time.monotonic() - start)
             if running == 0:
                 return
             if tick is not None:
                 tick()
+            time.sleep(WATCH_PERIOD_S)
+
+    def wait_any_exit(self, names: Callable[[str], bool], timeout_s: float) -> None:
+        """Wait up to ``timeout_s`` [s] while every child whose name ``names`` accepts is still running."""
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            if any(proc.poll() is not None for spec, proc in self.children if names(spec.name)):
+                return
             time.sleep(WATCH_PERIOD_S)
 
     def close(self) -> None:
@@ -112,9 +139,16 @@ class ProcessGroup:
 
 
 def exit_on_sigterm() -> None:
-    """In a child: turn SIGTERM into SystemExit so ``finally`` blocks run (sockets closed, parts written)."""
+    """In a child: the first SIGTERM becomes SystemExit and the first SIGINT KeyboardInterrupt, so ``finally``
+    blocks run (sockets closed, parts written); from then on both are ignored, so a second signal cannot cut the
+    writing of a part short."""
 
     def _handler(signum: int, frame: object) -> None:
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        if signum == signal.SIGINT:
+            raise KeyboardInterrupt
         raise SystemExit(128 + signum)
 
     signal.signal(signal.SIGTERM, _handler)
+    signal.signal(signal.SIGINT, _handler)

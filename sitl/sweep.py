@@ -14,13 +14,13 @@ from __future__ import annotations
 
 import copy
 import csv
+import io
 import itertools
 import json
 import logging
 import math
 import os
 import re
-import tomllib
 from collections.abc import Callable, Iterable
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
@@ -29,7 +29,10 @@ from typing import Any
 
 from sitl.generate import scenario_from_dict
 from sitl.metrics import summarize, write_json_atomic
+from sitl.outputs import check_out_dir, write_text_atomic
+from sitl.overrides import KEY_PATTERN, assign, parse_value, read_table
 from sitl.run import run_scenario
+from sitl.scenario import AUTO_PORT
 from sitl.schema import ScenarioError
 
 log = logging.getLogger(__name__)
@@ -72,45 +75,22 @@ def parse_setting(text: str) -> tuple[str, list[Any]]:
         raise SweepError(f"--set {text!r}: expected key=v1,v2,...")
     key, _, values = text.partition("=")
     key = key.strip()
-    if not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z0-9_]+)*", key):
+    if not KEY_PATTERN.fullmatch(key):
         raise SweepError(f"--set {text!r}: {key!r} is not a dotted key")
     out = []
     for raw in values.split(","):
         raw = raw.strip()
         if not raw:
             raise SweepError(f"--set {text!r}: empty value")
-        try:
-            out.append(tomllib.loads(f"v = {raw}")["v"])
-        except tomllib.TOMLDecodeError:
-            out.append(raw)
+        out.append(parse_value(raw))
     return key, out
-
-
-def _assign(table: dict[str, Any], key: str, value: Any) -> None:
-    """Set a dotted key (list items by index) in a scenario table; unknown keys are left to the loader."""
-    parts = key.split(".")
-    cur: Any = table
-    for depth, part in enumerate(parts):
-        last = depth == len(parts) - 1
-        if isinstance(cur, list):
-            if not (part.isdigit() and int(part) < len(cur)):
-                raise SweepError(f"--set {key}: {'.'.join(parts[:depth + 1])} is not in the scenario")
-            if last:
-                cur[int(part)] = value
-            cur = cur[int(part)]
-        elif isinstance(cur, dict):
-            if last:
-                cur[part] = value
-            cur = cur.setdefault(part, {})
-        else:
-            raise SweepError(f"--set {key}: {'.'.join(parts[:depth])} is a value, not a table")
 
 
 def plan(scenario_path: Path, seeds: int, settings: Iterable[str]) -> list[RunSpec]:
     """Every combination of the settings and seeds, each checked as a scenario (raises ScenarioError)."""
     if seeds < 1:
         raise SweepError(f"--seeds must be >= 1, got {seeds}")
-    base = tomllib.loads(Path(scenario_path).read_text(encoding="utf-8"))
+    base = read_table(scenario_path)
     parsed = [parse_setting(t) for t in settings]
     keys = [k for k, _ in parsed]
     if len(set(keys)) != len(keys) or "seed" in keys:
@@ -120,7 +100,7 @@ def plan(scenario_path: Path, seeds: int, settings: Iterable[str]) -> list[RunSp
         for k in range(seeds):
             table = copy.deepcopy(base)
             for key, value in zip(keys, combo, strict=True):
-                _assign(table, key, value)
+                assign(table, key, value)
             table["seed"] = int(base.get("seed", 0)) + k
             pairs = (*zip(keys, combo, strict=True), ("seed", table["seed"]))
             run_id = ",".join(f"{key}={_plain(value)}" for key, value in pairs)
@@ -136,37 +116,20 @@ def _plain(value: Any) -> str:
     return re.sub(r"[^A-Za-z0-9_.+-]", "_", str(value))
 
 
-#: ``plant = "jsbsim"`` runs of a sweep bind their own ports: slot k uses SWEEP_PORT_BASE + k * SWEEP_PORT_STRIDE
-#: (plants) and that + SWEEP_PORT_STRIDE / 2 (swarm hubs); a worker starts at the slot of its process id and moves
-#: on while a slot is in use.
-SWEEP_PORT_BASE = 21000  # 21000-24999: below the kernel's ephemeral range (32768-60999)
-SWEEP_PORT_STRIDE = 40
-SWEEP_PORT_SLOTS = 100
-
-
 def _fly_mavlink(spec: RunSpec, run_dir: Path, concurrent_runs: int) -> dict[str, Any]:
-    """A ``plant = "jsbsim"`` run of a sweep: plant and agent processes over MAVLink, on free ports, one of
-    ``concurrent_runs`` at a time on the machine."""
+    """A ``plant = "jsbsim"`` run of a sweep: plant and agent processes over MAVLink, on a free block of ports
+    (:mod:`sitl.ports`), one of ``concurrent_runs`` at a time on the machine."""
     from sitl import mavlink_run  # imported here: the kinematic sweep does not need the MAVLink stack
     from sitl.tomlio import dumps
 
-    run_dir.mkdir(parents=True, exist_ok=True)
-    first = os.getpid() % SWEEP_PORT_SLOTS
-    for k in range(SWEEP_PORT_SLOTS):
-        base = SWEEP_PORT_BASE + ((first + k) % SWEEP_PORT_SLOTS) * SWEEP_PORT_STRIDE
-        table = copy.deepcopy(spec.table)
-        table.setdefault("mavlink", {}).update(plant_base_port=base, swarm_base_port=base + SWEEP_PORT_STRIDE // 2)
-        s = scenario_from_dict(table)
-        try:
-            mavlink_run.check_ports_free(s)
-        except ScenarioError:
-            continue
-        path = run_dir / "scenario.toml"
-        path.write_text(dumps(table), encoding="utf-8")
-        log_ = mavlink_run.run_mavlink(s, path, [], run_dir, concurrent_runs=concurrent_runs)
-        return (summarize(s, log_) | mavlink_run.mavlink_report(s, run_dir / "parts")
-                | mavlink_run.disturbance_report(s, log_))
-    raise SweepError(f"sweep run {spec.run_id}: no free UDP port slot from {SWEEP_PORT_BASE}")
+    table = copy.deepcopy(spec.table)
+    table.setdefault("mavlink", {}).update(plant_base_port=AUTO_PORT, swarm_base_port=AUTO_PORT)
+    s = scenario_from_dict(table)
+    path = write_text_atomic(run_dir / "scenario.toml", dumps(table))
+    flight = mavlink_run.run_mavlink(s, path, [], run_dir, concurrent_runs=concurrent_runs)
+    if flight.interrupted:
+        raise KeyboardInterrupt
+    return summarize(s, flight.log) | flight.extra
 
 
 def run_one(spec: RunSpec, out_dir: str, concurrent_runs: int = 1) -> dict[str, Any]:
@@ -208,7 +171,7 @@ def run_sweep(
     """Run the specs not done yet; write results.csv and sweep.md; returns every run's summary, in plan order."""
     if backend not in BACKENDS:
         raise SweepError(f"--backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
-    out.mkdir(parents=True, exist_ok=True)
+    check_out_dir(out)
     results: dict[str, dict[str, Any]] = {}
     todo = []
     for spec in specs:
@@ -283,12 +246,11 @@ def write_results(summaries: list[dict[str, Any]], specs: list[RunSpec], out: Pa
     fields: list[str] = []
     for row in rows:
         fields.extend(k for k in row if k not in fields)
-    tmp = out / "results.csv.tmp"
-    with tmp.open("w", newline="", encoding="utf-8") as fh:
-        writer = csv.DictWriter(fh, fieldnames=fields)
-        writer.writeheader()
-        writer.writerows(rows)
-    os.replace(tmp, out / "results.csv")
+    table = io.StringIO(newline="")
+    writer = csv.DictWriter(table, fieldnames=fields)
+    writer.writeheader()
+    writer.writerows(rows)
+    write_text_atomic(out / "results.csv", table.getvalue())
     groups: dict[tuple, list[dict[str, Any]]] = {}
     for spec, summary in zip(specs, summaries, strict=True):
         groups.setdefault(tuple((k, v) for k, v in spec.settings if k != "seed"), []).append(summary)
@@ -301,9 +263,7 @@ def write_results(summaries: list[dict[str, Any]], specs: list[RunSpec], out: Pa
         cells = [label, str(len(group)), str(sum(1 for g in group if g.get("collisions", 0) > 0))]
         cells += [_aggregate([g.get(f) for g in group], how) for f, how in AGGREGATES]
         lines.append("| " + " | ".join(cells) + " |")
-    tmp = out / "sweep.md.tmp"
-    tmp.write_text("\n".join(lines) + "\n", encoding="utf-8")
-    os.replace(tmp, out / "sweep.md")
+    write_text_atomic(out / "sweep.md", "\n".join(lines) + "\n")
 
 
 def _aggregate(values: list[Any], how: str) -> str:

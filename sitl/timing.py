@@ -11,6 +11,7 @@ from typing import Any
 from controller.agent import AgentController, AgentState, StepOutput
 from sitl.metrics import summarize
 from sitl.run import RunLog, run_scenario
+from sitl.scenario import load_scenario
 
 
 class TimedController:
@@ -45,9 +46,8 @@ class TimedRun:
 def time_bare_fleet(scenario: Path, sets: list[str]) -> TimedRun:
     """The JSBSim fleet, autopilots and controller in one loop (no MAVLink), timed."""
     from sitl.fleet import FleetPlant, build_plants  # JSBSim only where asked for
-    from sitl.mavlink_run import load_scenario_with
 
-    s = load_scenario_with(scenario, sets)
+    s = load_scenario(scenario, sets)
     with FleetPlant(build_plants(s, range(1, s.n_uav + 1))) as plant:
         log = run_scenario(s, plant=plant)
     rtf = s.duration_s / log.wall_time_s
@@ -56,15 +56,14 @@ def time_bare_fleet(scenario: Path, sets: list[str]) -> TimedRun:
 
 def time_mavlink(scenario: Path, sets: list[str], grouping: tuple[int, int], ports: tuple[int, int]) -> TimedRun:
     """A MAVLink lockstep run with (plants, agents) per process and (plant, swarm) port bases, timed."""
-    from sitl.mavlink_run import load_scenario_with, mavlink_report, run_mavlink
+    from sitl.mavlink_run import run_mavlink
 
     sets = [*sets, f"mavlink.plants_per_process={grouping[0]}", f"mavlink.agents_per_process={grouping[1]}",
             f"mavlink.plant_base_port={ports[0]}", f"mavlink.swarm_base_port={ports[1]}"]
-    s = load_scenario_with(scenario, sets)
+    s = load_scenario(scenario, sets)
     with tempfile.TemporaryDirectory() as tmp:
-        out = Path(tmp)
         t0 = time.perf_counter()
-        log = run_mavlink(s, scenario, sets, out)
+        flight = run_mavlink(s, scenario, sets, Path(tmp))
         total = time.perf_counter() - t0
-        rep = mavlink_report(s, out / "parts")
-    return TimedRun(s.duration_s / total, rep["loop_real_time_factor"], log, summarize(s, log, plant="jsbsim"))
+    return TimedRun(s.duration_s / total, flight.extra["loop_real_time_factor"], flight.log,
+                    summarize(s, flight.log, plant="jsbsim"))

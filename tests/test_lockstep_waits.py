@@ -21,7 +21,9 @@ from bridge.mapping import MotionCommand, VehicleSample
 from bridge.plant_endpoint import PlantEndpoint, wait_ready, wait_released
 from bridge.wire import UdpSocket, wait_readable
 from sitl import mavlink_run
-from sitl.mavlink_run import child_specs, load_scenario_with
+from sitl.mavlink_run import child_specs
+from sitl.ports import PortReservation
+from sitl.scenario import load_scenario
 
 LIMITS = CommandLimits(a_max_m_s2=1.0, omega_max_rad_s=0.35, v_min_m_s=14.0, v_max_m_s=28.0)
 DT_MS = 20
@@ -139,13 +141,14 @@ def test_the_supervisor_turns_polling_off_when_processes_outnumber_cpus(
         polls: bool) -> None:
     monkeypatch.setattr(mavlink_run, "usable_cpus", lambda: cpus)
     sets = [f"mavlink.plants_per_process={grouping[0]}", f"mavlink.agents_per_process={grouping[1]}"]
-    s = load_scenario_with(SCENARIO, sets)
+    s = load_scenario(SCENARIO, [*sets, "mavlink.plant_base_port=0", "mavlink.swarm_base_port=0"])
     assert s.mavlink.busy_wait_s > 0
-    specs = child_specs(s, SCENARIO, sets, tmp_path, concurrent_runs=runs)
+    with PortReservation(s) as ports:
+        specs = child_specs(ports.scenario, SCENARIO, sets, tmp_path, ports, None, concurrent_runs=runs)
     for spec in specs:
         turned_off = "mavlink.busy_wait_s=0" in spec.argv
         assert turned_off != polls, spec.name
-        child = load_scenario_with(SCENARIO, [v for flag, v in pairwise(spec.argv) if flag == "--set"])
+        child = load_scenario(SCENARIO, [v for flag, v in pairwise(spec.argv) if flag == "--set"])
         assert (child.mavlink.busy_wait_s > 0) == polls
 
 

@@ -12,7 +12,7 @@ from bridge.guard import FrameGuard, sign_outgoing
 from bridge.mapping import MotionCommand, encode_heartbeat, encode_native
 from bridge.plant_endpoint import PLANT_WANTS
 from bridge.wire import COMP_AGENT, COMP_AUTOPILOT, mavlink, new_codec
-from sitl.mavlink_run import load_scenario_with
+from sitl.scenario import load_scenario
 from sitl.schema import ScenarioError
 
 KEY = bytes(range(32))
@@ -31,7 +31,7 @@ def test_a_bad_key_file_is_one_line_naming_the_field(tmp_path: Path, content: st
     if content is not None:
         path.write_text(content)
     with pytest.raises(ScenarioError) as err:
-        load_scenario_with(SCENARIO, [f'mavlink.signing_key_file="{path}"'])
+        load_scenario(SCENARIO, [f'mavlink.signing_key_file="{path}"'])
     msg = str(err.value)
     assert msg.startswith("mavlink.signing_key_file: ") and what in msg and "\n" not in msg
 
@@ -47,7 +47,7 @@ def test_sitl_run_with_a_bad_key_exits_2_and_starts_nothing(tmp_path: Path) -> N
 def test_a_good_key_file_loads(tmp_path: Path) -> None:
     path = tmp_path / "key.hex"
     path.write_text(os.urandom(32).hex().upper() + "\n")
-    s = load_scenario_with(SCENARIO, [f'mavlink.signing_key_file="{path}"'])
+    s = load_scenario(SCENARIO, [f'mavlink.signing_key_file="{path}"'])
     assert s.mavlink.signing_key() == bytes.fromhex(path.read_text().strip())
     assert ROOT.is_dir()
 

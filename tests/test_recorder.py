@@ -214,8 +214,8 @@ def test_extras_and_plant_events_are_recorded(tmp_path: Path) -> None:
     s = load_scenario(_scenario_copy(tmp_path, 1.0))
     log = run_scenario(s)
     altitude = np.full(log.speed_m_s.shape, 100.0)
-    log.altitude_m = altitude  # type: ignore[attr-defined]  # what a JSBSim log may carry
-    log.events = [(0.5, "WARN", "uav 1: envelope: bank limit")]  # type: ignore[attr-defined]
+    log.extras["altitude_m"] = altitude  # what a JSBSim log carries
+    log.events = [(0.5, "WARN", "uav 1: envelope: bank limit")]
     rrd = record_run(s, log, tmp_path / RECORDING_NAME, events=[(0.25, "ERROR", "uav 2: link lost")])
     assert rrd is not None and _verify(rrd).returncode == 0
     store = _store(rrd)
