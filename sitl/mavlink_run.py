@@ -111,7 +111,8 @@ def run_mavlink(s: Scenario, scenario_path: Path, sets: Sequence[str], out_dir: 
     reaped whatever happens.
     """
     parts = out_dir / "parts"
-    run_key = None if s.mavlink.signing_key_file else secrets.token_bytes(KEY_BYTES)
+    m = s.mavlink
+    run_key = secrets.token_bytes(KEY_BYTES) if m.signing == "on" and not m.signing_key_file else None
     interrupted, failure = False, None
     wall0 = time.perf_counter()
     with PortReservation(s) as ports:
@@ -136,7 +137,7 @@ def run_mavlink(s: Scenario, scenario_path: Path, sets: Sequence[str], out_dir: 
                     group.watch(tick)
                 except ChildFailedError as exc:
                     failure = exc
-                    log.error("%s; stopping the run", exc)
+                    log.info("%s; stopping the run", exc)
                     if exc.name.startswith("agent"):  # its plants fly on alone: let their failsafe show
                         group.wait_any_exit(lambda name: name.startswith("plant"),
                                             s.mavlink.failsafe_wait_s + FAILSAFE_SHOW_S)

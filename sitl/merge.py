@@ -62,7 +62,7 @@ def merge_parts(s: Scenario, parts: Path, wall_time_s: float) -> RunLog:
     plants, agents = expected_parts(s)
     missing = sorted((plants | agents) - present)
     if missing:
-        log.error("parts missing (a process stopped before it wrote any): %s", missing)
+        log.info("parts missing (a process stopped before it wrote any): %s", missing)
     done = 0 if missing else done
     leader = LeaderTrajectory(s.leader, s.duration_s, s.control_dt_s)
     slot = -s.offsets_d_m()
@@ -117,7 +117,9 @@ def mavlink_report(s: Scenario, parts: Path) -> dict[str, Any]:
             totals["acks_refused"] += int(part["acks_refused"].sum())
     loop = totals.get("loop_wall_s", 0.0)
     totals["loop_real_time_factor"] = s.duration_s / loop if loop > 0 else None
-    totals["signing"] = "operator key" if m.signing_key_file else "run key"
+    totals["signing"] = "off" if m.signing == "off" else ("operator key" if m.signing_key_file else "run key")
+    plants, agents = expected_parts(s)
+    totals["missing_parts"] = sorted((plants | agents) - {p.name for p in parts.glob("*.npz")})
     totals["rejected_packets"] = dict(sorted(rejected.items()))
     totals["rejected_packets_total"] = sum(rejected.values())
     events = link_events(parts)

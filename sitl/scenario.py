@@ -207,6 +207,7 @@ MAX_FAILSAFE_AFTER_S = 0.4
 #: A base port of 0: ``sitl run`` reserves a free block of ports for the run.
 AUTO_PORT = 0
 COMMAND_PROFILES = ("native", "guided")
+SIGNING_MODES = ("on", "off")
 
 
 @dataclass(frozen=True)
@@ -223,11 +224,12 @@ class MavlinkSpec:
     ``plants_per_process`` / ``agents_per_process`` group several UAVs in one process.  A lockstep peer
     silent for ``resend_s`` is sent the last packets again; after ``timeout_s`` the run stops.
 
-    ``signing_key_file``: a file with a 32-byte key as 64 hex digits: the key of MAVLink 2 signing on every link
-    (agent <-> plant and the swarm link; a relative path is relative to the current directory), which an operator
-    gives a ground station to command the plants.  "" (the default): ``sitl run`` makes a fresh key for each run,
-    known only to its own processes, so links are signed all the same; a plant started by hand
-    (``sitl plant``) without a key file does not sign.  Only HEARTBEAT is accepted unsigned (``bridge.guard``).
+    ``signing`` (``on``, the default, or ``off``): MAVLink 2 signing of every link (agent <-> plant and the swarm
+    link).  ``signing_key_file``: a file with a 32-byte key as 64 hex digits, the key an operator gives a ground
+    station to command the plants (a relative path is relative to the current directory); without one,
+    ``sitl run`` makes a fresh key for each run, known only to its own processes, so a process of another run, or
+    any other, cannot command its plants.  A plant started by hand (``sitl plant``) without a key file does not
+    sign.  Only HEARTBEAT is accepted unsigned (``bridge.guard``).
     Link loss (``bridge.commands``): a plant whose
     agent has been heard enters the failsafe (hold altitude and speed, wings level) after ``failsafe_after_s``
     of sim time without an agent command, or, in lockstep, once it has waited ``failsafe_wait_s`` of wall time
@@ -250,6 +252,7 @@ class MavlinkSpec:
     agents_per_process: int = 1
     resend_s: float = 0.5
     timeout_s: float = 20.0
+    signing: str = "on"
     signing_key_file: str = ""
     failsafe_after_s: float = 0.2
     failsafe_wait_s: float = 3.0
@@ -555,6 +558,9 @@ def _validate_jsbsim_mavlink(s: Scenario) -> None:
     if m.failsafe_wait_s >= m.timeout_s:
         raise ScenarioError(f"mavlink.failsafe_wait_s: must be below mavlink.timeout_s ({m.timeout_s}), "
                             f"got {m.failsafe_wait_s}")
+    _one_of(m.signing, SIGNING_MODES, "mavlink.signing")
+    if m.signing == "off" and m.signing_key_file:
+        raise ScenarioError("mavlink.signing_key_file: given while mavlink.signing is \"off\"")
     if m.signing_key_file:
         try:
             m.signing_key()

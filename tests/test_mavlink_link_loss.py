@@ -156,7 +156,7 @@ def test_agent_stopped_resumed_killed_and_restarted(tmp_path: Path) -> None:
     with np.load(plant_part) as p:
         events = [(float(t), int(u), str(kind)) for t, u, kind in zip(p["event_t_s"], p["event_uav"],
                                                                      p["event_kind"], strict=True)]
-        failsafe, applied = p["failsafe"], np.stack([p["a_applied"], p["omega_applied"]], -1)
+        failsafe, applied = p["extra__failsafe"], np.stack([p["extra__a_applied"], p["extra__omega_applied"]], -1)
         done = int(p["ticks_done"])
     with np.load(tmp_path / "agent_b.npz") as b:
         u_b = np.stack([b["a_cmd"], b["omega_cmd"]], -1)

@@ -61,7 +61,7 @@ def test_the_agent_flies_the_plant_through_each_command_profile(tmp_path: Path, 
     assert summary["acks_refused"] == 0
     _, u = _trajectory(tmp_path / profile)
     parts = load_parts(tmp_path / profile)
-    applied = np.concatenate([np.stack([p["a_applied"], p["omega_applied"]], -1) for k, p in parts.items()
+    applied = np.concatenate([np.stack([p["extra__a_applied"], p["extra__omega_applied"]], -1) for k, p in parts.items()
                               if k.startswith("plant")], axis=1)
     # what the plant applied is what the agent commanded, through either profile's mapping
     np.testing.assert_allclose(applied, u, atol=2e-5)

@@ -72,7 +72,7 @@ def _fly(out: Path, scenario: Path, base: int, attack: Callable[[subprocess.Pope
 def _flight(out: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     parts = load_parts(out)
     plant, agent = parts["plant_1"], parts["agent_1"]
-    applied = np.stack([plant["a_applied"], plant["omega_applied"]], -1)
+    applied = np.stack([plant["extra__a_applied"], plant["extra__omega_applied"]], -1)
     return plant["position_m"], np.stack([agent["a_cmd"], agent["omega_cmd"]], -1), applied
 
 
@@ -114,7 +114,9 @@ def test_a_flood_of_hostile_datagrams_is_refused_counted_and_changes_nothing(
             report["drops"] = socket_drops(base + 1)
             report["flying"] = _still_flying(out)
 
-    summary = _fly(out, two_uav_scenario(tmp_path / "s.toml", base), base, attack)
+    # unsigned links: the flood must reach the checks behind the signature (a run signs with its own key by default)
+    summary = _fly(out, two_uav_scenario(tmp_path / "s.toml", base, signing="off"), base, attack)
+    assert summary["signing"] == "off"
     assert report["sent"] == sum(FLOOD.values()) and report["flying"], report
     assert report["drops"] == 0, report  # the sender paced itself on the plant's queue: nothing was lost unseen
     rejected = summary["rejected_packets"]
@@ -150,9 +152,33 @@ def test_signed_links_refuse_forged_commands_and_fly_the_same(tmp_path: Path, cl
 
     scenario = two_uav_scenario(tmp_path / "s.toml", base, signing_key_file=str(key_path))
     summary = _fly(out, scenario, base, attack)
-    assert summary["signing"] and report["sent"] == sum(FORGED.values()) and report["flying"], report
+    assert summary["signing"] == "operator key"
+    assert report["sent"] == sum(FORGED.values()) and report["flying"], report
     rejected = summary["rejected_packets"]
     assert rejected == {"unsigned": FORGED["unsigned"], "bad_signature": FORGED["wrong_key"],
                         "replayed": FORGED["replayed"]}, rejected
+    assert summary["refused_commands"] == 0 and summary["completed"]
+    _assert_same_flight(out, clean[0])
+
+
+def test_a_foreign_process_cannot_command_a_run_it_has_no_key_of(tmp_path: Path, clean: tuple[Path, dict]) -> None:
+    """By default a run signs its links with a key only its own processes know: well-formed, correctly addressed
+    commands from anyone else (unsigned, or signed with another key) are refused, counted, and change nothing."""
+    base = _base(3)
+    out = tmp_path / "out"
+    report: dict[str, int] = {}
+
+    def attack(proc: subprocess.Popen[str]) -> None:
+        with HostileSender(base + 1, uav_id=1, seed=13) as sender:
+            sender.hello()
+            forged = [sender.valid] * FORGED["unsigned"] + [sender.wrong_key(os.urandom(32))] * FORGED["wrong_key"]
+            sender.rng.shuffle(forged)
+            report["sent"] = sender.send_all(forged, stop=lambda: proc.poll() is not None)
+            report["flying"] = _still_flying(out)
+
+    summary = _fly(out, two_uav_scenario(tmp_path / "s.toml", base), base, attack)
+    assert summary["signing"] == "run key"
+    assert report["sent"] == FORGED["unsigned"] + FORGED["wrong_key"] and report["flying"], report
+    assert summary["rejected_packets"] == {"unsigned": FORGED["unsigned"], "bad_signature": FORGED["wrong_key"]}
     assert summary["refused_commands"] == 0 and summary["completed"]
     _assert_same_flight(out, clean[0])
