@@ -138,7 +138,7 @@ def _assert_extras_recorded(rrd: Path) -> None:
     rows = [row for c in store.stream().filter(content=path) if not c.is_static and c.entity_path == path
             for row in c.to_record_batch().column("Scalars:scalars").to_pylist()]
     airspeed = np.array([x for row in rows for x in row], dtype=float)
-    assert airspeed.size > 0 and 12.0 < airspeed.min() and airspeed.max() < 30.0
+    assert airspeed.size > 0 and airspeed.min() > 12.0 and airspeed.max() < 30.0
 
 
 def _pair(tmp_path: Path, *extra: str) -> list[tuple[int, str, Path]]:
