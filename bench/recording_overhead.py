@@ -20,8 +20,9 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from sitl.recorder import RECORDING_NAME, RUNLOG_NAME, RunContext, record_run, save_run_npz  # noqa: E402
+from sitl.recorder import record_run  # noqa: E402
 from sitl.run import RunLog, run_scenario  # noqa: E402
+from sitl.runfile import RECORDING_NAME, RUNLOG_NAME, RunContext, save_run_npz  # noqa: E402
 from sitl.scenario import Scenario, load_scenario  # noqa: E402
 
 DEFAULT_SCENARIO = ROOT / "scenarios" / "paper_5uav.toml"

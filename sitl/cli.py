@@ -115,7 +115,7 @@ def _write_artefacts(out: Path, scenario: Any, log: Any, args: argparse.Namespac
     record, plots = not getattr(args, "no_record", False), getattr(args, "plots", False)
     if not (record or plots) or log.states_missing:
         return []
-    from sitl.recorder import write_run_artefacts  # imports rerun (about 0.3 s): only when it is needed
+    from sitl.artefacts import write_run_artefacts
 
     return write_run_artefacts(out, scenario, log, record=record, plots=plots)
 
@@ -130,7 +130,8 @@ def cmd_plot(args: argparse.Namespace) -> int:
     try:
         paths = plot_run_dir(npz_dir, out)
         if args.screenshot:
-            from sitl.recorder import RECORDING_NAME, screenshot
+            from sitl.runfile import RECORDING_NAME
+            from sitl.screenshot import screenshot
 
             paths.append(screenshot(Path(args.dir) / RECORDING_NAME, paths[0].parent / "recording.png"))
     except (FileNotFoundError, RuntimeError) as exc:

@@ -53,3 +53,4 @@ def write_atomic(path: Path, write: Callable[[IO[bytes]], object]) -> Path:
 def write_text_atomic(path: Path, text: str) -> Path:
     """:func:`write_atomic` of UTF-8 text."""
     return write_atomic(path, lambda fh: fh.write(text.encode("utf-8")))
+

@@ -14,10 +14,12 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from sitl.entities import UAV_COLOURS
+from sitl.events import SEPARATION_PROBE_FACTOR
 from sitl.metrics import obstacle_clearance, separation_events
 from sitl.outputs import write_atomic
-from sitl.recorder import RUNLOG_NAME, SEPARATION_PROBE_FACTOR, UAV_COLOURS, RunContext, load_run_npz
 from sitl.run import RunLog
+from sitl.runfile import RUNLOG_NAME, RunContext, load_run_npz
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes

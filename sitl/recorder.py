@@ -29,96 +29,41 @@ import math
 import os
 import uuid
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pyarrow as pa
 import rerun as rr
-import rerun.blueprint as rrb
 
 from controller.geometry import wrap_angle
+from sitl.blueprint import blueprint
+from sitl.entities import (
+    APPLICATION_ID,
+    BOUND_COLOUR,
+    EVENTS,
+    EXTRA_PREFIX,
+    LEADER,
+    LEADER_COLOUR,
+    MARGIN_COLOUR,
+    NOMINAL_COLOUR,
+    OBSTACLE_COLOUR,
+    OBSTACLES,
+    PLOT_PATHS,
+    SINGLE_COLOUR,
+    TIMELINE,
+    UAV_COLOURS,
+    US_PER_S,
+    WORLD,
+)
+from sitl.events import SEPARATION_PROBE_FACTOR, run_events
 from sitl.metrics import obstacle_clearance, separation_events
-from sitl.outputs import write_atomic
 from sitl.run import RunLog
+from sitl.runfile import RunContext
 from sitl.scenario import Scenario
 
-#: Neighbour-search radius of the separation checks, in units of D_s (any value is exact; larger is slower).
-SEPARATION_PROBE_FACTOR = 4.0
-
 logger = logging.getLogger(__name__)
-
-#: File names a run writes next to summary.json.
-RECORDING_NAME = "recording.rrd"
-RUNLOG_NAME = "runlog.npz"
-#: Rerun application id of every recording of this stack.
-APPLICATION_ID = "formation-sitl"
-#: The timeline (duration, seconds).
-TIMELINE = "sim_time"
-
-WORLD = "/world"
-OBSTACLES = "/world/obstacles"
-LEADER = "/world/leader"
-EVENTS = "/events"
-
-#: The time-series entities (each holds one series per UAV, or one series, with names stored as SeriesLines).
-PLOT_PATHS: dict[str, str] = {
-    "sep_min": "/plots/separation/min_m",
-    "sep_bound": "/plots/separation/d_s_m",
-    "clear_min": "/plots/obstacle_clearance/min_m",
-    "clear_uav": "/plots/obstacle_clearance/per_uav_m",
-    "clear_bound": "/plots/obstacle_clearance/zero_m",
-    "speed": "/plots/speed/uav_m_s",
-    "speed_leader": "/plots/speed/leader_m_s",
-    "speed_bounds": "/plots/speed/bounds_m_s",
-    "a_cmd": "/plots/a/commanded_m_s2",
-    "a_nom": "/plots/a/nominal_m_s2",
-    "a_ach": "/plots/a/achieved_m_s2",
-    "a_bounds": "/plots/a/bounds_m_s2",
-    "w_cmd": "/plots/omega/commanded_rad_s",
-    "w_nom": "/plots/omega/nominal_rad_s",
-    "w_ach": "/plots/omega/achieved_rad_s",
-    "w_bounds": "/plots/omega/bounds_rad_s",
-    "form_err": "/plots/formation_error/uav_m",
-    "form_err_mean": "/plots/formation_error/mean_m",
-    "obs_pos": "/plots/observer_error/position_m",
-    "obs_speed": "/plots/observer_error/speed_m_s",
-    "obs_course": "/plots/observer_error/course_rad",
-    "obs_tol": "/plots/observer_error/tolerance",
-    "slack": "/plots/qp/slack",
-    "active_rows": "/plots/qp/active_rows",
-    "infeasible": "/plots/qp/infeasible_agents",
-    "solve_us": "/plots/qp/solve_us_per_agent",
-    "step_us": "/plots/qp/controller_step_us",
-    "a_raw": "/plots/a/raw_m_s2",
-    "w_raw": "/plots/omega/raw_rad_s",
-    "dist_a": "/plots/disturbance/a_m_s2",
-    "dist_a_bound": "/plots/disturbance/da_max_m_s2",
-    "dist_w": "/plots/disturbance/omega_rad_s",
-    "dist_w_bound": "/plots/disturbance/dw_max_rad_s",
-}
-EXTRA_PREFIX = "/plots/extra"
-
-#: Key prefixes of the npz round trip: plant extras, and the three columns of the events.
-_EXTRA_KEY = "extra__"
-_EVENT_KEYS = ("events_t_s", "events_level", "events_text")
-#: RunLog scalars kept in the npz.
-_SCALARS = ("wall_time_s", "ticks_done", "states_missing")
-
-#: Colours (RGB) per UAV, cycled; the leader's and the bounds'.
-UAV_COLOURS: tuple[tuple[int, int, int], ...] = (
-    (31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 103, 189),
-    (140, 86, 75), (227, 119, 194), (127, 127, 127), (188, 189, 34), (23, 190, 207),
-)
-LEADER_COLOUR = (235, 235, 235)
-SINGLE_COLOUR = (235, 235, 235)
-BOUND_COLOUR = (200, 30, 30)
-NOMINAL_COLOUR = (150, 150, 150)
-OBSTACLE_COLOUR = (110, 110, 110)
-MARGIN_COLOUR = (200, 60, 60)
-US_PER_S = 1e6
-
 
 @dataclass(frozen=True)
 class RecorderOptions:
@@ -142,95 +87,6 @@ class RecorderOptions:
     circle_line_size_ui: float = 1.0
     obstacle_height_m: float = 0.2
     eye_height_factor: float = 1.2
-
-
-@dataclass(frozen=True, eq=False)
-class RunContext:
-    """The scenario facts the recorder and the figures need (saved with the log, so ``sitl plot`` needs no TOML).
-
-    ``n_ticks``: the planned run length (0 if unknown).
-    Obstacles: ``obstacle_centre_m`` (M, 2), ``obstacle_radius_m`` / ``obstacle_safe_radius_m`` (M,).
-    """
-
-    scenario: str
-    method: str
-    plant: str
-    uav_ids: tuple[int, ...]
-    d_s_m: float
-    v_min_m_s: float
-    v_max_m_s: float
-    a_max_m_s2: float
-    omega_max_rad_s: float
-    da_max_m_s2: float
-    dw_max_rad_s: float
-    observer_tol: float
-    transient_s: float
-    n_ticks: int = 0
-    obstacle_centre_m: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
-    obstacle_radius_m: np.ndarray = field(default_factory=lambda: np.zeros(0))
-    obstacle_safe_radius_m: np.ndarray = field(default_factory=lambda: np.zeros(0))
-
-    @staticmethod
-    def from_scenario(s: Scenario, method: str | None = None, plant: str | None = None) -> RunContext:
-        obst = s.obstacles()
-        return RunContext(
-            scenario=s.name,
-            method=method or s.method,
-            plant=plant or s.plant,
-            uav_ids=tuple(u.id for u in s.uav),
-            d_s_m=s.safety.d_s_m,
-            v_min_m_s=s.bounds.v_min_m_s,
-            v_max_m_s=s.bounds.v_max_m_s,
-            a_max_m_s2=s.bounds.a_max_m_s2,
-            omega_max_rad_s=s.bounds.omega_max_rad_s,
-            da_max_m_s2=s.disturbance_bounds.da_max_m_s2,
-            dw_max_rad_s=s.disturbance_bounds.dw_max_rad_s,
-            observer_tol=s.observer.converged_tol,
-            transient_s=s.transient_s,
-            n_ticks=s.n_ticks,
-            obstacle_centre_m=obst.centre_m.copy(),
-            obstacle_radius_m=np.array([o.radius_m for o in s.obstacle], dtype=float).reshape(-1),
-            obstacle_safe_radius_m=obst.safe_radius_m.copy(),
-        )
-
-
-# ---- npz of a run (for `sitl plot DIR`) --------------------------------------------------------------------------
-_CTX_PREFIX = "ctx__"
-
-
-def save_run_npz(path: Path, ctx: RunContext, log: RunLog) -> Path:
-    """Write the log (arrays, extras, events) and the context to ``path`` atomically (temp file + rename)."""
-    arrays: dict[str, np.ndarray] = dict(log.arrays())
-    arrays |= {name: np.asarray(getattr(log, name)) for name in _SCALARS}
-    arrays |= {_EXTRA_KEY + name: v for name, v in log.extras.items()}
-    ev = log.events
-    arrays |= dict(zip(_EVENT_KEYS, (np.array([e[0] for e in ev], dtype=float), np.array([e[1] for e in ev], dtype=str),
-                                    np.array([e[2] for e in ev], dtype=str)), strict=True))
-    for f in fields(RunContext):
-        arrays[_CTX_PREFIX + f.name] = np.asarray(getattr(ctx, f.name))
-    return write_atomic(path, lambda fh: np.savez(fh, **arrays))
-
-
-def load_run_npz(path: Path) -> tuple[RunContext, RunLog]:
-    """Read what :func:`save_run_npz` wrote."""
-    with np.load(path, allow_pickle=False) as data:
-        items = {k: data[k] for k in data.files}
-    ctx_kw: dict[str, Any] = {}
-    for f in fields(RunContext):
-        v = items.pop(_CTX_PREFIX + f.name)
-        if f.name == "uav_ids":
-            ctx_kw[f.name] = tuple(int(i) for i in v)
-        elif v.ndim == 0:
-            ctx_kw[f.name] = v.item()
-        else:
-            ctx_kw[f.name] = v
-    names = {f.name for f in fields(RunLog)}
-    known = {k: (v.item() if v.ndim == 0 else v) for k, v in items.items() if k in names}
-    known["extras"] = {k[len(_EXTRA_KEY):]: v for k, v in items.items() if k.startswith(_EXTRA_KEY)}
-    if all(k in items for k in _EVENT_KEYS):
-        known["events"] = [(float(t), str(lv), str(x)) for t, lv, x in zip(*(items[k] for k in _EVENT_KEYS),
-                                                                           strict=True)]
-    return RunContext(**ctx_kw), RunLog(**known)
 
 
 # ---- the recording --------------------------------------------------------------------------------------------------
@@ -266,13 +122,6 @@ def _strips_array(flat_xyz: np.ndarray, counts: np.ndarray) -> pa.Array:
     offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int32)
     points = pa.FixedSizeListArray.from_arrays(pa.array(flat_xyz.reshape(-1), type=pa.float32()), 3)
     return pa.ListArray.from_arrays(pa.array(offsets), points).cast(rr.components.LineStrip3DBatch._ARROW_DATATYPE)
-
-
-def _episodes(flags: np.ndarray) -> list[tuple[int, int]]:
-    """(start, stop) index pairs of the runs of True in a 1-D bool array."""
-    padded = np.concatenate([[False], flags.astype(bool), [False]])
-    edges = np.flatnonzero(np.diff(padded.astype(np.int8)))
-    return list(zip(edges[::2].tolist(), edges[1::2].tolist(), strict=True))
 
 
 class RunRecorder:
@@ -331,7 +180,7 @@ class RunRecorder:
         self._plots(ctx, log, t, pos)
         self._extras(log, t)
         self._events(ctx, log, t, pos, events)
-        self.rec.send_blueprint(self._blueprint(ctx, log, pos))
+        self.rec.send_blueprint(blueprint(ctx, log, pos, self.options.eye_height_factor))
 
     def _cols(self, path: str, t: np.ndarray, columns: Iterable[Any]) -> None:
         self.rec.send_columns(path, indexes=[rr.TimeColumn(TIMELINE, duration=t)], columns=columns)
@@ -477,7 +326,7 @@ class RunRecorder:
         self._series("form_err_mean", t, form.mean(axis=1), ["mean"], [SINGLE_COLOUR], 2.0)
 
     def _extras(self, log: RunLog, t: np.ndarray) -> None:
-        for name in extra_arrays(log):
+        for name in log.plottable_extras():
             v = log.extras[name]
             rows = t.size if v.shape[0] == log.time_s.shape[0] else t.size - 1
             data = np.asarray(v[:rows], dtype=float)
@@ -495,112 +344,6 @@ class RunRecorder:
         rows.sort(key=lambda r: r[0])
         self._cols(EVENTS, np.array([r[0] for r in rows]), rr.TextLog.columns(
             text=[r[2] for r in rows], level=[r[1] for r in rows]))
-
-    def _blueprint(self, ctx: RunContext, log: RunLog, pos: np.ndarray) -> rrb.Blueprint:
-        o = self.options
-        pts = pos.reshape(-1, 2)
-        if ctx.obstacle_centre_m.shape[0]:
-            pts = np.vstack([pts, ctx.obstacle_centre_m])
-        lo, hi = pts.min(axis=0), pts.max(axis=0)
-        centre = (lo + hi) / 2.0
-        extent = float(max(hi - lo)) if pts.size else 1.0
-        eye = rrb.EyeControls3D(
-            position=(float(centre[0]), float(centre[1]), -o.eye_height_factor * max(extent, 1.0)),
-            look_target=(float(centre[0]), float(centre[1]), 0.0),
-            eye_up=(1.0, 0.0, 0.0),
-        )
-
-        whole_run = rrb.TimeAxis(view_range=rrb.TimeRange(
-            start=rrb.TimeRangeBoundary.absolute(seconds=float(log.time_s[0])),
-            end=rrb.TimeRangeBoundary.absolute(seconds=float(log.time_s[log.ticks_done]))))
-
-        def ts(name: str, origin: str, contents: list[str] | None = None) -> rrb.TimeSeriesView:
-            return rrb.TimeSeriesView(origin=origin, name=name, contents=contents or "$origin/**", axis_x=whole_run)
-
-        plant_views: list[rrb.View] = [
-            ts("disturbance a [m/s²]", "/plots/disturbance", [PLOT_PATHS["dist_a"], PLOT_PATHS["dist_a_bound"]]),
-            ts("disturbance omega [rad/s]", "/plots/disturbance", [PLOT_PATHS["dist_w"], PLOT_PATHS["dist_w_bound"]]),
-        ]
-        if extra_arrays(log):
-            plant_views.append(ts("extras", EXTRA_PREFIX))
-        plots = rrb.Tabs(
-            rrb.Vertical(ts("min separation vs D_s [m]", "/plots/separation"),
-                         ts("obstacle clearance [m]", "/plots/obstacle_clearance"),
-                         ts("speed vs bounds [m/s]", "/plots/speed"), name="Safety"),
-            rrb.Vertical(ts("a: commanded, nominal, achieved, bounds [m/s²]", "/plots/a"),
-                         ts("omega: commanded, nominal, achieved, bounds [rad/s]", "/plots/omega"), name="Inputs"),
-            rrb.Vertical(ts("formation error [m]", "/plots/formation_error"),
-                         ts("observer position error [m]", "/plots/observer_error",
-                            [PLOT_PATHS["obs_pos"], PLOT_PATHS["obs_tol"]]),
-                         ts("observer speed [m/s] / course [rad] error", "/plots/observer_error",
-                            [PLOT_PATHS["obs_speed"], PLOT_PATHS["obs_course"]]),
-                         name="Tracking"),
-            rrb.Vertical(ts("QP slack", "/plots/qp/slack"), ts("active rows", "/plots/qp/active_rows"),
-                         ts("infeasible agents", "/plots/qp/infeasible_agents"),
-                         ts("QP solve per agent, controller step [us]", "/plots/qp",
-                            [PLOT_PATHS["solve_us"], PLOT_PATHS["step_us"]]),
-                         name="QP"),
-            rrb.Vertical(*plant_views, name="Plant"),
-        )
-        world = rrb.Spatial3DView(origin=WORLD, name=f"{ctx.scenario}: world (NED)", eye_controls=eye)
-        return rrb.Blueprint(
-            rrb.Horizontal(
-                rrb.Vertical(world, rrb.TextLogView(origin=EVENTS, name="events"), row_shares=[4, 1]),
-                plots,
-                column_shares=[3, 2],
-            ),
-            rrb.BlueprintPanel(state="collapsed"),
-            rrb.SelectionPanel(state="collapsed"),
-            rrb.TimePanel(state="collapsed", timeline=TIMELINE, play_state="following"),
-        )
-
-
-def extra_arrays(log: RunLog) -> list[str]:
-    """Names of the log's plant extras that can be plotted (numeric, first axis T + 1 or T, one or two axes)."""
-    t1 = log.time_s.shape[0]
-    out = []
-    for name, v in log.extras.items():
-        if v.ndim not in (1, 2):
-            continue
-        if v.shape[0] in (t1, t1 - 1) and (np.issubdtype(v.dtype, np.number) or v.dtype == bool):
-            out.append(name)
-    return out
-
-
-def run_events(ctx: RunContext, log: RunLog, t: np.ndarray, pos: np.ndarray) -> list[tuple[float, str, str]]:
-    """Events found in the arrays: (t_s, level, text) for QP infeasibility, non-finite inputs, safety and speed
-    violations (episodes per UAV or pair), and the end of the run."""
-    k = log.ticks_done
-    ids = ctx.uav_ids
-    out: list[tuple[float, str, str]] = [(float(t[0]), "INFO", f"run start: {ctx.scenario}, {ctx.method}, "
-                                          f"{ctx.plant}, {len(ids)} UAVs")]
-    for i, uid in enumerate(ids):
-        for a, b in _episodes(log.infeasible[:k, i]):
-            out.append((float(t[a]), "WARN", f"uav {uid}: QP infeasible for {b - a} tick(s), collision rows relaxed, "
-                        f"max slack {float(log.slack[a:b, i].max()):.3g}"))
-        for a, b in _episodes(log.nonfinite_input[:k, i]):
-            out.append((float(t[a]), "ERROR", f"uav {uid}: non-finite controller input for {b - a} tick(s)"))
-        speed = log.speed_m_s[: k + 1, i]
-        bad = ((speed < ctx.v_min_m_s) | (speed > ctx.v_max_m_s)) & (t >= ctx.transient_s)
-        for a, b in _episodes(bad):
-            out.append((float(t[a]), "WARN", f"uav {uid}: speed outside [{ctx.v_min_m_s}, {ctx.v_max_m_s}] m/s "
-                        f"for {b - a} sample(s)"))
-    n = pos.shape[1]
-    if n > 1:
-        _, episodes = separation_events(pos, ctx.d_s_m, SEPARATION_PROBE_FACTOR * ctx.d_s_m)
-        for ep in episodes:
-            out.append((float(t[ep.start]), "ERROR", f"uav {ids[ep.i]} - uav {ids[ep.j]}: separation "
-                        f"{ep.min_m:.3f} m < D_s {ctx.d_s_m} m"))
-    if ctx.obstacle_centre_m.shape[0]:
-        clear = obstacle_clearance(pos, ctx.obstacle_centre_m, ctx.obstacle_safe_radius_m)
-        for i, j in np.ndindex(clear.shape[1], clear.shape[2]):
-            for a, b in _episodes(clear[:, i, j] < 0):
-                out.append((float(t[a]), "ERROR", f"uav {ids[i]}: inside obstacle {j}'s safe radius "
-                            f"(clearance {float(clear[a:b, i, j].min()):.3f} m)"))
-    total = ctx.n_ticks or log.infeasible.shape[0]  # a truncated log has lost the planned length
-    end = "run completed" if k == total else f"run interrupted after {k} of {total} ticks"
-    out.append((float(t[-1]), "INFO", f"{end} (sim time {float(t[-1]):.2f} s)"))
-    return out
 
 
 def record_run(
@@ -624,100 +367,3 @@ def record_run(
     return Path(path)
 
 
-#: Headless screenshots: how long to wait for the viewer to load a file and paint [s], and how often to ask.
-SCREENSHOT_LOAD_TIMEOUT_S = 60.0
-SCREENSHOT_POLL_S = 0.25
-#: Frames the software rasterizer gets after loading, so every view has painted its data before the shot [s].
-SCREENSHOT_SETTLE_S = 3.0
-
-
-def screenshot(rrd: Path, png: Path, window_size: tuple[int, int] = (1280, 720), port: int | None = None) -> Path:
-    """A PNG of the viewer showing ``rrd`` with its stored blueprint, from a headless viewer (needs a Vulkan
-    driver; on a CPU-only Debian machine ``mesa-vulkan-drivers`` and ``libvulkan1``).  ``rerun --screenshot-to``
-    shoots before a large file has loaded, so this drives the viewer: open, wait for the load, shoot, quit.
-    The viewer's server listens on 127.0.0.1:``port`` (a free one by default) for the few seconds this takes."""
-    import shutil
-    import socket
-    import subprocess
-    import sys
-    import tempfile
-    import time
-
-    from rerun.experimental import ViewerClient
-
-    if port is None:
-        with socket.socket() as sock:
-            sock.bind(("127.0.0.1", 0))
-            port = int(sock.getsockname()[1])
-    exe = Path(sys.executable).with_name("rerun")
-    exe_s = str(exe) if exe.exists() else shutil.which("rerun") or "rerun"
-    with tempfile.TemporaryFile() as err:
-        proc = subprocess.Popen(
-            [exe_s, "--headless", "--window-size", f"{window_size[0]}x{window_size[1]}", "--port", str(port),
-             "--bind", "127.0.0.1", "--hide-welcome-screen"],
-            stdout=subprocess.DEVNULL, stderr=err,
-        )
-        try:
-            deadline = time.monotonic() + SCREENSHOT_LOAD_TIMEOUT_S
-            client = None
-            while client is None:
-                try:
-                    client = ViewerClient.connect(f"rerun+http://127.0.0.1:{port}/proxy")
-                    client.get_state()
-                except Exception:  # the server is not up yet
-                    client = None
-                    if time.monotonic() > deadline or proc.poll() is not None:
-                        raise RuntimeError(_viewer_failed(err)) from None
-                    time.sleep(SCREENSHOT_POLL_S)
-            client.open(str(Path(rrd).resolve()))
-            while client.get_state().loading:
-                if time.monotonic() > deadline:
-                    raise RuntimeError(f"{rrd}: the viewer did not finish loading")
-                time.sleep(SCREENSHOT_POLL_S)
-            time.sleep(SCREENSHOT_SETTLE_S)
-            png = Path(png).resolve()
-            png.parent.mkdir(parents=True, exist_ok=True)
-            client.save_screenshot(str(png))
-        finally:
-            if proc.poll() is None:
-                proc.terminate()
-            proc.wait(timeout=SCREENSHOT_LOAD_TIMEOUT_S)
-    return png
-
-
-#: What a headless screenshot needs on a machine without a GPU (Debian package names).
-VULKAN_HINT = ("it needs a Vulkan driver: on a CPU-only Debian or Ubuntu machine `apt-get install "
-               "mesa-vulkan-drivers libvulkan1` (lavapipe)")
-
-
-def _viewer_failed(err: Any) -> str:
-    """Why the headless viewer did not start: the hint, and the last line it wrote, if any."""
-    err.seek(0)
-    lines = [ln for ln in err.read().decode(errors="replace").splitlines() if ln.strip()]
-    said = f"; the viewer said: {lines[-1].strip()}" if lines else ""
-    return f"the headless viewer did not start: {VULKAN_HINT}{said}"
-
-
-def write_run_artefacts(
-    out_dir: Path,
-    scenario: Scenario,
-    log: RunLog,
-    record: bool = True,
-    plots: bool = False,
-    method: str | None = None,
-    plant: str | None = None,
-) -> list[Path]:
-    """What a run leaves beside summary.json: ``recording.rrd`` and ``runlog.npz`` (unless ``record`` is False)
-    and, with ``plots``, the PNG figures under ``figures/``.  Returns the paths written."""
-    ctx = RunContext.from_scenario(scenario, method, plant)
-    written: list[Path] = []
-    if record:
-        written.append(save_run_npz(out_dir / RUNLOG_NAME, ctx, log))
-        rrd = record_run(ctx, log, out_dir / RECORDING_NAME)
-        if rrd is not None:
-            written.append(rrd)
-    if plots:
-        from sitl.plots import write_figures  # matplotlib only when figures are asked for
-
-        written.extend(write_figures(ctx, log, out_dir / "figures"))
-    return written

@@ -119,6 +119,12 @@ class RunLog:
         """The named arrays (not extras), by field name."""
         return {f.name: v for f in fields(self) if isinstance(v := getattr(self, f.name), np.ndarray)}
 
+    def plottable_extras(self) -> list[str]:
+        """Names of the extras that can be plotted (numeric or bool, first axis T + 1 or T, one or two axes)."""
+        t1 = self.time_s.shape[0]
+        return [name for name, v in self.extras.items() if v.ndim in (1, 2) and v.shape[0] in (t1, t1 - 1)
+                and (np.issubdtype(v.dtype, np.number) or v.dtype == bool)]
+
     def record_state(self, k: int, position_m: np.ndarray, speed_m_s: np.ndarray, course_rad: np.ndarray,
                      cols: Any = slice(None)) -> None:
         """State row k of UAV columns ``cols``: positions (G, 2) [m], speeds (G,) [m/s], courses (G,) [rad]."""

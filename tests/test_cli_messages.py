@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 from _mavlink_util import free_bases, port_sets, sitl_argv
 
-from sitl import recorder
+from sitl import screenshot
 from sitl.cli import _table, main
 from sitl.metrics import summarize
 from sitl.run import run_scenario
@@ -71,5 +71,5 @@ def test_the_headless_viewer_failure_message_names_the_driver() -> None:
 
     with tempfile.TemporaryFile() as err:
         err.write(b"Error: no suitable adapter found\n")
-        text = recorder._viewer_failed(err)
+        text = screenshot.viewer_failed(err)
     assert "mesa-vulkan-drivers" in text and "no suitable adapter found" in text

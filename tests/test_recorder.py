@@ -14,8 +14,9 @@ import numpy as np
 import pytest
 from rerun.chunk import ChunkStore, RrdReader
 
-from sitl.recorder import RECORDING_NAME, RUNLOG_NAME, load_run_npz, record_run
+from sitl.recorder import record_run
 from sitl.run import run_scenario
+from sitl.runfile import RECORDING_NAME, RUNLOG_NAME, load_run_npz
 from sitl.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parent.parent

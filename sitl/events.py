@@ -1,0 +1,56 @@
+"""Events found in a run's arrays, for the recording's ``/events`` log: QP-infeasible episodes, non-finite inputs,
+separation, obstacle and speed violations (an episode per UAV or pair), and the run's start and end."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from sitl.metrics import obstacle_clearance, separation_events
+from sitl.runfile import RunContext
+from sitl.runlog import Event, RunLog
+
+#: Neighbour-search radius of the separation checks, in units of D_s (any value is exact; larger is slower).
+SEPARATION_PROBE_FACTOR = 4.0
+
+
+def flag_episodes(flags: np.ndarray) -> list[tuple[int, int]]:
+    """(start, stop) index pairs of the runs of True in a 1-D bool array."""
+    padded = np.concatenate([[False], flags.astype(bool), [False]])
+    edges = np.flatnonzero(np.diff(padded.astype(np.int8)))
+    return list(zip(edges[::2].tolist(), edges[1::2].tolist(), strict=True))
+
+
+def run_events(ctx: RunContext, log: RunLog, t: np.ndarray, pos: np.ndarray) -> list[Event]:
+    """Events found in the arrays: (t_s, level, text) for QP infeasibility, non-finite inputs, safety and speed
+    violations (episodes per UAV or pair), and the end of the run."""
+    k = log.ticks_done
+    ids = ctx.uav_ids
+    out: list[Event] = [(float(t[0]), "INFO", f"run start: {ctx.scenario}, {ctx.method}, "
+                                          f"{ctx.plant}, {len(ids)} UAVs")]
+    for i, uid in enumerate(ids):
+        for a, b in flag_episodes(log.infeasible[:k, i]):
+            out.append((float(t[a]), "WARN", f"uav {uid}: QP infeasible for {b - a} tick(s), collision rows relaxed, "
+                        f"max slack {float(log.slack[a:b, i].max()):.3g}"))
+        for a, b in flag_episodes(log.nonfinite_input[:k, i]):
+            out.append((float(t[a]), "ERROR", f"uav {uid}: non-finite controller input for {b - a} tick(s)"))
+        speed = log.speed_m_s[: k + 1, i]
+        bad = ((speed < ctx.v_min_m_s) | (speed > ctx.v_max_m_s)) & (t >= ctx.transient_s)
+        for a, b in flag_episodes(bad):
+            out.append((float(t[a]), "WARN", f"uav {uid}: speed outside [{ctx.v_min_m_s}, {ctx.v_max_m_s}] m/s "
+                        f"for {b - a} sample(s)"))
+    n = pos.shape[1]
+    if n > 1:
+        _, episodes = separation_events(pos, ctx.d_s_m, SEPARATION_PROBE_FACTOR * ctx.d_s_m)
+        for ep in episodes:
+            out.append((float(t[ep.start]), "ERROR", f"uav {ids[ep.i]} - uav {ids[ep.j]}: separation "
+                        f"{ep.min_m:.3f} m < D_s {ctx.d_s_m} m"))
+    if ctx.obstacle_centre_m.shape[0]:
+        clear = obstacle_clearance(pos, ctx.obstacle_centre_m, ctx.obstacle_safe_radius_m)
+        for i, j in np.ndindex(clear.shape[1], clear.shape[2]):
+            for a, b in flag_episodes(clear[:, i, j] < 0):
+                out.append((float(t[a]), "ERROR", f"uav {ids[i]}: inside obstacle {j}'s safe radius "
+                            f"(clearance {float(clear[a:b, i, j].min()):.3f} m)"))
+    total = ctx.n_ticks or log.infeasible.shape[0]  # a truncated log has lost the planned length
+    end = "run completed" if k == total else f"run interrupted after {k} of {total} ticks"
+    out.append((float(t[-1]), "INFO", f"{end} (sim time {float(t[-1]):.2f} s)"))
+    return out

@@ -1,0 +1,113 @@
+"""A run folder's ``runlog.npz``: every array of a :class:`~sitl.runlog.RunLog` (plant extras and events included)
+and the scenario facts the figures and the recording need (:class:`RunContext`), so ``sitl plot`` can draw a run
+again later without its scenario file.  Written whole through a temporary file (:func:`sitl.outputs.write_atomic`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from sitl.outputs import write_atomic
+from sitl.runlog import RunLog
+from sitl.scenario import Scenario
+
+#: File names a run writes next to summary.json.
+RECORDING_NAME = "recording.rrd"
+RUNLOG_NAME = "runlog.npz"
+#: Key prefixes of the npz round trip: plant extras, and the three columns of the events.
+_EXTRA_KEY = "extra__"
+_EVENT_KEYS = ("events_t_s", "events_level", "events_text")
+#: RunLog scalars kept in the npz.
+_SCALARS = ("wall_time_s", "ticks_done", "states_missing")
+
+
+@dataclass(frozen=True, eq=False)
+class RunContext:
+    """The scenario facts the recorder and the figures need (saved with the log, so ``sitl plot`` needs no TOML).
+
+    ``n_ticks``: the planned run length (0 if unknown).
+    Obstacles: ``obstacle_centre_m`` (M, 2), ``obstacle_radius_m`` / ``obstacle_safe_radius_m`` (M,).
+    """
+
+    scenario: str
+    method: str
+    plant: str
+    uav_ids: tuple[int, ...]
+    d_s_m: float
+    v_min_m_s: float
+    v_max_m_s: float
+    a_max_m_s2: float
+    omega_max_rad_s: float
+    da_max_m_s2: float
+    dw_max_rad_s: float
+    observer_tol: float
+    transient_s: float
+    n_ticks: int = 0
+    obstacle_centre_m: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    obstacle_radius_m: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    obstacle_safe_radius_m: np.ndarray = field(default_factory=lambda: np.zeros(0))
+
+    @staticmethod
+    def from_scenario(s: Scenario, method: str | None = None, plant: str | None = None) -> RunContext:
+        obst = s.obstacles()
+        return RunContext(
+            scenario=s.name,
+            method=method or s.method,
+            plant=plant or s.plant,
+            uav_ids=tuple(u.id for u in s.uav),
+            d_s_m=s.safety.d_s_m,
+            v_min_m_s=s.bounds.v_min_m_s,
+            v_max_m_s=s.bounds.v_max_m_s,
+            a_max_m_s2=s.bounds.a_max_m_s2,
+            omega_max_rad_s=s.bounds.omega_max_rad_s,
+            da_max_m_s2=s.disturbance_bounds.da_max_m_s2,
+            dw_max_rad_s=s.disturbance_bounds.dw_max_rad_s,
+            observer_tol=s.observer.converged_tol,
+            transient_s=s.transient_s,
+            n_ticks=s.n_ticks,
+            obstacle_centre_m=obst.centre_m.copy(),
+            obstacle_radius_m=np.array([o.radius_m for o in s.obstacle], dtype=float).reshape(-1),
+            obstacle_safe_radius_m=obst.safe_radius_m.copy(),
+        )
+
+
+_CTX_PREFIX = "ctx__"
+
+
+def save_run_npz(path: Path, ctx: RunContext, log: RunLog) -> Path:
+    """Write the log (arrays, extras, events) and the context to ``path`` atomically (temp file + rename)."""
+    arrays: dict[str, np.ndarray] = dict(log.arrays())
+    arrays |= {name: np.asarray(getattr(log, name)) for name in _SCALARS}
+    arrays |= {_EXTRA_KEY + name: v for name, v in log.extras.items()}
+    ev = log.events
+    arrays |= dict(zip(_EVENT_KEYS, (np.array([e[0] for e in ev], dtype=float), np.array([e[1] for e in ev], dtype=str),
+                                    np.array([e[2] for e in ev], dtype=str)), strict=True))
+    for f in fields(RunContext):
+        arrays[_CTX_PREFIX + f.name] = np.asarray(getattr(ctx, f.name))
+    return write_atomic(path, lambda fh: np.savez(fh, **arrays))
+
+
+def load_run_npz(path: Path) -> tuple[RunContext, RunLog]:
+    """Read what :func:`save_run_npz` wrote."""
+    with np.load(path, allow_pickle=False) as data:
+        items = {k: data[k] for k in data.files}
+    ctx_kw: dict[str, Any] = {}
+    for f in fields(RunContext):
+        v = items.pop(_CTX_PREFIX + f.name)
+        if f.name == "uav_ids":
+            ctx_kw[f.name] = tuple(int(i) for i in v)
+        elif v.ndim == 0:
+            ctx_kw[f.name] = v.item()
+        else:
+            ctx_kw[f.name] = v
+    names = {f.name for f in fields(RunLog)}
+    known = {k: (v.item() if v.ndim == 0 else v) for k, v in items.items() if k in names}
+    known["extras"] = {k[len(_EXTRA_KEY):]: v for k, v in items.items() if k.startswith(_EXTRA_KEY)}
+    if all(k in items for k in _EVENT_KEYS):
+        known["events"] = [(float(t), str(lv), str(x)) for t, lv, x in zip(*(items[k] for k in _EVENT_KEYS),
+                                                                           strict=True)]
+    return RunContext(**ctx_kw), RunLog(**known)
