@@ -45,7 +45,7 @@ def test_a_bad_item_names_itself(item: str, message: str) -> None:
 
 
 def test_an_unknown_key_is_named_by_the_loader() -> None:
-    with pytest.raises(ScenarioError, match="hocbf.k9"):
+    with pytest.raises(ScenarioError, match=r"hocbf\.k9"):
         load_scenario(PAPER, ["hocbf.k9=1"])
 
 
