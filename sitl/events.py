@@ -5,12 +5,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from sitl.metrics import obstacle_clearance, separation_events
+from sitl.metrics import safety_trace
 from sitl.runfile import RunContext
 from sitl.runlog import Event, RunLog
-
-#: Neighbour-search radius of the separation checks, in units of D_s (any value is exact; larger is slower).
-SEPARATION_PROBE_FACTOR = 4.0
 
 
 def flag_episodes(flags: np.ndarray) -> list[tuple[int, int]]:
@@ -38,18 +35,13 @@ def run_events(ctx: RunContext, log: RunLog, t: np.ndarray, pos: np.ndarray) -> 
         for a, b in flag_episodes(bad):
             out.append((float(t[a]), "WARN", f"uav {uid}: speed outside [{ctx.v_min_m_s}, {ctx.v_max_m_s}] m/s "
                         f"for {b - a} sample(s)"))
-    n = pos.shape[1]
-    if n > 1:
-        _, episodes = separation_events(pos, ctx.d_s_m, SEPARATION_PROBE_FACTOR * ctx.d_s_m)
-        for ep in episodes:
-            out.append((float(t[ep.start]), "ERROR", f"uav {ids[ep.i]} - uav {ids[ep.j]}: separation "
-                        f"{ep.min_m:.3f} m < D_s {ctx.d_s_m} m"))
-    if ctx.obstacle_centre_m.shape[0]:
-        clear = obstacle_clearance(pos, ctx.obstacle_centre_m, ctx.obstacle_safe_radius_m)
-        for i, j in np.ndindex(clear.shape[1], clear.shape[2]):
-            for a, b in flag_episodes(clear[:, i, j] < 0):
-                out.append((float(t[a]), "ERROR", f"uav {ids[i]}: inside obstacle {j}'s safe radius "
-                            f"(clearance {float(clear[a:b, i, j].min()):.3f} m)"))
+    safety = safety_trace(log, ctx.d_s_m, ctx.obstacle_centre_m, ctx.obstacle_safe_radius_m)
+    for ep in safety.pair_episodes:
+        out.append((float(t[ep.start]), "ERROR", f"uav {ids[ep.i]} - uav {ids[ep.j]}: separation "
+                    f"{ep.min_m:.3f} m < D_s {ctx.d_s_m} m"))
+    for ob in safety.obstacle_episodes:
+        out.append((float(t[ob.start]), "ERROR", f"uav {ids[ob.i]}: inside obstacle {ob.j}'s safe radius "
+                    f"(clearance {ob.min_m:.3f} m)"))
     total = ctx.n_ticks or log.infeasible.shape[0]  # a truncated log has lost the planned length
     end = "run completed" if k == total else f"run interrupted after {k} of {total} ticks"
     out.append((float(t[-1]), "INFO", f"{end} (sim time {float(t[-1]):.2f} s)"))

@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 
-from controller.neighbours import sense_uavs
+from controller.neighbours import GRID_MIN_UAVS, sense_uavs
 from sitl.outputs import write_text_atomic
 from sitl.run import RunLog
 from sitl.scenario import Scenario
@@ -47,6 +47,28 @@ def _nearest_all_pairs(pos: np.ndarray) -> float:
     return best
 
 
+#: How much the search radius grows each time a sample has no pair within it.
+PROBE_GROWTH = 4.0
+
+
+def _nearest_farther(pos: np.ndarray, radius_m: float) -> float:
+    """Smallest pairwise distance of one tick's positions (N, 2) that has no pair within ``radius_m``: the
+    neighbour search again with a radius PROBE_GROWTH times larger until a pair is found (exact: every pair
+    within the radius is compared), all pairs for a small swarm or once the radius spans the swarm."""
+    n = pos.shape[0]
+    finite = pos[np.all(np.isfinite(pos), axis=1)]
+    span = float(np.ptp(finite, axis=0).max()) if finite.shape[0] > 1 else 0.0
+    zeros = np.zeros(n)
+    r = radius_m
+    while n >= GRID_MIN_UAVS and r < span:
+        r *= PROBE_GROWTH
+        sensed = sense_uavs(pos, zeros, zeros, r)
+        if sensed.valid.any():
+            d = sensed.position_m - pos[:, None, :]
+            return float(np.where(sensed.valid, np.hypot(d[..., 0], d[..., 1]), np.inf).min())
+    return _nearest_all_pairs(pos)
+
+
 @dataclass(frozen=True)
 class SeparationEpisode:
     """UAVs i < j (0-based) closer than D_s from sample ``start`` to ``stop`` (exclusive); ``min_m`` the closest."""
@@ -64,7 +86,7 @@ def separation_events(position_m: np.ndarray, d_s_m: float, probe_radius_m: floa
     (T, N, 2), without forming all N^2 pairs per sample.
 
     Pairs within ``probe_radius_m`` come from the neighbour search (a grid for large N); a sample with no pair
-    that close falls back to comparing all pairs, so the result is exact for any N.
+    that close searches again with a larger radius (:func:`_nearest_farther`), so the result is exact for any N.
     """
     t_n, n = position_m.shape[:2]
     if n < 2:
@@ -80,7 +102,7 @@ def separation_events(position_m: np.ndarray, d_s_m: float, probe_radius_m: floa
         d = sensed.position_m - pos[:, None, :]
         dist = np.where(sensed.valid, np.hypot(d[..., 0], d[..., 1]), np.inf)
         nearest = float(dist.min()) if dist.size else np.inf
-        min_sep[k] = nearest if np.isfinite(nearest) else _nearest_all_pairs(pos)
+        min_sep[k] = nearest if np.isfinite(nearest) else _nearest_farther(pos, radius)
         i_idx, slot = np.nonzero(dist < d_s_m)
         current: dict[tuple[int, int], float] = {}
         for i, j, dd in zip(i_idx, sensed.ids[i_idx, slot], dist[i_idx, slot], strict=True):
@@ -109,11 +131,81 @@ def obstacle_clearance(position_m: np.ndarray, centres_m: np.ndarray, safe_radiu
     return np.hypot(d[..., 0], d[..., 1]) - safe_radius_m[None, None, :]
 
 
-def violation_episodes(margin: np.ndarray) -> int:
-    """Number of entries into violation (margin < 0) along axis 0, summed over the other axes."""
-    bad = margin.reshape(margin.shape[0], -1) < 0
-    starts = bad[0].astype(int) + np.sum(bad[1:] & ~bad[:-1], axis=0)
-    return int(np.sum(starts))
+@dataclass(frozen=True)
+class ObstacleEpisode:
+    """UAV i (0-based) inside obstacle j's safe radius from sample ``start`` to ``stop`` (exclusive); ``min_m`` the
+    lowest clearance (negative)."""
+
+    i: int
+    j: int
+    start: int
+    stop: int
+    min_m: float
+
+
+#: Obstacle clearances are computed this many (sample, UAV, obstacle) triples at a time (bounds the memory).
+CLEARANCE_BLOCK = 1 << 22
+
+
+def obstacle_trace(position_m: np.ndarray, centres_m: np.ndarray, safe_radius_m: np.ndarray,
+                   ) -> tuple[np.ndarray, list[ObstacleEpisode]]:
+    """The clearance of each UAV from the nearest obstacle, (T, N) (+inf without obstacles), and every episode
+    of a UAV inside an obstacle's safe radius, for positions (T, N, 2), in blocks of samples."""
+    t_n, n = position_m.shape[:2]
+    m = safe_radius_m.shape[0]
+    nearest = np.full((t_n, n), np.inf)
+    inside: list[tuple[np.ndarray, ...]] = []
+    step = max(1, CLEARANCE_BLOCK // max(n * m, 1))
+    for lo in range(0, t_n if m else 0, step):
+        c = obstacle_clearance(position_m[lo:lo + step], centres_m, safe_radius_m)
+        nearest[lo:lo + step] = c.min(axis=2)
+        k, i, j = np.nonzero(c < 0)
+        inside.append((k + lo, i, j, c[k, i, j]))
+    episodes: list[ObstacleEpisode] = []
+    k, i, j, v = (np.concatenate(a) for a in zip(*inside, strict=True)) if inside else (np.zeros(0, int),) * 4
+    if k.size:
+        order = np.lexsort((k, j, i))
+        k, i, j, v = k[order], i[order], j[order], v[order]
+        new = np.ones(k.shape, dtype=bool)
+        new[1:] = (i[1:] != i[:-1]) | (j[1:] != j[:-1]) | (k[1:] != k[:-1] + 1)
+        starts = np.flatnonzero(new)
+        stops = np.append(starts[1:], k.size)
+        episodes = [ObstacleEpisode(int(i[a]), int(j[a]), int(k[a]), int(k[b - 1]) + 1, float(v[a:b].min()))
+                    for a, b in zip(starts, stops, strict=True)]
+        episodes.sort(key=lambda e: (e.start, e.i, e.j))
+    return nearest, episodes
+
+
+@dataclass(frozen=True)
+class SafetyTrace:
+    """The safety of the samples flown: smallest pairwise distance (T,) [m], each UAV's clearance from the nearest
+    obstacle (T, N) [m], and the episodes of a pair closer than D_s and of a UAV inside a safe radius."""
+
+    min_separation_m: np.ndarray
+    pair_episodes: list[SeparationEpisode]
+    clearance_m: np.ndarray
+    obstacle_episodes: list[ObstacleEpisode]
+
+    @property
+    def collisions(self) -> int:
+        """Entries into violation: per pair, and per UAV-obstacle pair."""
+        return len(self.pair_episodes) + len(self.obstacle_episodes)
+
+
+def safety_trace(log: RunLog, d_s_m: float, centres_m: np.ndarray, safe_radius_m: np.ndarray) -> SafetyTrace:
+    """The :class:`SafetyTrace` of state rows 0..ticks_done, computed once per log and set of bounds (the summary,
+    the recording, its events and the figures all read it)."""
+    key = ("safety", log.ticks_done, d_s_m, centres_m.tobytes(), safe_radius_m.tobytes())
+    if key not in log.derived:
+        pos = log.position_m[: log.ticks_done + 1]
+        min_sep, pairs = separation_events(pos, d_s_m, SAFETY_PROBE_FACTOR * d_s_m)
+        clear, inside = obstacle_trace(pos, centres_m, safe_radius_m)
+        log.derived[key] = SafetyTrace(min_sep, pairs, clear, inside)
+    return log.derived[key]
+
+
+#: Neighbour-search radius of the separation checks, in units of D_s (any value is exact; it sets the speed).
+SAFETY_PROBE_FACTOR = 4.0
 
 
 def first_below(t_s: np.ndarray, err: np.ndarray, tol: float) -> float | None:
@@ -183,9 +275,9 @@ def summarize(s: Scenario, log: RunLog, method: str | None = None, plant: str | 
     pos = log.position_m[: k + 1]
     t = log.time_s[: k + 1]
     n = pos.shape[1]
-    sep, pair_episodes = separation_stats(pos, s.safety.d_s_m, s.safety.sensing_radius_m)
     obst = s.obstacles()
-    clear = obstacle_clearance(pos, obst.centre_m, obst.safe_radius_m) if obst.m else np.full((k + 1, 1), np.inf)
+    safety = safety_trace(log, s.safety.d_s_m, obst.centre_m, obst.safe_radius_m)
+    sep, clear = safety.min_separation_m, safety.clearance_m
     a_cmd, w_cmd = log.a_cmd[:k], log.omega_cmd[:k]
     speed = log.speed_m_s[: k + 1]
     after = t >= s.transient_s
@@ -210,7 +302,7 @@ def summarize(s: Scenario, log: RunLog, method: str | None = None, plant: str | 
         "min_separation_m": _finite_or_none(float(sep.min())),
         "d_s_m": s.safety.d_s_m,
         "min_obstacle_clearance_m": _finite_or_none(float(clear.min())),
-        "collisions": pair_episodes + violation_episodes(clear),
+        "collisions": safety.collisions,
         "max_abs_a_cmd": float(np.max(np.abs(a_cmd))) if k else 0.0,
         "max_abs_omega_cmd": float(np.max(np.abs(w_cmd))) if k else 0.0,
         "a_max": s.bounds.a_max_m_s2,

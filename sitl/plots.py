@@ -15,8 +15,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from sitl.entities import UAV_COLOURS
-from sitl.events import SEPARATION_PROBE_FACTOR
-from sitl.metrics import obstacle_clearance, separation_events
+from sitl.metrics import safety_trace
 from sitl.outputs import write_atomic
 from sitl.run import RunLog
 from sitl.runfile import RUNLOG_NAME, RunContext, load_run_npz
@@ -113,15 +112,16 @@ def distances(ctx: RunContext, log: RunLog) -> Figure:
     rows = 1 + int(ctx.obstacle_centre_m.shape[0] > 0)
     fig, axes = _figure(SIZE_PANEL_IN, rows)
     ax = axes[0]
+    safety = safety_trace(log, ctx.d_s_m, ctx.obstacle_centre_m, ctx.obstacle_safe_radius_m)
     if pos.shape[1] > 1:
-        min_sep, _ = separation_events(pos, ctx.d_s_m, SEPARATION_PROBE_FACTOR * ctx.d_s_m)
+        min_sep = safety.min_separation_m
         ax.plot(t, min_sep, color="black", label=f"min separation (min {min_sep.min():.3f} m)")
     ax.axhline(ctx.d_s_m, label=f"D_s = {ctx.d_s_m:g} m", **BOUND_STYLE)
     ax.set_ylabel("distance [m]")
     ax.legend(fontsize=8)
     ax.grid(True, alpha=0.3)
     if rows > 1:
-        clear = obstacle_clearance(pos, ctx.obstacle_centre_m, ctx.obstacle_safe_radius_m).min(axis=2)
+        clear = safety.clearance_m
         for i, uid in enumerate(ctx.uav_ids):
             axes[1].plot(t, clear[:, i], color=_rgb(i), linewidth=1.0, label=f"uav {uid}")
         axes[1].axhline(0.0, label="0 (safe radius)", **BOUND_STYLE)

@@ -57,8 +57,8 @@ from sitl.entities import (
     US_PER_S,
     WORLD,
 )
-from sitl.events import SEPARATION_PROBE_FACTOR, run_events
-from sitl.metrics import obstacle_clearance, separation_events
+from sitl.events import run_events
+from sitl.metrics import safety_trace
 from sitl.run import RunLog
 from sitl.runfile import RunContext
 from sitl.scenario import Scenario
@@ -280,12 +280,12 @@ class RunRecorder:
         names = [f"uav {u}" for u in ctx.uav_ids]
         cols = [UAV_COLOURS[i % len(UAV_COLOURS)] for i in range(n)]
         tk = t[:k]
+        safety = safety_trace(log, ctx.d_s_m, ctx.obstacle_centre_m, ctx.obstacle_safe_radius_m)
         if n > 1:
-            min_sep, _ = separation_events(pos, ctx.d_s_m, SEPARATION_PROBE_FACTOR * ctx.d_s_m)
-            self._series("sep_min", t, min_sep, ["min separation"], [SINGLE_COLOUR], 2.0)
+            self._series("sep_min", t, safety.min_separation_m, ["min separation"], [SINGLE_COLOUR], 2.0)
             self._bound("sep_bound", t, [ctx.d_s_m], ["D_s"])
         if ctx.obstacle_centre_m.shape[0]:
-            clear = obstacle_clearance(pos, ctx.obstacle_centre_m, ctx.obstacle_safe_radius_m).min(axis=2)
+            clear = safety.clearance_m
             self._series("clear_min", t, clear.min(axis=1), ["min clearance"], [SINGLE_COLOUR], 2.0)
             self._series("clear_uav", t, clear, names, cols)
             self._bound("clear_bound", t, [0.0], ["0 (safe radius)"])

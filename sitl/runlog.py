@@ -92,6 +92,8 @@ class RunLog:
     states_missing: bool = False
     extras: dict[str, np.ndarray] = field(default_factory=dict)
     events: list[Event] = field(default_factory=list)
+    #: What is computed from the flown arrays once and read by several outputs (``sitl.metrics.safety_trace``).
+    derived: dict[Any, Any] = field(default_factory=dict, repr=False, compare=False)
 
     @staticmethod
     def allocate(n_ticks: int, n_uav: int) -> RunLog:
@@ -162,4 +164,5 @@ class RunLog:
         out |= {name: cut(v) for name, v in self.arrays().items()}
         out["extras"] = {name: cut(v) for name, v in self.extras.items()}
         out["events"] = list(self.events)
+        out["derived"] = {}
         return RunLog(**out)

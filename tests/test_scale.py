@@ -7,7 +7,14 @@ import pytest
 from conftest import SCENARIOS
 
 import controller.neighbours as nb
-from sitl.metrics import pairwise_separation, separation_stats, summarize
+from sitl.metrics import (
+    obstacle_clearance,
+    obstacle_trace,
+    pairwise_separation,
+    separation_events,
+    separation_stats,
+    summarize,
+)
 from sitl.run import run_scenario
 from sitl.scenario import load_scenario
 
@@ -47,3 +54,29 @@ def test_large_scenarios_stay_safe(name):
     assert summary["input_violations"] == 0 and summary["speed_violations"] == 0
     # the obstacles are met: some rows were active and some QPs relaxed
     assert summary["rows_active_s"] > 0
+
+
+def test_a_sparse_swarm_finds_its_nearest_pair_beyond_the_probe_radius():
+    """A grid 12 m apart has no pair within a 8 m probe: the search widens until it finds one (exact)."""
+    rng = np.random.default_rng(3)
+    grid = np.stack(np.meshgrid(np.arange(10), np.arange(10)), -1).reshape(-1, 2) * 12.0
+    pos = grid[None] + rng.uniform(-0.5, 0.5, (4, 100, 2))
+    min_sep, episodes = separation_events(pos, 2.0, 8.0)
+    np.testing.assert_array_equal(min_sep, pairwise_separation(pos).min(axis=1))
+    assert episodes == []
+
+
+def test_obstacle_episodes_match_a_sample_by_sample_count():
+    rng = np.random.default_rng(4)
+    pos = np.cumsum(rng.normal(0.0, 0.6, (300, 7, 2)), axis=0)
+    centres, safe = rng.uniform(-8, 8, (5, 2)), rng.uniform(1.0, 4.0, 5)
+    nearest, episodes = obstacle_trace(pos, centres, safe)
+    full = obstacle_clearance(pos, centres, safe)
+    np.testing.assert_array_equal(nearest, full.min(axis=2))
+    bad = full < 0
+    entries = bad[0].sum() + np.sum(bad[1:] & ~bad[:-1])
+    assert len(episodes) == entries > 0
+    for ep in episodes:
+        assert bad[ep.start:ep.stop, ep.i, ep.j].all()
+        assert ep.min_m == full[ep.start:ep.stop, ep.i, ep.j].min()
+        assert ep.stop == pos.shape[0] or not bad[ep.stop, ep.i, ep.j]
