@@ -109,7 +109,9 @@ def cut(tmp: Path, how: str, solo: np.ndarray) -> str | None:
                 if f"sitl.cli {kind} " in cmd and str(tmp) in cmd:
                     os.kill(int(entry.name), signal.SIGKILL)
         want = 3
-    code, _ = finish(proc)
+    code, err = finish(proc)
+    if not (tmp / "summary.json").is_file():
+        return f"exit {code}, no summary: {err.strip().splitlines()[-1] if err.strip() else ''}"
     summary = json.loads((tmp / "summary.json").read_text())
     pos = positions(tmp)
     problems = []
