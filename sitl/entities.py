@@ -11,6 +11,8 @@ TIMELINE = "sim_time"
 WORLD = "/world"
 OBSTACLES = "/world/obstacles"
 LEADER = "/world/leader"
+#: A swarm too large for an entity per UAV, as one point cloud (``sitl.recorder.RecorderOptions.per_uav_max``).
+SWARM = "/world/swarm"
 EVENTS = "/events"
 
 #: The time-series entities (each holds one series per UAV, or one series, with names stored as SeriesLines).

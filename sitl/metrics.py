@@ -80,6 +80,28 @@ class SeparationEpisode:
     min_m: float
 
 
+class _PairEpisodes:
+    """Episodes of pairs closer than D_s, built sample by sample from the pairs (i < j) closer at each."""
+
+    def __init__(self) -> None:
+        self._open: dict[tuple[int, int], tuple[int, float]] = {}
+        self._done: list[SeparationEpisode] = []
+
+    def update(self, k: int, current: dict[tuple[int, int], float]) -> None:
+        """Sample k's close pairs with their distances [m]."""
+        for pair, dd in current.items():
+            start, low = self._open.get(pair, (k, np.inf))
+            self._open[pair] = (start, min(low, dd))
+        for pair in [p for p in self._open if p not in current]:
+            start, low = self._open.pop(pair)
+            self._done.append(SeparationEpisode(pair[0], pair[1], start, k, low))
+
+    def close(self, t_n: int) -> list[SeparationEpisode]:
+        """Every episode, those still open ending at ``t_n``, by start."""
+        out = self._done + [SeparationEpisode(p[0], p[1], a, t_n, low) for p, (a, low) in self._open.items()]
+        return sorted(out, key=lambda e: (e.start, e.i, e.j))
+
+
 def separation_events(position_m: np.ndarray, d_s_m: float, probe_radius_m: float,
                       ) -> tuple[np.ndarray, list[SeparationEpisode]]:
     """Per-sample smallest pairwise distance (T,) and every episode of a pair closer than d_s_m, for positions
@@ -91,11 +113,12 @@ def separation_events(position_m: np.ndarray, d_s_m: float, probe_radius_m: floa
     t_n, n = position_m.shape[:2]
     if n < 2:
         return np.full(t_n, np.inf), []
+    if n >= GRID_MIN_UAVS and np.isfinite(position_m).all():
+        return _separation_events_tree(position_m, d_s_m)
     radius = max(probe_radius_m, d_s_m)
     zeros = np.zeros(n)
     min_sep = np.empty(t_n)
-    open_eps: dict[tuple[int, int], tuple[int, float]] = {}
-    episodes: list[SeparationEpisode] = []
+    episodes = _PairEpisodes()
     for k in range(t_n):
         pos = position_m[k]
         sensed = sense_uavs(pos, zeros, zeros, radius)
@@ -107,15 +130,39 @@ def separation_events(position_m: np.ndarray, d_s_m: float, probe_radius_m: floa
         current: dict[tuple[int, int], float] = {}
         for i, j, dd in zip(i_idx, sensed.ids[i_idx, slot], dist[i_idx, slot], strict=True):
             current[(int(min(i, j)), int(max(i, j)))] = float(dd)
-        for pair, dd in current.items():
-            start, low = open_eps.get(pair, (k, np.inf))
-            open_eps[pair] = (start, min(low, dd))
-        for pair in [p for p in open_eps if p not in current]:
-            start, low = open_eps.pop(pair)
-            episodes.append(SeparationEpisode(pair[0], pair[1], start, k, low))
-    episodes += [SeparationEpisode(p[0], p[1], a, t_n, low) for p, (a, low) in open_eps.items()]
-    episodes.sort(key=lambda e: (e.start, e.i, e.j))
-    return min_sep, episodes
+        episodes.update(k, current)
+    return min_sep, episodes.close(t_n)
+
+
+def _separation_events_tree(position_m: np.ndarray, d_s_m: float) -> tuple[np.ndarray, list[SeparationEpisode]]:
+    """:func:`separation_events` of a large swarm (finite positions) with a k-d tree per sample: each UAV's
+    nearest neighbour and the pairs within D_s come from the tree, their distances are taken again with
+    ``np.hypot`` (the same numbers as the all-pairs path)."""
+    from scipy.spatial import cKDTree  # only large swarms need it
+
+    t_n = position_m.shape[0]
+    min_sep = np.empty(t_n)
+    episodes = _PairEpisodes()
+    for k in range(t_n):
+        pos = position_m[k]
+        tree = cKDTree(pos)
+        _, nn = tree.query(pos, k=2)
+        d = pos[nn[:, 1]] - pos
+        min_sep[k] = float(np.hypot(d[:, 0], d[:, 1]).min())
+        current: dict[tuple[int, int], float] = {}
+        pairs = tree.query_pairs(d_s_m * (1.0 + TREE_RADIUS_SLACK), output_type="ndarray")
+        if pairs.size:
+            dp = pos[pairs[:, 0]] - pos[pairs[:, 1]]
+            dist = np.hypot(dp[:, 0], dp[:, 1])
+            for (i, j), dd in zip(pairs[dist < d_s_m], dist[dist < d_s_m], strict=True):
+                current[(int(min(i, j)), int(max(i, j)))] = float(dd)
+        episodes.update(k, current)
+    return min_sep, episodes.close(t_n)
+
+
+#: The k-d tree's pair radius is widened by this fraction (its own distances may differ from np.hypot's by an
+#: ulp); the exact test against D_s follows.
+TREE_RADIUS_SLACK = 1e-9
 
 
 def separation_stats(position_m: np.ndarray, d_s_m: float, probe_radius_m: float) -> tuple[np.ndarray, int]:

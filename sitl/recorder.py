@@ -28,6 +28,7 @@ import logging
 import math
 import os
 import uuid
+import warnings
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -52,6 +53,7 @@ from sitl.entities import (
     OBSTACLES,
     PLOT_PATHS,
     SINGLE_COLOUR,
+    SWARM,
     TIMELINE,
     UAV_COLOURS,
     US_PER_S,
@@ -60,7 +62,7 @@ from sitl.entities import (
 from sitl.events import run_events
 from sitl.metrics import safety_trace
 from sitl.run import RunLog
-from sitl.runfile import RunContext
+from sitl.runfile import BULK_MIN_UAVS, RunContext
 from sitl.scenario import Scenario
 
 logger = logging.getLogger(__name__)
@@ -73,6 +75,11 @@ class RecorderOptions:
     ``trail_update_s`` [s].  Arrows are ``heading_arrow_s`` [s] of flight at the current speed long.
     Marker sizes ``*_ui`` are screen points (visible at any zoom); the safety circles are in metres.
     ``eye_height_factor`` puts the initial camera that many flown-area extents above its centre, looking down.
+
+    A swarm of more than ``per_uav_max`` UAVs is recorded in bulk, so that the viewer stays readable and the file
+    small: the world shows it as one point cloud ``/world/swarm`` (with ``heading`` arrows and ``slots``), and
+    per-UAV entities (labels, trail, safety circle) only for the UAVs an event names (a collision, an infeasible QP,
+    a speed or input fault); each per-UAV plot holds the min, mean and max over the swarm instead of N series.
     """
 
     enabled: bool = True
@@ -87,6 +94,7 @@ class RecorderOptions:
     circle_line_size_ui: float = 1.0
     obstacle_height_m: float = 0.2
     eye_height_factor: float = 1.2
+    per_uav_max: int = BULK_MIN_UAVS
 
 
 # ---- the recording --------------------------------------------------------------------------------------------------
@@ -202,25 +210,55 @@ class RunRecorder:
         self.rec.log(f"{OBSTACLES}/safety_margin", rr.LineStrips3D(
             circles, radii=_ui(o.line_size_ui), colors=[MARGIN_COLOUR] * m), static=True)
 
+    def _update_rows(self, t: np.ndarray) -> np.ndarray:
+        """Rows of ``t`` every ``trail_update_s``, the last row included."""
+        dt = float(np.median(np.diff(t))) if t.size > 1 else 1.0
+        every = max(1, round(self.options.trail_update_s / dt))
+        idx = np.arange(every, t.size, every)
+        return idx if idx.size and idx[-1] == t.size - 1 else np.append(idx, t.size - 1)
+
     def _trail(self, path: str, t: np.ndarray, xyz: np.ndarray, colour: tuple[int, int, int]) -> None:
         o = self.options
         dt = float(np.median(np.diff(t))) if t.size > 1 else 1.0
         step = max(1, round(o.trail_step_s / dt))
-        every = max(1, round(o.trail_update_s / dt))
-        idx = np.arange(every, t.size, every)
-        if idx.size == 0 or idx[-1] != t.size - 1:
-            idx = np.append(idx, t.size - 1)
+        idx = self._update_rows(t)
         # strip m: every step-th vertex before idx[m], then the vertex at idx[m]
         counts = -(-idx // step) + 1
         flat = np.concatenate([np.vstack([xyz[:i:step], xyz[i:i + 1]]) for i in idx]).astype(np.float32)
         self.rec.log(path, rr.LineStrips3D.from_fields(radii=_ui(o.line_size_ui), colors=colour), static=True)
         self._cols(path, t[idx], rr.LineStrips3D.columns(strips=_strips_array(flat, counts)))
 
+    def _bulk(self, n: int) -> bool:
+        return n > self.options.per_uav_max
+
     def _uavs(self, ctx: RunContext, log: RunLog, t: np.ndarray, pos: np.ndarray, z: np.ndarray) -> None:
         o = self.options
         k1 = t.size
+        n = pos.shape[1]
+        shown = range(n)
+        if self._bulk(n):
+            colours = [UAV_COLOURS[i % len(UAV_COLOURS)] for i in range(n)]
+            xyz_all = _xyz(pos.reshape(-1, 2), z.reshape(-1)).reshape(k1 * n, 3)
+            parts = np.full(k1, n)
+            self.rec.log(SWARM, rr.Points3D.from_fields(radii=_ui(o.uav_size_ui), colors=colours), static=True)
+            self._cols(SWARM, t, rr.Points3D.columns(positions=xyz_all).partition(parts))
+            # headings and slots change slowly: every trail_update_s is enough
+            rows = self._update_rows(t)
+            sub = (rows[:, None] * n + np.arange(n)[None, :]).ravel()
+            self.rec.log(f"{SWARM}/heading", rr.Arrows3D.from_fields(colors=colours, radii=_ui(o.line_size_ui)),
+                         static=True)
+            vectors = _heading(log.course_rad[rows].reshape(-1), log.speed_m_s[rows].reshape(-1), o.heading_arrow_s)
+            self._cols(f"{SWARM}/heading", t[rows], rr.Arrows3D.columns(
+                origins=xyz_all[sub], vectors=vectors).partition(np.full(rows.size, n)))
+            self.rec.log(f"{SWARM}/slots", rr.Points3D.from_fields(radii=_ui(o.slot_size_ui), colors=colours),
+                         static=True)
+            slots = _xyz(log.slot_m[rows].reshape(-1, 2), z[rows].reshape(-1))
+            self._cols(f"{SWARM}/slots", t[rows], rr.Points3D.columns(positions=slots).partition(
+                np.full(rows.size, n)))
+            shown = flagged_uavs(ctx, log)
         circle = _circle(ctx.d_s_m / 2.0, o.circle_segments)
-        for i, uid in enumerate(ctx.uav_ids):
+        for i in shown:
+            uid = ctx.uav_ids[i]
             colour = UAV_COLOURS[i % len(UAV_COLOURS)]
             base = f"{WORLD}/uav/{uid}"
             xyz = _xyz(pos[:, i], z[:, i])
@@ -259,9 +297,17 @@ class RunRecorder:
 
     def _series(self, key_or_path: str, t: np.ndarray, values: np.ndarray, names: Sequence[str],
                 colours: Sequence[tuple[int, int, int]], width: float = 1.0) -> None:
-        """Scalars (T,) or (T, S) on one entity with S named series."""
+        """Scalars (T,) or (T, S) on one entity with S named series; one series per UAV (S = N > per_uav_max,
+        names ``uav ...``) becomes the min, mean and max over the swarm."""
         path = PLOT_PATHS.get(key_or_path, key_or_path)
         v = np.asarray(values, dtype=float)
+        if v.ndim == 2 and self._bulk(v.shape[1]) and len(names) == v.shape[1]:
+            label = names[0].split(" ", 2)[2] if names[0].count(" ") >= 2 else ""
+            with np.errstate(invalid="ignore"), warnings.catch_warnings():
+                warnings.simplefilter("ignore", RuntimeWarning)  # an all-NaN sample (not measured) stays NaN
+                v = np.stack([np.nanmin(v, axis=1), np.nanmean(v, axis=1), np.nanmax(v, axis=1)], axis=1)
+            names = [f"{what} over {values.shape[1]} UAVs {label}".rstrip() for what in ("min", "mean", "max")]
+            colours = [colours[0], SINGLE_COLOUR, colours[0]]
         v2 = v.reshape(v.shape[0], -1)
         s = v2.shape[1]
         self.rec.log(path, rr.SeriesLines(names=list(names)[:s], colors=list(colours)[:s], widths=[width] * s),
@@ -344,6 +390,20 @@ class RunRecorder:
         rows.sort(key=lambda r: r[0])
         self._cols(EVENTS, np.array([r[0] for r in rows]), rr.TextLog.columns(
             text=[r[2] for r in rows], level=[r[1] for r in rows]))
+
+
+def flagged_uavs(ctx: RunContext, log: RunLog) -> list[int]:
+    """0-based UAVs an event names: in a pair closer than D_s or inside a safe radius, with an infeasible QP, a
+    non-finite input, or a speed outside its bounds after the transient."""
+    k = log.ticks_done
+    safety = safety_trace(log, ctx.d_s_m, ctx.obstacle_centre_m, ctx.obstacle_safe_radius_m)
+    out = {i for ep in safety.pair_episodes for i in (ep.i, ep.j)} | {ob.i for ob in safety.obstacle_episodes}
+    speed = log.speed_m_s[: k + 1]
+    late = log.time_s[: k + 1] >= ctx.transient_s
+    bad_speed = ((speed < ctx.v_min_m_s) | (speed > ctx.v_max_m_s)) & late[:, None]
+    out |= set(np.flatnonzero(log.infeasible[:k].any(axis=0) | log.nonfinite_input[:k].any(axis=0)
+                              | bad_speed.any(axis=0)).tolist())
+    return sorted(out)
 
 
 def record_run(

@@ -5,9 +5,10 @@ again later without its scenario file.  Written whole through a temporary file (
 
 from __future__ import annotations
 
+import zipfile
 from dataclasses import dataclass, field, fields
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 
 import numpy as np
 
@@ -23,6 +24,11 @@ _EXTRA_KEY = "extra__"
 _EVENT_KEYS = ("events_t_s", "events_level", "events_text")
 #: RunLog scalars kept in the npz.
 _SCALARS = ("wall_time_s", "ticks_done", "states_missing")
+#: Above this many UAVs a run's npz is written in bulk (see :func:`save_run_npz`); its exact arrays.
+BULK_MIN_UAVS = 32
+EXACT = frozenset({"time_s", "position_m"})
+#: zlib level of a bulk npz: the fastest (most of what it saves is runs of zeros).
+BULK_DEFLATE_LEVEL = 1
 
 
 @dataclass(frozen=True, eq=False)
@@ -79,16 +85,33 @@ _CTX_PREFIX = "ctx__"
 
 
 def save_run_npz(path: Path, ctx: RunContext, log: RunLog) -> Path:
-    """Write the log (arrays, extras, events) and the context to ``path`` atomically (temp file + rename)."""
+    """Write the log (arrays, extras, events) and the context to ``path`` atomically (temp file + rename).
+
+    A swarm of more than :data:`BULK_MIN_UAVS` UAVs keeps its time and positions exact but every other float array
+    in float32 (7 significant digits, plenty for figures), deflated: a 1000-UAV minute is then tens of MB, not
+    hundreds.  :func:`load_run_npz` gives float64 back either way."""
     arrays: dict[str, np.ndarray] = dict(log.arrays())
     arrays |= {name: np.asarray(getattr(log, name)) for name in _SCALARS}
     arrays |= {_EXTRA_KEY + name: v for name, v in log.extras.items()}
     ev = log.events
     arrays |= dict(zip(_EVENT_KEYS, (np.array([e[0] for e in ev], dtype=float), np.array([e[1] for e in ev], dtype=str),
                                     np.array([e[2] for e in ev], dtype=str)), strict=True))
+    bulk = len(ctx.uav_ids) > BULK_MIN_UAVS
+    if bulk:
+        arrays = {k: v.astype(np.float32) if v.dtype == np.float64 and v.ndim > 1 and k not in EXACT else v
+                  for k, v in arrays.items()}
     for f in fields(RunContext):
         arrays[_CTX_PREFIX + f.name] = np.asarray(getattr(ctx, f.name))
-    return write_atomic(path, lambda fh: np.savez(fh, **arrays))
+    return write_atomic(path, lambda fh: _write_npz(fh, arrays, BULK_DEFLATE_LEVEL if bulk else 0))
+
+
+def _write_npz(fh: IO[bytes], arrays: dict[str, np.ndarray], level: int) -> None:
+    """An .npz (a zip of .npy files, as ``np.load`` reads it), deflated at ``level`` (0: stored)."""
+    method = zipfile.ZIP_DEFLATED if level else zipfile.ZIP_STORED
+    with zipfile.ZipFile(fh, "w", method, compresslevel=level or None) as z:
+        for name, value in arrays.items():
+            with z.open(f"{name}.npy", "w", force_zip64=True) as f:
+                np.lib.format.write_array(f, np.asanyarray(value), allow_pickle=False)
 
 
 def load_run_npz(path: Path) -> tuple[RunContext, RunLog]:
@@ -105,6 +128,7 @@ def load_run_npz(path: Path) -> tuple[RunContext, RunLog]:
         else:
             ctx_kw[f.name] = v
     names = {f.name for f in fields(RunLog)}
+    items = {k: v.astype(np.float64) if v.dtype == np.float32 else v for k, v in items.items()}
     known = {k: (v.item() if v.ndim == 0 else v) for k, v in items.items() if k in names}
     known["extras"] = {k[len(_EXTRA_KEY):]: v for k, v in items.items() if k.startswith(_EXTRA_KEY)}
     if all(k in items for k in _EVENT_KEYS):
