@@ -7,7 +7,7 @@ SCENARIO ?= scenarios/jsbsim_5uav.toml
 # The ground station used by the tests, without its GUI modules' dependencies (see pyproject.toml).
 MAVPROXY := mavproxy==1.8.75
 
-.PHONY: run test lint bench montecarlo clean
+.PHONY: run test test-fast lint bench montecarlo clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -24,6 +24,10 @@ run: $(STAMP)
 test: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/python -m pytest
+
+# The unit tests only (markers in tests/conftest.py): no subprocess, socket, JSBSim or whole run.
+test-fast: $(STAMP)
+	$(BIN)/python -m pytest -q -m unit
 
 lint: $(STAMP)
 	$(BIN)/ruff check .

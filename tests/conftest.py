@@ -1,4 +1,10 @@
-"""Shared fixtures: the paper scenario flown once per session."""
+"""Shared fixtures (the paper scenario flown once per session) and the test markers.
+
+Every test is either ``unit`` (in one process, no subprocess, socket, JSBSim or whole-scenario run: the set
+``make test-fast`` runs) or ``integration`` (everything else).  A test module is listed in exactly one of the two
+module lists below; in a unit module, a test is integration when it is marked so explicitly, is marked ``slow``
+or ``jsbsim``, or uses a fixture that flies a whole scenario (``INTEGRATION_FIXTURES``).
+"""
 
 from __future__ import annotations
 
@@ -11,6 +17,38 @@ from sitl.scenario import Scenario, load_scenario
 
 ROOT = Path(__file__).resolve().parent.parent
 SCENARIOS = ROOT / "scenarios"
+
+UNIT_MODULES = frozenset({
+    "test_baselines", "test_bridge_mapping", "test_graph_observer", "test_head_on", "test_hocbf",
+    "test_mavlink_signing", "test_qp", "test_scale", "test_scenario", "test_speed_paths", "test_swarm_faults",
+})
+INTEGRATION_MODULES = frozenset({
+    "test_bad_scenarios", "test_cli", "test_closed_loop", "test_compare", "test_docs_commands",
+    "test_jsbsim_plant", "test_lockstep_waits", "test_mavlink_hygiene", "test_mavlink_link_loss",
+    "test_mavlink_lockstep", "test_mavlink_mavproxy", "test_mavlink_security", "test_monte_carlo",
+    "test_recorder", "test_sweep",
+})
+#: Fixtures that fly a whole scenario: a unit-module test that uses one is an integration test.
+INTEGRATION_FIXTURES = frozenset({"paper_run", "mpc_crossing"})
+#: Markers that make a test an integration test wherever it is.
+INTEGRATION_MARKERS = ("integration", "slow", "jsbsim")
+
+
+def _is_integration(item: pytest.Item) -> bool:
+    module = Path(str(item.fspath)).stem
+    if module in INTEGRATION_MODULES:
+        return True
+    if module not in UNIT_MODULES:
+        raise pytest.UsageError(f"tests/{module}.py is in neither UNIT_MODULES nor INTEGRATION_MODULES "
+                                "of tests/conftest.py")
+    if any(item.get_closest_marker(name) is not None for name in INTEGRATION_MARKERS):
+        return True
+    return bool(INTEGRATION_FIXTURES & set(getattr(item, "fixturenames", ())))
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    for item in items:
+        item.add_marker(pytest.mark.integration if _is_integration(item) else pytest.mark.unit)
 
 
 @pytest.fixture(scope="session")

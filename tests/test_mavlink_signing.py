@@ -36,6 +36,7 @@ def test_a_bad_key_file_is_one_line_naming_the_field(tmp_path: Path, content: st
     assert msg.startswith("mavlink.signing_key_file: ") and what in msg and "\n" not in msg
 
 
+@pytest.mark.integration
 def test_sitl_run_with_a_bad_key_exits_2_and_starts_nothing(tmp_path: Path) -> None:
     out = tmp_path / "out"
     proc = run_sitl("run", str(SCENARIO), "--out", str(out), "--set",

@@ -2,14 +2,13 @@
 
 from __future__ import annotations
 
-import re
 import subprocess
 import sys
 import tomllib
 from pathlib import Path
 
 import pytest
-from tomlgen import toml_dumps
+from tomlgen import DELETE, set_path, toml_dumps
 
 from sitl.scenario import load_scenario
 from sitl.schema import ScenarioError
@@ -21,23 +20,6 @@ PAPER = ROOT / "scenarios" / "paper_5uav.toml"
 def base() -> dict:
     return tomllib.loads(PAPER.read_text())
 
-
-def set_path(d: dict, path: str, v) -> dict:
-    keys = re.findall(r"[^.\[\]]+", path)
-    cur = d
-    for k in keys[:-1]:
-        cur = cur[int(k)] if k.isdigit() else cur[k]
-    last = keys[-1]
-    if v is DELETE:
-        del cur[int(last) if last.isdigit() else last]
-    elif last.isdigit():
-        cur[int(last)] = v
-    else:
-        cur[last] = v
-    return d
-
-
-DELETE = object()
 
 # (variant, value, text the single error line must contain)
 BAD = [
@@ -101,6 +83,7 @@ def test_not_toml_and_missing_file(tmp_path):
         load_scenario(tmp_path / "absent.toml")
 
 
+@pytest.mark.integration
 def test_cli_bad_scenario_exit_2_one_line_nothing_written(tmp_path):
     f = tmp_path / "bad.toml"
     f.write_text(toml_dumps(set_path(base(), "hocbf.k4", -1.0)))

@@ -56,6 +56,7 @@ def test_update_values_is_update() -> None:
         assert a.status == b.status
 
 
+@pytest.mark.jsbsim
 def test_vertical_and_disturbance_match_telemetry() -> None:
     cfg = JsbsimPlantConfig(north_m=(0.0, 100.0), east_m=(0.0, 0.0), course_rad=(0.0, math.pi / 2),
                             speed_m_s=(20.0, 18.0))
