@@ -7,12 +7,12 @@ SCENARIO ?= scenarios/jsbsim_5uav.toml
 # The ground station used by the tests, without its GUI modules' dependencies (see pyproject.toml).
 MAVPROXY := mavproxy==1.8.75
 
-.PHONY: run test test-fast lint bench montecarlo clean
+.PHONY: run test test-fast lint bench montecarlo ray clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e '.[dev,ray]'
+	$(BIN)/python -m pip install --quiet -e '.[dev]'
 	$(BIN)/python -m pip install --quiet --no-deps '$(MAVPROXY)'
 	touch $(STAMP)
 
@@ -44,6 +44,10 @@ bench: $(STAMP)
 # Long: the Monte Carlo campaigns of the README (resumable).
 montecarlo: $(STAMP)
 	$(BIN)/python bench/monte_carlo.py --paper-seeds 200 --jsbsim-seeds 20 --workers 2
+
+# Optional: Ray, for `sitl sweep --backend ray` (and the test that compares it with the local pool).
+ray: $(STAMP)
+	$(BIN)/python -m pip install --quiet -e '.[dev,ray]'
 
 clean:
 	rm -rf $(VENV) runs build *.egg-info

@@ -245,7 +245,7 @@ def _run_on_ray(todo: list[RunSpec], out: Path, n_workers: int, address: str | N
     try:
         import ray
     except ImportError as exc:
-        raise SweepError("--backend ray needs the optional extra: pip install '.[ray]'") from exc
+        raise SweepError("--backend ray needs the optional extra: make ray, or pip install '.[ray]'") from exc
     started = not ray.is_initialized()
     if started:
         kwargs: dict[str, Any] = {"address": address} if address else {"num_cpus": n_workers}

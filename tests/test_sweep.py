@@ -49,12 +49,9 @@ def test_parse_settings_and_plan(short_scenario):
 
 
 @pytest.mark.slow
-def test_local_and_ray_give_the_same_results_and_resume(short_scenario, tmp_path):
-    pytest.importorskip("ray", reason="the ray extra is installed by `make test`")
+def test_local_sweep_results_and_resume(short_scenario, tmp_path):
     specs = plan(short_scenario, 2, ["hocbf.k5=2,3"])
     local = run_sweep(specs, tmp_path / "local", backend="local", workers=2)
-    ray_out = run_sweep(specs, tmp_path / "ray", backend="ray", workers=2)
-    assert [comparable(a) for a in local] == [comparable(b) for b in ray_out]
     # the seeds differ (random disturbance) and so do the runs
     assert local[0]["min_separation_m"] != local[1]["min_separation_m"]
     with (tmp_path / "local" / "results.csv").open() as fh:
@@ -66,6 +63,21 @@ def test_local_and_ray_give_the_same_results_and_resume(short_scenario, tmp_path
     again = run_sweep(specs, tmp_path / "local", backend="local", workers=2)
     assert [comparable(a) for a in again] == [comparable(b) for b in local]
     assert stamp == {p: p.stat().st_mtime_ns for p in stamp}
+
+
+@pytest.mark.slow
+def test_local_and_ray_give_the_same_results(short_scenario, tmp_path):
+    pytest.importorskip("ray", reason="Ray is optional: `make ray` installs it")
+    specs = plan(short_scenario, 2, ["hocbf.k5=2,3"])
+    local = run_sweep(specs, tmp_path / "local", backend="local", workers=2)
+    ray_out = run_sweep(specs, tmp_path / "ray", backend="ray", workers=2)
+    assert [comparable(a) for a in local] == [comparable(b) for b in ray_out]
+
+
+def test_ray_backend_without_ray_is_one_clear_error(short_scenario, tmp_path, monkeypatch):
+    monkeypatch.setitem(sys.modules, "ray", None)  # `import ray` raises ImportError
+    with pytest.raises(SweepError, match=r"make ray"):
+        run_sweep(plan(short_scenario, 1, []), tmp_path / "ray", backend="ray", workers=1)
 
 
 def test_cli_sweep(short_scenario, tmp_path):
