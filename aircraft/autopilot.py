@@ -343,7 +343,9 @@ class Autopilot:
         )
 
     def set_altitude_ref(self, altitude_m: float) -> None:
-        """Change the held altitude [m]."""
+        """Change the held altitude [m].
+
+        No MAVLink command maps to it yet; the tests use it to force an altitude loss (the envelope events)."""
         self._s.altitude_ref_m = float(altitude_m)
 
     def update(self, meas: AutopilotInput, a_cmd_m_s2: float, omega_cmd_rad_s: float) -> SurfaceCommands:

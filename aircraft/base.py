@@ -43,12 +43,6 @@ class PlanarState:
         """Positions, shape (N, 2): columns north, east."""
         return np.stack([self.north_m, self.east_m], axis=1)
 
-    def velocity_m_s(self) -> np.ndarray:
-        """Ground velocities, shape (N, 2): columns north, east."""
-        return np.stack(
-            [self.speed_m_s * np.cos(self.course_rad), self.speed_m_s * np.sin(self.course_rad)], axis=1
-        )
-
     def as_array(self) -> np.ndarray:
         """Shape (N, 4): north, east, speed, course."""
         return np.stack([self.north_m, self.east_m, self.speed_m_s, self.course_rad], axis=1)

@@ -52,9 +52,6 @@ _SIG_HASH = -6
 _MSGID = slice(7, 10)
 _HEX = frozenset(string.hexdigits)
 
-REASONS = ("not_mavlink2", "truncated", "trailing_bytes", "unused_msgid", "unsigned", "bad_signature", "replayed",
-           "bad_crc")
-
 
 class SigningError(ValueError):
     """A signing key file is missing or malformed; the message says which file and what is wrong."""

@@ -95,15 +95,6 @@ class WallPacer:
         self._sleep = sleep
         self._start = clock()
 
-    def until_tick(self, tick: int) -> float:
-        """Block until tick k is due; returns how late it started [s] (0 when on time)."""
-        due = self._start + tick * self.dt_s
-        now = self._clock()
-        if now < due:
-            self._sleep(due - now)
-            return 0.0
-        return now - due
-
     def remaining(self, tick: int) -> float:
         """Wall time left until tick k is due [s] (negative when late)."""
         return self._start + tick * self.dt_s - self._clock()

@@ -8,8 +8,7 @@ commands in force in a :class:`~bridge.commands.CommandState`.  Peers are learnt
 Lockstep (:mod:`bridge.lockstep`): :meth:`PlantEndpoint.publish` opens tick k; the tick is *released* when a
 setpoint stamped with tick k arrives (SET_POSITION_TARGET_LOCAL_NED, or the GUIDED pair's SET_ATTITUDE_TARGET),
 accepted (a rejected one, e.g. a NaN stamped for the open tick, releases nothing); :func:`wait_ready` blocks
-until some endpoint of a process can fly its tick (so each UAV steps as soon as its own command is in) and
-:func:`wait_released` until every one can.
+until some endpoint of a process can fly its tick (so each UAV steps as soon as its own command is in).
 
 Hostile input: every datagram goes through a :class:`~bridge.guard.FrameGuard` (header walk, message-id
 whitelist, signing) before anything is decoded, then the decoded commands are checked: addressed to this
@@ -71,7 +70,6 @@ SPEED_COMMANDS = (mavlink.MAV_CMD_GUIDED_CHANGE_SPEED, mavlink.MAV_CMD_DO_CHANGE
 class EndpointCounters:
     """What an endpoint saw besides accepted commands (the refused ones are in ``CommandState.rejected``)."""
 
-    bad_data: int = 0
     stale_setpoints: int = 0
     """Setpoints stamped for an earlier tick (resent duplicates in lockstep)."""
     future_setpoints: int = 0
@@ -338,9 +336,3 @@ def wait_ready(endpoints: Sequence[PlantEndpoint], clock: TickClock,
         for sock in wait_readable(sockets, max(0.0, wake_s), clock.lockstep_spin_s):
             by_fd[sock.fileno()].poll()
 
-
-def wait_released(endpoints: Sequence[PlantEndpoint], clock: TickClock,
-                  failsafe_wait_s: float | None = None) -> None:
-    """Block until every endpoint's open tick can be flown (lockstep), by the rules of :func:`wait_ready`."""
-    while pending := [ep for ep in endpoints if not _ready(ep, time.monotonic())]:
-        wait_ready(pending, clock, failsafe_wait_s)

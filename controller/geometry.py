@@ -12,11 +12,6 @@ def wrap_angle(angle_rad: np.ndarray | float) -> np.ndarray:
     return np.pi - np.mod(np.pi - angle_rad, TWO_PI)
 
 
-def sign_pos(x: np.ndarray | float) -> np.ndarray:
-    """Sign with sgn(0) = 0, as numpy's; listed here so every module uses the same convention."""
-    return np.sign(np.asarray(x, dtype=float))
-
-
 def sat_sign(x: np.ndarray | float, layer: float) -> np.ndarray:
     """sgn(x) when ``layer`` is 0, else the boundary-layer saturation clip(x / layer, -1, 1)."""
     if layer <= 0.0:

@@ -69,10 +69,6 @@ class CommGraph:
         """L = diag(row sums) - adjacency, shape (N, N)."""
         return np.diag(self.adjacency.sum(axis=1)) - self.adjacency
 
-    def h_matrix(self) -> np.ndarray:
-        """H = L + A0, shape (N, N); nonsingular exactly when every follower is reached from the leader."""
-        return self.laplacian() + np.diag(self.leader_gain)
-
     def unreached_followers(self) -> list[int]:
         """1-based ids of followers with no directed path from the leader (empty when a spanning tree exists)."""
         reached = self.leader_gain > 0

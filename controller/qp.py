@@ -37,8 +37,6 @@ if TYPE_CHECKING:  # OSQP and scipy are imported where they are used: the exact 
 
 #: Relative tolerance of the exact solver's feasibility test.
 FEAS_TOL = 1e-9
-#: Rows whose squared norm is below this hold no constraint.
-MIN_ROW_NORM2 = 1e-18
 #: Two lines are treated as parallel when |det| < this times the product of their norms.
 PARALLEL_TOL = 1e-12
 #: OSQP accuracy for the reference and slack problems.

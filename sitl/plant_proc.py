@@ -189,7 +189,6 @@ def _counts(endpoints: Sequence[PlantEndpoint], g: int) -> dict[str, np.ndarray]
         out["rejected_commands"][c] = ep.commands.rejected_total
         out["stale_setpoints"][c] = ep.counters.stale_setpoints
         out["future_setpoints"][c] = ep.counters.future_setpoints
-        out["bad_data"][c] = ep.counters.bad_data
         out["acks_sent"][c] = ep.counters.acks_sent
         out["unsupported_commands"][c] = ep.counters.unsupported_commands
         out["bad_data"][c] = ep.guard.rejected.get("bad_crc", 0)

@@ -8,10 +8,13 @@ import socket
 import subprocess
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import numpy as np
+
+from bridge.lockstep import TickClock
+from bridge.plant_endpoint import PlantEndpoint, wait_ready
 
 ROOT = Path(__file__).resolve().parent.parent
 SCENARIO = ROOT / "scenarios" / "jsbsim_5uav.toml"
@@ -19,6 +22,16 @@ SCENARIO = ROOT / "scenarios" / "jsbsim_5uav.toml"
 PORT_RANGE = (25000, 32000)  # below the kernel's ephemeral range (32768-60999)
 PORT_STRIDE = 20
 N_UAV = 5
+
+
+def wait_released(endpoints: Sequence[PlantEndpoint], clock: TickClock,
+                  failsafe_wait_s: float | None = None) -> None:
+    """Block until every endpoint's open tick can be flown, by the rules of :func:`bridge.plant_endpoint.wait_ready`
+    (the tests fly their UAVs together; a plant process flies each one as soon as it is ready)."""
+    pending = list(endpoints)
+    while pending:
+        ready = set(wait_ready(pending, clock, failsafe_wait_s))
+        pending = [ep for i, ep in enumerate(pending) if i not in ready]
 
 
 def port_free(port: int, host: str = "127.0.0.1") -> bool:

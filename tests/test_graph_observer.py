@@ -9,14 +9,19 @@ from controller.graph import CommGraph, GraphError
 from controller.observer import InboxRouter, LeaderEstimate, ObserverParams, initial_estimate, observer_step
 
 
+def h_matrix(g: CommGraph) -> np.ndarray:
+    """H = L + A0, shape (N, N): nonsingular exactly when every follower is reached from the leader."""
+    return g.laplacian() + np.diag(g.leader_gain)
+
+
 def test_spanning_tree_from_the_leader_is_required():
     ok = CommGraph.from_edges(4, [(0, 1), (1, 2), (2, 3), (3, 4)])
     ok.check_spanning_tree()
-    assert np.linalg.matrix_rank(ok.h_matrix()) == 4
+    assert np.linalg.matrix_rank(h_matrix(ok)) == 4
     cut = CommGraph.from_edges(4, [(0, 1), (1, 2), (3, 4)])
     with pytest.raises(GraphError, match=r"\[3, 4\]"):
         cut.check_spanning_tree()
-    assert np.linalg.matrix_rank(cut.h_matrix()) < 4
+    assert np.linalg.matrix_rank(h_matrix(cut)) < 4
     # directed: 1 hears the leader, 2 hears 1, 1 hears 3, but 3 hears nobody
     directed = CommGraph.from_edges(3, [(0, 1), (2, 1), (1, 3)], undirected=False)
     assert directed.unreached_followers() == [3]

@@ -12,13 +12,13 @@ from pathlib import Path
 
 import pytest
 from _hostile import PORT_BASES
-from _mavlink_util import ROOT, port_free
+from _mavlink_util import ROOT, port_free, wait_released
 
 from bridge.agent_link import AgentLink, ProfileSettings
 from bridge.commands import CommandLimits
 from bridge.lockstep import TickClock
 from bridge.mapping import MotionCommand, VehicleSample
-from bridge.plant_endpoint import PlantEndpoint, wait_ready, wait_released
+from bridge.plant_endpoint import PlantEndpoint, wait_ready
 from bridge.wire import UdpSocket, wait_readable
 from sitl import mavlink_run
 from sitl.mavlink_run import child_specs, load_scenario_with

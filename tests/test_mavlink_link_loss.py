@@ -11,13 +11,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 from _hostile import PORT_BASES, two_uav_scenario
-from _mavlink_util import ROOT, port_free, processes_with, sitl_argv, wait_for
+from _mavlink_util import ROOT, port_free, processes_with, sitl_argv, wait_for, wait_released
 
 from bridge.agent_link import AgentLink, ProfileSettings
 from bridge.commands import FAILSAFE, FAILSAFE_AFTER_S, LINK_REGAINED, CommandLimits, CommandState
 from bridge.lockstep import TickClock
 from bridge.mapping import MotionCommand, VehicleSample
-from bridge.plant_endpoint import PlantEndpoint, wait_released
+from bridge.plant_endpoint import PlantEndpoint
 
 LIMITS = CommandLimits(a_max_m_s2=1.0, omega_max_rad_s=0.35, v_min_m_s=14.0, v_max_m_s=28.0)
 DT_MS = 20
