@@ -26,7 +26,6 @@ from aircraft.disturbance import (
 )
 from bridge.guard import SigningError, load_key
 from controller.agent import ControllerParams
-from controller.geometry import wrap_angle
 from controller.graph import CommGraph, GraphError
 from controller.hocbf import HocbfParams, barrier_geometry, psi_bar_1
 from controller.neighbours import Obstacles
@@ -658,8 +657,3 @@ def load_scenario(path: str | Path) -> Scenario:
     scenario = load_table(Scenario, table)
     validate(scenario)
     return scenario
-
-
-def leader_initial(s: Scenario) -> np.ndarray:
-    """Leader state at t = 0, (4,): north, east, speed, course [rad]."""
-    return np.array([*s.leader.start_ned_m, s.leader.speed_m_s, float(wrap_angle(math.radians(s.leader.course_deg)))])
