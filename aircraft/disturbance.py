@@ -11,9 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-
-class DisturbanceConfigError(ValueError):
-    """A disturbance model was given impossible parameters; the message names the field."""
+from controller.config import ConfigError, check_finite
 
 
 class Disturbance(abc.ABC):
@@ -28,9 +26,8 @@ class Disturbance(abc.ABC):
 
 
 def _check_amp(a_amp: float, omega_amp: float) -> None:
-    for name, value in (("a_amp", a_amp), ("omega_amp", omega_amp)):
-        if not (np.isfinite(value) and value >= 0):
-            raise DisturbanceConfigError(f"{name} must be a finite number >= 0, got {value}")
+    check_finite("a_amp", a_amp, zero_ok=True)
+    check_finite("omega_amp", omega_amp, zero_ok=True)
 
 
 @dataclass(frozen=True)
@@ -55,8 +52,7 @@ class SinusoidDisturbance(Disturbance):
 
     def __post_init__(self) -> None:
         _check_amp(self.a_amp, self.omega_amp)
-        if not (np.isfinite(self.rate_rad_s) and self.rate_rad_s > 0):
-            raise DisturbanceConfigError(f"rate_rad_s must be a finite number > 0, got {self.rate_rad_s}")
+        check_finite("rate_rad_s", self.rate_rad_s)
 
     def __call__(self, t_s: float, state: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         n = state.shape[0]
@@ -74,8 +70,7 @@ class RandomDisturbance(Disturbance):
 
     def __init__(self, a_amp: float, omega_amp: float, hold_s: float, n_uav: int, seed: int) -> None:
         _check_amp(a_amp, omega_amp)
-        if not (np.isfinite(hold_s) and hold_s > 0):
-            raise DisturbanceConfigError(f"hold_s must be a finite number > 0, got {hold_s}")
+        check_finite("hold_s", hold_s)
         self.a_amp, self.omega_amp, self.hold_s = float(a_amp), float(omega_amp), float(hold_s)
         self._rng = np.random.default_rng(seed)
         self._n = n_uav
@@ -122,10 +117,9 @@ class AdversarialDisturbance(Disturbance):
         _check_amp(a_amp, omega_amp)
         for name, value in (("d_s_m", d_s_m), ("hold_s", hold_s), ("lookahead_s", lookahead_s),
                             ("lookahead_step_s", lookahead_step_s)):
-            if not (np.isfinite(value) and value > 0):
-                raise DisturbanceConfigError(f"{name} must be a finite number > 0, got {value}")
+            check_finite(name, value)
         if lookahead_step_s > lookahead_s:
-            raise DisturbanceConfigError("lookahead_step_s must not exceed lookahead_s")
+            raise ConfigError("lookahead_step_s must not exceed lookahead_s")
         self.a_amp, self.omega_amp = float(a_amp), float(omega_amp)
         self.d_s_m, self.hold_s = float(d_s_m), float(hold_s)
         self._centres = np.asarray(obstacle_centres_m, dtype=float).reshape(-1, 2)

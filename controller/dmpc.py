@@ -46,6 +46,7 @@ import osqp
 from scipy import sparse
 
 from controller.agent import AgentState, StepOutput
+from controller.config import ConfigError, check_fields
 from controller.geometry import wrap_angle
 from controller.hocbf import MIN_RANGE_M
 from controller.neighbours import Obstacles, SensedUavs
@@ -60,10 +61,6 @@ ACTIVE_TOL_M = 1e-3
 SLACK_TOL_M = 1e-3
 #: Placeholder written into every structural entry at setup (OSQP keeps the pattern; values come by update).
 PATTERN_VALUE = 1.0
-
-
-class DmpcConfigError(ValueError):
-    """MPC parameters are out of range; the message names the field."""
 
 
 @dataclass(frozen=True)
@@ -100,21 +97,15 @@ class DmpcParams:
     def __post_init__(self) -> None:
         for name in ("horizon_steps", "sqp_iterations", "osqp_max_iter"):
             if getattr(self, name) < 1:
-                raise DmpcConfigError(f"{name} must be >= 1, got {getattr(self, name)}")
+                raise ConfigError(f"{name} must be >= 1, got {getattr(self, name)}")
         if self.delay_ticks < 0:
-            raise DmpcConfigError(f"delay_ticks must be >= 0, got {self.delay_ticks}")
-        for name in ("step_s", "d_s_m", "v_min_m_s", "v_max_m_s", "terminal_weight", "osqp_eps", "slack_l1",
-                     "slack_l2"):
-            value = getattr(self, name)
-            if not (np.isfinite(value) and value > 0):
-                raise DmpcConfigError(f"{name} must be a finite number > 0, got {value}")
-        for name in ("w_pos", "w_speed", "w_heading", "w_a", "w_omega", "w_da", "w_domega", "margin_m",
-                     "speed_margin_m_s"):
-            value = getattr(self, name)
-            if not (np.isfinite(value) and value >= 0):
-                raise DmpcConfigError(f"{name} must be a finite number >= 0, got {value}")
+            raise ConfigError(f"delay_ticks must be >= 0, got {self.delay_ticks}")
+        check_fields(self, ("step_s", "d_s_m", "v_min_m_s", "v_max_m_s", "terminal_weight", "osqp_eps", "slack_l1",
+                            "slack_l2"))
+        check_fields(self, ("w_pos", "w_speed", "w_heading", "w_a", "w_omega", "w_da", "w_domega", "margin_m",
+                            "speed_margin_m_s"), zero_ok=True)
         if self.v_min_m_s + self.speed_margin_m_s >= self.v_max_m_s - self.speed_margin_m_s:
-            raise DmpcConfigError("v_min_m_s + speed_margin_m_s must be below v_max_m_s - speed_margin_m_s")
+            raise ConfigError("v_min_m_s + speed_margin_m_s must be below v_max_m_s - speed_margin_m_s")
 
     @property
     def horizon_s(self) -> float:

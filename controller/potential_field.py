@@ -27,15 +27,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from controller.agent import AgentState, StepOutput
+from controller.config import ConfigError, check_fields
 from controller.geometry import wrap_angle
 from controller.hocbf import MIN_RANGE_M
 from controller.neighbours import Obstacles, SensedUavs
 from controller.observer import Inbox, ObserverParams, initial_estimate, observer_step
 from controller.qp import QpParams, QpSolution
-
-
-class PotentialFieldConfigError(ValueError):
-    """Potential-field parameters are out of range; the message names the field."""
 
 
 @dataclass(frozen=True)
@@ -59,15 +56,12 @@ class PotentialFieldParams:
     v_max_m_s: float
 
     def __post_init__(self) -> None:
-        for name in ("k_att_1_s", "k_rep_m4_s", "influence_m", "min_clearance_m", "k_speed_1_s",
-                     "k_heading_1_s", "d_s_m", "v_min_m_s", "v_max_m_s"):
-            value = getattr(self, name)
-            if not (np.isfinite(value) and value > 0):
-                raise PotentialFieldConfigError(f"{name} must be a finite number > 0, got {value}")
+        check_fields(self, ("k_att_1_s", "k_rep_m4_s", "influence_m", "min_clearance_m", "k_speed_1_s",
+                            "k_heading_1_s", "d_s_m", "v_min_m_s", "v_max_m_s"))
         if self.min_clearance_m >= self.influence_m:
-            raise PotentialFieldConfigError("min_clearance_m must be below influence_m")
+            raise ConfigError("min_clearance_m must be below influence_m")
         if self.v_min_m_s >= self.v_max_m_s:
-            raise PotentialFieldConfigError("v_min_m_s must be below v_max_m_s")
+            raise ConfigError("v_min_m_s must be below v_max_m_s")
 
 
 def repulsion(p_i: np.ndarray, p_o: np.ndarray, safe_m: np.ndarray, valid: np.ndarray,

@@ -31,6 +31,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from controller.config import check_fields
+
 if TYPE_CHECKING:  # OSQP and scipy are imported where they are used: the exact path needs neither
     import osqp
     from scipy import sparse
@@ -56,10 +58,6 @@ OSQP_SETTINGS = {
 ACTIVE_TOL = 1e-6
 
 
-class QpConfigError(ValueError):
-    """QP parameters are out of range; the message names the field."""
-
-
 @dataclass(frozen=True)
 class QpParams:
     """Input bounds [m/s^2, rad/s] and the slack penalty (dimensionless weight on squared row violation)."""
@@ -69,10 +67,7 @@ class QpParams:
     slack_penalty: float = 1e4
 
     def __post_init__(self) -> None:
-        for name in ("a_max_m_s2", "omega_max_rad_s", "slack_penalty"):
-            value = getattr(self, name)
-            if not (np.isfinite(value) and value > 0):
-                raise QpConfigError(f"{name} must be a finite number > 0, got {value}")
+        check_fields(self, ("a_max_m_s2", "omega_max_rad_s", "slack_penalty"))
 
 
 @dataclass(frozen=True)

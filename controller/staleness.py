@@ -29,11 +29,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from controller.config import check_fields
 from controller.neighbours import SensedUavs, sense_uavs
-
-
-class StalenessConfigError(ValueError):
-    """Staleness parameters are out of range; the message names the field."""
 
 
 @dataclass(frozen=True)
@@ -48,10 +45,7 @@ class StalenessParams:
     dw_max_rad_s: float = 0.0
 
     def __post_init__(self) -> None:
-        for name in ("v_max_m_s", "a_max_m_s2", "omega_max_rad_s", "da_max_m_s2", "dw_max_rad_s"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value >= 0):
-                raise StalenessConfigError(f"{name} must be a finite number >= 0, got {value}")
+        check_fields(self, ("v_max_m_s", "a_max_m_s2", "omega_max_rad_s", "da_max_m_s2", "dw_max_rad_s"), zero_ok=True)
 
     @property
     def accel_max_m_s2(self) -> float:
