@@ -39,16 +39,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from controller.config import ConfigError, check_fields
 from controller.geometry import wrap_angle
 
 #: Distances below this [m] are treated as this, so the bearing stays defined at contact.
 MIN_RANGE_M = 1e-9
 #: Right-hand side given to a row slot that holds no body (always satisfied).
 INACTIVE_RHS = 1e30
-
-
-class HocbfConfigError(ValueError):
-    """HOCBF parameters are out of range; the message names the field."""
 
 
 @dataclass(frozen=True)
@@ -69,16 +66,10 @@ class HocbfParams:
     dw_max_rad_s: float
 
     def __post_init__(self) -> None:
-        for name in ("d_s_m", "k4", "k5", "k6", "v_min_m_s", "v_max_m_s"):
-            value = getattr(self, name)
-            if not (np.isfinite(value) and value > 0):
-                raise HocbfConfigError(f"{name} must be a finite number > 0, got {value}")
-        for name in ("da_max_m_s2", "dw_max_rad_s"):
-            value = getattr(self, name)
-            if not (np.isfinite(value) and value >= 0):
-                raise HocbfConfigError(f"{name} must be a finite number >= 0, got {value}")
+        check_fields(self, ("d_s_m", "k4", "k5", "k6", "v_min_m_s", "v_max_m_s"))
+        check_fields(self, ("da_max_m_s2", "dw_max_rad_s"), zero_ok=True)
         if self.v_min_m_s >= self.v_max_m_s:
-            raise HocbfConfigError(f"v_min_m_s ({self.v_min_m_s}) must be below v_max_m_s ({self.v_max_m_s})")
+            raise ConfigError(f"v_min_m_s ({self.v_min_m_s}) must be below v_max_m_s ({self.v_max_m_s})")
 
     @property
     def v_centre_m_s(self) -> float:
