@@ -20,6 +20,7 @@ from typing import Protocol
 
 import numpy as np
 
+from controller.config import ConfigError, check_finite
 from controller.hocbf import INACTIVE_RHS, HocbfParams, barrier_geometry, barrier_rows, speed_row
 from controller.neighbours import Obstacles, SensedUavs
 from controller.nominal import NominalParams, nominal_step
@@ -30,10 +31,6 @@ SOLVERS = ("exact", "osqp")
 #: Slack penalty of an obstacle row relative to a UAV-pair row.  When the rows are infeasible the pair rows give
 #: way first: the other UAV carries its own half of the pair's condition, an obstacle cannot move.
 OBSTACLE_SLACK_WEIGHT = 100.0
-
-
-class ControllerConfigError(ValueError):
-    """Controller parameters are out of range; the message names the field."""
 
 
 @dataclass(frozen=True)
@@ -48,10 +45,9 @@ class ControllerParams:
     solver: str = "exact"
 
     def __post_init__(self) -> None:
-        if not (np.isfinite(self.sensing_radius_m) and self.sensing_radius_m > 0):
-            raise ControllerConfigError(f"sensing_radius_m must be a finite number > 0, got {self.sensing_radius_m}")
+        check_finite("sensing_radius_m", self.sensing_radius_m)
         if self.solver not in SOLVERS:
-            raise ControllerConfigError(f"solver must be one of {SOLVERS}, got {self.solver!r}")
+            raise ConfigError(f"solver must be one of {SOLVERS}, got {self.solver!r}")
 
 
 @dataclass(frozen=True)
