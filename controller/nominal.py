@@ -22,12 +22,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from controller.config import check_fields
 from controller.geometry import sat_sign, wrap_angle
 from controller.observer import LeaderEstimate
-
-
-class NominalConfigError(ValueError):
-    """Nominal-law parameters are out of range; the message names the field."""
 
 
 @dataclass(frozen=True)
@@ -44,14 +41,9 @@ class NominalParams:
     layer_theta: float = 0.05
 
     def __post_init__(self) -> None:
-        for name in ("alpha1_m_s", "k3"):
-            value = getattr(self, name)
-            if not (np.isfinite(value) and value > 0):
-                raise NominalConfigError(f"{name} must be a finite number > 0, got {value}")
-        for name in ("eps_a_m_s2", "eps_w_rad_s", "da_max_m_s2", "dw_max_rad_s", "layer_s_m_s", "layer_theta"):
-            value = getattr(self, name)
-            if not (np.isfinite(value) and value >= 0):
-                raise NominalConfigError(f"{name} must be a finite number >= 0, got {value}")
+        check_fields(self, ("alpha1_m_s", "k3"))
+        check_fields(self, ("eps_a_m_s2", "eps_w_rad_s", "da_max_m_s2", "dw_max_rad_s", "layer_s_m_s", "layer_theta"),
+                     zero_ok=True)
 
 
 @dataclass(frozen=True)
