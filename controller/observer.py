@@ -26,15 +26,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from controller.config import ConfigError, check_fields
 from controller.geometry import wrap_angle
 from controller.graph import CommGraph
 
 #: Message ages below this [s] are round-off of "made now" (stamps are sums of ticks): treated as 0.
 STAMP_TOL_S = 1e-9
-
-
-class ObserverConfigError(ValueError):
-    """Observer parameters are out of range; the message names the field."""
 
 
 @dataclass(frozen=True)
@@ -60,15 +57,9 @@ class ObserverParams:
     def __post_init__(self) -> None:
         for name in ("max_age_s", "gain_age_s"):
             if not getattr(self, name) > 0:
-                raise ObserverConfigError(f"{name} must be > 0, got {getattr(self, name)}")
-        for name in ("alpha_m_s", "b_v1", "b_v2", "b_theta1", "b_theta2", "substep_s"):
-            value = getattr(self, name)
-            if not (np.isfinite(value) and value > 0):
-                raise ObserverConfigError(f"{name} must be a finite number > 0, got {value}")
-        for name in ("layer_pos_m", "layer_v_m_s", "layer_theta_rad"):
-            value = getattr(self, name)
-            if not (np.isfinite(value) and value >= 0):
-                raise ObserverConfigError(f"{name} must be a finite number >= 0, got {value}")
+                raise ConfigError(f"{name} must be > 0, got {getattr(self, name)}")
+        check_fields(self, ("alpha_m_s", "b_v1", "b_v2", "b_theta1", "b_theta2", "substep_s"))
+        check_fields(self, ("layer_pos_m", "layer_v_m_s", "layer_theta_rad"), zero_ok=True)
 
 
 @dataclass(frozen=True)
