@@ -30,6 +30,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from controller.geometry import wrap_angle_float
+
 GRAVITY_M_S2 = 9.80665
 """Standard gravity [m/s^2]."""
 
@@ -233,14 +235,6 @@ def _clip(x: float, lo: float, hi: float) -> float:
     return lo if x < lo else (hi if x > hi else x)
 
 
-def _wrap(angle: float) -> float:
-    """Wrap to (-pi, pi]."""
-    a = math.fmod(angle + math.pi, 2.0 * math.pi)
-    if a <= 0.0:
-        a += 2.0 * math.pi
-    return a - math.pi
-
-
 class _Table1D:
     """Clamped linear interpolation on scalars (faster than np.interp for one value)."""
 
@@ -401,7 +395,7 @@ class Autopilot:
         s.accel_f += clip(a_cmd_m_s2 - s.accel_f, -d_a, d_a)
 
         # ---- lateral: course rate -> bank -> aileron; rudder for coordination
-        cos_crab = max(math.cos(_wrap(course_rad - yaw_rad)), g.min_cos_crab)
+        cos_crab = max(math.cos(wrap_angle_float(course_rad - yaw_rad)), g.min_cos_crab)
         psi_dot = (q_rad_s * sphi + r_rad_s * cphi) / max(ctheta, g.min_cos_crab)
         course_rate = psi_dot * va * cos_crab / vg
         bank_ff = math.atan(s.omega_f * vg / (GRAVITY_M_S2 * cos_crab))

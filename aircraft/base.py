@@ -14,11 +14,6 @@ from types import TracebackType
 import numpy as np
 
 
-def wrap_pi(angle_rad: np.ndarray | float) -> np.ndarray:
-    """Wrap angles to (-pi, pi] (the same convention as the controller's)."""
-    return np.pi - np.mod(np.pi - np.asarray(angle_rad, dtype=float), 2.0 * np.pi)
-
-
 class PlantError(RuntimeError):
     """A plant could not be built or stepped; the message says what to change."""
 

@@ -29,6 +29,7 @@ import numpy as np
 
 from aircraft.autopilot import FW110_GAINS, Autopilot, AutopilotGains, AutopilotInput, SurfaceCommands
 from aircraft.base import PlanarState, Plant, PlantError, PlantEvent, PlantTelemetry
+from controller.geometry import wrap_angle
 
 log = logging.getLogger(__name__)
 
@@ -167,11 +168,6 @@ class JsbsimPlantConfig:
         if self.turbulence_w20_m_s is not None:
             return float(self.turbulence_w20_m_s)
         return MILSPEC_W20_BY_SEVERITY_KT[self.turbulence_severity] * KNOT_M_S
-
-
-def _wrap(angle: np.ndarray | float) -> np.ndarray:
-    """Wrap to (-pi, pi]."""
-    return np.pi - np.mod(np.pi - np.asarray(angle, dtype=float), 2.0 * np.pi)
 
 
 class _LocalTangent:
@@ -522,7 +518,7 @@ class JsbsimPlant(Plant):
         after = self._read_state(previous=before)
         self._state = after
         d_a = (after.speed_m_s - before.speed_m_s) / dt_s - a
-        d_om = _wrap(after.course_rad - before.course_rad) / dt_s - om
+        d_om = wrap_angle(after.course_rad - before.course_rad) / dt_s - om
         dead = ~self._alive
         d_a[dead] = np.nan
         d_om[dead] = np.nan

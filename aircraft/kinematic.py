@@ -9,8 +9,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from aircraft.base import PlanarState, Plant, PlantError, PlantTelemetry, wrap_pi
+from aircraft.base import PlanarState, Plant, PlantError, PlantTelemetry
 from aircraft.disturbance import Disturbance, NoDisturbance
+from controller.geometry import wrap_angle
 
 
 class UnicyclePlant(Plant):
@@ -25,7 +26,7 @@ class UnicyclePlant(Plant):
             raise PlantError("initial state must be finite")
         if substeps < 1:
             raise PlantError(f"substeps must be >= 1, got {substeps}")
-        x[:, 3] = wrap_pi(x[:, 3])
+        x[:, 3] = wrap_angle(x[:, 3])
         self._x = x
         self._t = float(t0_s)
         self._dist = disturbance if disturbance is not None else NoDisturbance()
@@ -69,7 +70,7 @@ class UnicyclePlant(Plant):
             k4 = self._rhs(t + h, x + h * k3, a, w)
             x = x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
             t += h
-        x[:, 3] = wrap_pi(x[:, 3])
+        x[:, 3] = wrap_angle(x[:, 3])
         self._x, self._t = x, t
 
     def telemetry(self) -> PlantTelemetry:

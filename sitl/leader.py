@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from controller.geometry import wrap_angle
 from sitl.scenario import LeaderSpec
 
 #: Integration grid of the leader position [s].
@@ -40,7 +41,7 @@ class LeaderTrajectory:
         pick = slice(None, None, substeps)
         self.sample_dt_s = sample_dt_s
         self.samples = np.stack(
-            [pos[pick, 0], pos[pick, 1], v[pick], np.pi - np.mod(np.pi - th[pick], 2 * np.pi), a[pick], w[pick]],
+            [pos[pick, 0], pos[pick, 1], v[pick], wrap_angle(th[pick]), a[pick], w[pick]],
             axis=1,
         )
 
