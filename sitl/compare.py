@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import json
 import logging
-import os
 from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
@@ -22,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from controller.hocbf import barrier_geometry, psi_1, speed_barrier
+from sitl.atomic_file import write_text_atomic
 from sitl.methods import build_controller
 from sitl.metrics import obstacle_clearance, pairwise_separation, summarize
 from sitl.run import RunLog, run_scenario
@@ -254,8 +254,6 @@ def write_table(result: dict[str, Any], out_dir: Path, command: str | None = Non
     for name, text in (("table1.md", render_markdown(result, command)),
                        ("table1.json", json.dumps(payload, indent=2) + "\n")):
         path = out_dir / name
-        tmp = path.with_name(path.name + ".tmp")
-        tmp.write_text(text, encoding="utf-8")
-        os.replace(tmp, path)
+        write_text_atomic(path, text)
         paths.append(path)
     return paths

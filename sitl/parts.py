@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
-import os
 import time
 from pathlib import Path
 
 import numpy as np
+
+from sitl.atomic_file import replacing, write_text_atomic
 
 #: The progress file is rewritten at most this often [s of wall time].
 PROGRESS_PERIOD_S = 0.25
@@ -15,9 +16,8 @@ PROGRESS_PERIOD_S = 0.25
 def write_part(path: Path, arrays: dict[str, np.ndarray]) -> None:
     """Write ``arrays`` to ``path`` (.npz) through a temporary file, so a reader never sees half a file."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp.npz")
-    np.savez(tmp, **arrays)
-    os.replace(tmp, path)
+    with replacing(path, ".tmp.npz") as tmp:  # np.savez appends .npz to a name without it
+        np.savez(tmp, **arrays)
 
 
 def read_part(path: Path) -> dict[str, np.ndarray]:
@@ -39,9 +39,7 @@ class ProgressWriter:
         if now - self._last < PROGRESS_PERIOD_S and done < self.total:
             return
         self._last = now
-        tmp = self.path.with_name(self.path.name + ".tmp")
-        tmp.write_text(f"{done} {self.total}\n", encoding="utf-8")
-        os.replace(tmp, self.path)
+        write_text_atomic(self.path, f"{done} {self.total}\n")
 
     def close(self) -> None:
         """Nothing to release (the file is rewritten whole each time); here for symmetry with ``with``."""

@@ -9,12 +9,12 @@ from __future__ import annotations
 
 import logging
 import math
-import os
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
 
+from sitl.atomic_file import replacing
 from sitl.metrics import obstacle_clearance, separation_events
 from sitl.recorder import RUNLOG_NAME, SEPARATION_PROBE_FACTOR, UAV_COLOURS, RunContext, load_run_npz
 from sitl.run import RunLog
@@ -60,9 +60,8 @@ def _save(fig: Figure, path: Path) -> Path:
     from matplotlib.backends.backend_agg import FigureCanvasAgg
 
     FigureCanvasAgg(fig)
-    tmp = path.with_name(path.stem + ".tmp.png")
-    fig.savefig(tmp, format="png")
-    os.replace(tmp, path)
+    with replacing(path, ".tmp.png") as tmp:
+        fig.savefig(tmp, format="png")
     return path
 
 

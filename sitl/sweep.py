@@ -27,6 +27,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from sitl.atomic_file import replacing, write_text_atomic
 from sitl.generate import scenario_from_dict
 from sitl.metrics import summarize, write_json_atomic
 from sitl.run import run_scenario
@@ -283,12 +284,10 @@ def write_results(summaries: list[dict[str, Any]], specs: list[RunSpec], out: Pa
     fields: list[str] = []
     for row in rows:
         fields.extend(k for k in row if k not in fields)
-    tmp = out / "results.csv.tmp"
-    with tmp.open("w", newline="", encoding="utf-8") as fh:
+    with replacing(out / "results.csv") as tmp, tmp.open("w", newline="", encoding="utf-8") as fh:
         writer = csv.DictWriter(fh, fieldnames=fields)
         writer.writeheader()
         writer.writerows(rows)
-    os.replace(tmp, out / "results.csv")
     groups: dict[tuple, list[dict[str, Any]]] = {}
     for spec, summary in zip(specs, summaries, strict=True):
         groups.setdefault(tuple((k, v) for k, v in spec.settings if k != "seed"), []).append(summary)
@@ -301,9 +300,7 @@ def write_results(summaries: list[dict[str, Any]], specs: list[RunSpec], out: Pa
         cells = [label, str(len(group)), str(sum(1 for g in group if g.get("collisions", 0) > 0))]
         cells += [_aggregate([g.get(f) for g in group], how) for f, how in AGGREGATES]
         lines.append("| " + " | ".join(cells) + " |")
-    tmp = out / "sweep.md.tmp"
-    tmp.write_text("\n".join(lines) + "\n", encoding="utf-8")
-    os.replace(tmp, out / "sweep.md")
+    write_text_atomic(out / "sweep.md", "\n".join(lines) + "\n")
 
 
 def _aggregate(values: list[Any], how: str) -> str:

@@ -19,7 +19,7 @@ ROOT = Path(__file__).resolve().parent.parent
 SCENARIOS = ROOT / "scenarios"
 
 UNIT_MODULES = frozenset({
-    "test_baselines", "test_bridge_mapping", "test_graph_observer", "test_head_on", "test_hocbf",
+    "test_atomic_file", "test_baselines", "test_bridge_mapping", "test_graph_observer", "test_head_on", "test_hocbf",
     "test_mavlink_signing", "test_qp", "test_scale", "test_scenario", "test_speed_paths", "test_swarm_faults",
 })
 INTEGRATION_MODULES = frozenset({
