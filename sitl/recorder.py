@@ -38,6 +38,7 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from controller.geometry import wrap_angle
+from sitl.atomic_file import replacing
 from sitl.metrics import obstacle_clearance, separation_events
 from sitl.run import RunLog
 from sitl.scenario import Scenario
@@ -205,10 +206,8 @@ def save_run_npz(path: Path, ctx: RunContext, log: RunLog) -> Path:
     for f in fields(RunContext):
         arrays[_CTX_PREFIX + f.name] = np.asarray(getattr(ctx, f.name))
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    with tmp.open("wb") as fh:
+    with replacing(path) as tmp, tmp.open("wb") as fh:
         np.savez(fh, **arrays)
-    os.replace(tmp, path)
     return path
 
 
