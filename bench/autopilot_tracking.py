@@ -18,7 +18,6 @@ from __future__ import annotations
 import argparse
 import math
 import shutil
-import sys
 import tempfile
 import time
 from collections.abc import Callable
@@ -27,11 +26,9 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parent.parent
-if str(ROOT) not in sys.path:
-    sys.path.insert(0, str(ROOT))
+from aircraft.jsbsim_plant import JsbsimPlant, JsbsimPlantConfig
 
-from aircraft.jsbsim_plant import JsbsimPlant, JsbsimPlantConfig  # noqa: E402
+ROOT = Path(__file__).resolve().parent.parent
 
 CONTROL_DT_S = 0.02
 """Controller / lockstep period [s] (50 Hz)."""

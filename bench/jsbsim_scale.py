@@ -22,12 +22,10 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parent.parent
-if str(ROOT) not in sys.path:
-    sys.path.insert(0, str(ROOT))
+from sitl.mavlink_run import load_scenario_with
+from sitl.timing import time_bare_fleet, time_mavlink
 
-from sitl.mavlink_run import load_scenario_with  # noqa: E402
-from sitl.timing import time_bare_fleet, time_mavlink  # noqa: E402
+ROOT = Path(__file__).resolve().parent.parent
 
 TARGET_RTF = 1.0
 #: Port bases of this bench (away from the scenario's and bench/sitl_rtf.py's).

@@ -17,12 +17,11 @@ import tempfile
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
+from sitl.recorder import RECORDING_NAME, RUNLOG_NAME, RunContext, record_run, save_run_npz
+from sitl.run import RunLog, run_scenario
+from sitl.scenario import Scenario, load_scenario
 
-from sitl.recorder import RECORDING_NAME, RUNLOG_NAME, RunContext, record_run, save_run_npz  # noqa: E402
-from sitl.run import RunLog, run_scenario  # noqa: E402
-from sitl.scenario import Scenario, load_scenario  # noqa: E402
+ROOT = Path(__file__).resolve().parent.parent
 
 DEFAULT_SCENARIO = ROOT / "scenarios" / "paper_5uav.toml"
 DEFAULT_REPEATS = 3

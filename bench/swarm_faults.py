@@ -16,12 +16,11 @@ import subprocess
 import sys
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
+from sitl.mavlink_run import load_scenario_with
+from sitl.metrics import summarize
+from sitl.run import run_scenario
 
-from sitl.mavlink_run import load_scenario_with  # noqa: E402
-from sitl.metrics import summarize  # noqa: E402
-from sitl.run import run_scenario  # noqa: E402
+ROOT = Path(__file__).resolve().parent.parent
 
 PAPER_CASES = (
     ("ideal", ()),
