@@ -33,6 +33,7 @@ def random_feasible_problems(rng: np.random.Generator, n: int, k: int) -> tuple[
     return u_nom, QpRows(e, c, speed_e, speed_c)
 
 
+@pytest.mark.integration  # 10^4 OSQP solves: 5 s on an idle machine, 20 s under load
 def test_exact_matches_osqp_on_random_problems():
     rng = np.random.default_rng(0)
     u_nom, rows = random_feasible_problems(rng, N_PROBLEMS + N_SPARE, K_ROWS)
