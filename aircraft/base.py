@@ -14,11 +14,6 @@ from types import TracebackType
 import numpy as np
 
 
-def wrap_pi(angle_rad: np.ndarray | float) -> np.ndarray:
-    """Wrap angles to (-pi, pi] (the same convention as the controller's)."""
-    return np.pi - np.mod(np.pi - np.asarray(angle_rad, dtype=float), 2.0 * np.pi)
-
-
 class PlantError(RuntimeError):
     """A plant could not be built or stepped; the message says what to change."""
 
@@ -42,12 +37,6 @@ class PlanarState:
     def position_m(self) -> np.ndarray:
         """Positions, shape (N, 2): columns north, east."""
         return np.stack([self.north_m, self.east_m], axis=1)
-
-    def velocity_m_s(self) -> np.ndarray:
-        """Ground velocities, shape (N, 2): columns north, east."""
-        return np.stack(
-            [self.speed_m_s * np.cos(self.course_rad), self.speed_m_s * np.sin(self.course_rad)], axis=1
-        )
 
     def as_array(self) -> np.ndarray:
         """Shape (N, 4): north, east, speed, course."""

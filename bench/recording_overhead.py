@@ -19,14 +19,13 @@ import tempfile
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
+from sitl.metrics import summarize
+from sitl.recorder import record_run
+from sitl.run import RunLog, run_scenario
+from sitl.runfile import RECORDING_NAME, RUNLOG_NAME, RunContext, save_run_npz
+from sitl.scenario import Scenario, load_scenario
 
-from sitl.metrics import summarize  # noqa: E402
-from sitl.recorder import record_run  # noqa: E402
-from sitl.run import RunLog, run_scenario  # noqa: E402
-from sitl.runfile import RECORDING_NAME, RUNLOG_NAME, RunContext, save_run_npz  # noqa: E402
-from sitl.scenario import Scenario, load_scenario  # noqa: E402
+ROOT = Path(__file__).resolve().parent.parent
 
 DEFAULT_SCENARIO = ROOT / "scenarios" / "paper_5uav.toml"
 DEFAULT_REPEATS = 3

@@ -22,12 +22,10 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parent.parent
-if str(ROOT) not in sys.path:
-    sys.path.insert(0, str(ROOT))
+from sitl.scenario import load_scenario
+from sitl.timing import time_bare_fleet, time_mavlink
 
-from sitl.scenario import load_scenario  # noqa: E402
-from sitl.timing import time_bare_fleet, time_mavlink  # noqa: E402
+ROOT = Path(__file__).resolve().parent.parent
 
 TARGET_RTF = 10.0
 TARGET_FRACTION = 0.6

@@ -9,7 +9,8 @@ half-way) never leaves half a file.
 from __future__ import annotations
 
 import os
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import IO
 
@@ -36,17 +37,24 @@ def check_out_dir(path: Path, what: str = "--out") -> Path:
     return path
 
 
+@contextmanager
+def replacing(path: Path) -> Iterator[Path]:
+    """A temporary path beside ``path`` (its folder made if missing) for a writer that wants a name; when the block
+    ends without error it becomes ``path`` (``os.replace``), otherwise it is removed and ``path`` is left as it
+    was.  The temporary name keeps the suffix (some writers append their own otherwise)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp{path.suffix}")
+    try:
+        yield tmp
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
 def write_atomic(path: Path, write: Callable[[IO[bytes]], object]) -> Path:
     """Write ``path`` whole: ``write`` fills a temporary file beside it, which then replaces ``path``."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        with tmp.open("wb") as fh:
-            write(fh)
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
+    with replacing(path) as tmp, tmp.open("wb") as fh:
+        write(fh)
     return path
 
 

@@ -8,14 +8,13 @@ once more at the end, so a process that is killed (even by SIGKILL) leaves what 
 
 from __future__ import annotations
 
-import os
 import time
 from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 
-from sitl.outputs import write_atomic
+from sitl.outputs import write_atomic, write_text_atomic
 
 #: The progress file is rewritten at most this often [s of wall time].
 PROGRESS_PERIOD_S = 0.25
@@ -70,9 +69,7 @@ class ProgressWriter:
         if now - self._last < PROGRESS_PERIOD_S and done < self.total:
             return
         self._last = now
-        tmp = self.path.with_name(self.path.name + ".tmp")
-        tmp.write_text(f"{done} {self.total}\n", encoding="utf-8")
-        os.replace(tmp, self.path)
+        write_text_atomic(self.path, f"{done} {self.total}\n")
 
     def close(self) -> None:
         """Nothing to release (the file is rewritten whole each time); here for symmetry with ``with``."""

@@ -57,6 +57,7 @@ def test_an_unwritable_out_is_refused_at_once(tmp_path: Path, capsys: pytest.Cap
     assert sorted(tmp_path.rglob("*")) == before  # nothing written, nothing flown
 
 
+@pytest.mark.integration  # flies a short run to have something to plot
 @pytest.mark.parametrize("kind", ["under a file", "an existing file", "under /proc", "a name too long",
                                   "under /dev/null"])
 def test_plot_refuses_an_unwritable_figure_folder(tmp_path: Path, capsys: pytest.CaptureFixture[str],
