@@ -223,8 +223,8 @@ class MavlinkSpec:
     ``plants_per_process`` / ``agents_per_process`` group several UAVs in one process.  A lockstep peer
     silent for ``resend_s`` is sent the last packets again; after ``timeout_s`` the run stops.
 
-    ``signing`` (``on``, the default, or ``off``): MAVLink 2 signing of every link (agent <-> plant and the swarm
-    link).  ``signing_key_file``: a file with a 32-byte key as 64 hex digits, the key an operator gives a ground
+    ``signing`` (``on``, the default, or ``off``): MAVLink 2 signing of the command links (agent <-> plant; the
+    swarm link carries no commands and is not signed, see docs/reliability.md).  ``signing_key_file``: a file with a 32-byte key as 64 hex digits, the key an operator gives a ground
     station to command the plants (a relative path is relative to the current directory); without one,
     ``sitl run`` makes a fresh key for each run, known only to its own processes, so a process of another run, or
     any other, cannot command its plants.  A plant started by hand (``sitl plant``) without a key file does not
