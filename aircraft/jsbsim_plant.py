@@ -526,6 +526,14 @@ class JsbsimPlant(Plant):
         self._telemetry = None
         self._check_events()
 
+    def run_physics_only(self, n_steps: int) -> None:
+        """``n_steps`` JSBSim steps of every UAV with no autopilot and no state read (the surfaces stay where they
+        were): the JSBSim-only limit the benchmarks compare against.  The plant's own clock does not move."""
+        for fdm in self._fdms:
+            run = fdm.run
+            for _ in range(n_steps):
+                run()
+
     def telemetry(self) -> PlantTelemetry:
         """Disturbance over the last step (shape (N,), NaN before the first step) and extras.
 

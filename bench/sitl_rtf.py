@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from sitl.scenario import load_scenario
-from sitl.timing import time_bare_fleet, time_mavlink
+from sitl.timing import time_bare_fleet, time_jsbsim_only, time_mavlink, time_plant_only
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -66,8 +66,13 @@ def main() -> int:
           f"JSBSim dt {s.jsbsim.physics_dt_s * 1e3:.1f} ms, {os.cpu_count()} CPUs, "
           f"load average {os.getloadavg()[0]:.2f} at start")
     bare_rtf: list[float] = []
+    limit_rtf: list[float] = []
+    plant_rtf: list[float] = []
     mav: dict[str, list[tuple[float, float]]] = {label: [] for label, _, _ in rows}
     for r in range(args.repeats):
+        limit_rtf.append(time_jsbsim_only(scenario, sets))
+        plant_rtf.append(time_plant_only(scenario, sets))
+        print(f"run {r}: JSBSim only     {limit_rtf[-1]:6.1f}x, plants only (JSBSim + autopilot) {plant_rtf[-1]:6.1f}x")
         rtf, pos_bare, sum_bare = bare(scenario, sets)
         bare_rtf.append(rtf)
         print(f"run {r}: bare            {rtf:6.1f}x  (min sep {sum_bare['min_separation_m']:.1f} m)")
@@ -78,16 +83,19 @@ def main() -> int:
             print(f"run {r}: mavlink {label} total {total:6.1f}x, loop {loop:6.1f}x  "
                   f"(min sep {sum_mav['min_separation_m']:.1f} m, max |p_mavlink - p_bare| {diff:.2f} m)")
     b = float(np.median(bare_rtf))
+    limit, plants = float(np.median(limit_rtf)), float(np.median(plant_rtf))
     print(f"\nmedian over {args.repeats} run(s); targets: mavlink >= {TARGET_RTF:.0f}x and >= "
-          f"{TARGET_FRACTION:.0%} of bare")
-    print(f"  bare loop                 {b:6.1f}x real time")
+          f"{TARGET_FRACTION:.0%} of bare; each figure also as a share of the JSBSim-only limit")
+    print(f"  JSBSim only (the limit)   {limit:6.1f}x real time")
+    print(f"  plants only               {plants:6.1f}x real time ({plants / limit:.0%} of the limit)")
+    print(f"  bare loop                 {b:6.1f}x real time ({b / limit:.0%} of the limit)")
     width = max(len(label) for label in mav)
     for label, runs in mav.items():
         total = float(np.median([t for t, _ in runs]))
         loop = float(np.median([lo for _, lo in runs]))
         ok = "meets" if total >= TARGET_RTF and total >= TARGET_FRACTION * b else "MISSES"
-        print(f"  mavlink lockstep {label:<{width}s} {total:6.1f}x total ({total / b:.0%} of bare), "
-              f"{loop:6.1f}x loop ({loop / b:.0%}) -> {ok} the targets (total)")
+        print(f"  mavlink lockstep {label:<{width}s} {total:6.1f}x total ({total / b:.0%} of bare, {total / limit:.0%} "
+              f"of the limit), {loop:6.1f}x loop ({loop / b:.0%}) -> {ok} the targets (total)")
     print(f"load average {os.getloadavg()[0]:.2f} at end")
     return 0
 

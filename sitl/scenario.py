@@ -224,15 +224,16 @@ class MavlinkSpec:
     silent for ``resend_s`` is sent the last packets again; after ``timeout_s`` the run stops.
 
     ``signing`` (``on``, the default, or ``off``): MAVLink 2 signing of the command links (agent <-> plant; the
-    swarm link carries no commands and is not signed, see docs/reliability.md).  ``signing_key_file``: a file with a 32-byte key as 64 hex digits, the key an operator gives a ground
-    station to command the plants (a relative path is relative to the current directory); without one,
-    ``sitl run`` makes a fresh key for each run, known only to its own processes, so a process of another run, or
-    any other, cannot command its plants.  A plant started by hand (``sitl plant``) without a key file does not
-    sign.  Only HEARTBEAT is accepted unsigned (``bridge.guard``).
-    Link loss (``bridge.commands``): a plant whose
-    agent has been heard enters the failsafe (hold altitude and speed, wings level) after ``failsafe_after_s``
-    of sim time without an agent command, or, in lockstep, once it has waited ``failsafe_wait_s`` of wall time
-    for a tick's command.
+    swarm link carries no commands and is not signed, see docs/reliability.md).  ``signing_key_file``: a file
+    with a 32-byte key as 64 hex digits, the key an operator gives a ground station to command the plants (a
+    relative path is relative to the current directory); without one, ``sitl run`` makes a fresh key for each
+    run, known only to its own processes, so a process of another run, or any other, cannot command its plants.
+    A plant started by hand (``sitl plant``) without a key file does not sign.  Only HEARTBEAT is accepted
+    unsigned (``bridge.guard``).
+
+    Link loss (``bridge.commands``): a plant whose agent has been heard enters the failsafe (hold altitude and
+    speed, wings level) after ``failsafe_after_s`` of sim time without an agent command, or, in lockstep, once
+    it has waited ``failsafe_wait_s`` of wall time for a tick's command.
 
     ``busy_wait_s``: a lockstep wait (plant for its command, agent for telemetry and swarm packets) polls
     without sleeping for this long [s of wall time] before it sleeps, so a hand-over costs no process wake-up

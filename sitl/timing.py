@@ -8,6 +8,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from controller.agent import AgentController, AgentState, StepOutput
 from sitl.metrics import summarize
 from sitl.run import RunLog, run_scenario
@@ -41,6 +43,37 @@ class TimedRun:
     rtf_loop: float
     log: RunLog
     summary: dict[str, Any]
+
+
+def time_jsbsim_only(scenario: Path, sets: list[str]) -> float:
+    """Real-time factor of JSBSim alone: every UAV's flight model stepped at the physics rate for the scenario's
+    duration, no autopilot, no controller (the limit of the JSBSim path)."""
+    from sitl.fleet import build_plants
+
+    s = load_scenario(scenario, sets)
+    plants = build_plants(s, range(1, s.n_uav + 1))
+    try:
+        t0 = time.perf_counter()
+        for p in plants:
+            p.run_physics_only(round(s.duration_s / s.jsbsim.physics_dt_s))
+        return s.duration_s / (time.perf_counter() - t0)
+    finally:
+        for p in plants:
+            p.close()
+
+
+def time_plant_only(scenario: Path, sets: list[str]) -> float:
+    """Real-time factor of the plants alone: JSBSim and the Python autopilot under a constant (a, omega) = 0, no
+    controller and no MAVLink."""
+    from sitl.fleet import FleetPlant, build_plants
+
+    s = load_scenario(scenario, sets)
+    with FleetPlant(build_plants(s, range(1, s.n_uav + 1))) as plant:
+        zero = np.zeros(s.n_uav)
+        t0 = time.perf_counter()
+        for _ in range(s.n_ticks):
+            plant.step(zero, zero, s.control_dt_s)
+        return s.duration_s / (time.perf_counter() - t0)
 
 
 def time_bare_fleet(scenario: Path, sets: list[str]) -> TimedRun:
