@@ -9,21 +9,34 @@ h = r - D_s:
   towards o; with that choice psi_bar_1 is not a lower bound of psi_1.
 * D_i = wrap(theta_i - phi), D_o = wrap(theta_o - phi - pi).
 * psi_1 = h' + k4 h = v_i cos D_i + v_o cos D_o + k4 h (exact).
-* psi_bar_1 = v_i (1 - |D_i|) + v_o (1 - |D_o|) + k4 h <= psi_1, because cos D >= 1 - |D|.
+* psi_bar_1 = v_i (1 - H(D_i)) + v_o (1 - H(D_o)) + k4 h <= psi_1, because cos D >= 1 - |D| >= 1 - H(D).
 * phi' = (dp_x dv_y - dp_y dv_x) / r^2 with dv = p_i' - p_o'.
+
+H is |D| with its kink at D = 0 rounded off over the band |D| < b (``kink_band_rad``):
+
+    H(D) = |D|                      for |D| >= b,     H'(D) = sgn(D)
+    H(D) = D^2 / (2 b) + b / 2      for |D| <  b,     H'(D) = D / b
+
+H >= |D| everywhere, H is continuously differentiable through D = 0, and equals the paper's |D| outside the
+band.  With the paper's |D| and sgn(0) = 0, a row puts no limit on omega exactly when a UAV flies straight
+away from the other body (D = 0), while the one-sided derivative of |D| there is |D'| > 0: the HOCBF condition
+then fails for most inputs.  With H the derivative is H'(D) D' on both sides, so the rows below hold through
+D = 0.  The kink of |D| at D = +-pi (flying straight at o) is a maximum of H: moving off it in either direction
+lowers H, so the one-sided derivative of -H there is |D'| and either sign's row is sufficient (b = 0 gives the
+paper's |D|, kink included).
 
 Requiring psi_bar_1' + k5 psi_bar_1 >= 0 for every disturbance |delta_a| <= da_max, |delta_w| <= dw_max
 gives one row per agent, E u_i <= c with u_i = [a_i, omega_i]:
 
-    E = [|D_i| - 1,  v_i sgn(D_i)]
-    c = v_i sgn(D_i) phi' - da_max |1 - |D_i|| - dw_max v_i + k4 v_i cos D_i
-        + share * k5 [v_i (1 - |D_i|) + v_o (1 - |D_o|) + k4 h]
+    E = [H(D_i) - 1,  v_i H'(D_i)]
+    c = v_i H'(D_i) phi' - da_max |1 - H(D_i)| - dw_max v_i |H'(D_i)| + k4 v_i cos D_i
+        + share * k5 [v_i (1 - H(D_i)) + v_o (1 - H(D_o)) + k4 h]
 
 with share = 1/2 for a UAV pair (each agent carries half of the pair's k5 term, so the two rows add up to the
 pair condition) and share = 1 for an obstacle.  The paper prints -da_max (1 - |D_i|), which adds slack instead
 of removing it when |D_i| > 1; the worst case needs the absolute value.
 
-Head-on geometry (flying straight at o) is D_i = +-pi; the wrap puts it at +pi, so sgn(D_i) = +1 there and the
+Head-on geometry (flying straight at o) is D_i = +-pi; the wrap puts it at +pi, so H'(D_i) = +1 there and the
 row asks for a left turn (omega < 0) or braking, deterministically.
 
 Speed CBF, v_c = (v_max + v_min) / 2, h_v = ((v_max - v_min) / 2)^2 - (v - v_c)^2:
@@ -45,6 +58,10 @@ from controller.geometry import wrap_angle
 MIN_RANGE_M = 1e-9
 #: Right-hand side given to a row slot that holds no body (always satisfied).
 INACTIVE_RHS = 1e30
+#: Half-width b [rad] of the band around D = 0 over which |D| is rounded off (module docstring): wide enough that
+#: the rows' omega coefficient v H'(D) changes smoothly; it lowers psi_bar_1 by at most v b / 2, and only while a
+#: UAV flies nearly straight away from the other body.
+KINK_BAND_RAD = 0.2
 
 
 class HocbfConfigError(ValueError):
@@ -67,8 +84,11 @@ class HocbfParams:
     v_max_m_s: float
     da_max_m_s2: float
     dw_max_rad_s: float
+    kink_band_rad: float = KINK_BAND_RAD
 
     def __post_init__(self) -> None:
+        if not (np.isfinite(self.kink_band_rad) and 0 <= self.kink_band_rad < 1):
+            raise HocbfConfigError(f"kink_band_rad must be in [0, 1), got {self.kink_band_rad}")
         for name in ("d_s_m", "k4", "k5", "k6", "v_min_m_s", "v_max_m_s"):
             value = getattr(self, name)
             if not (np.isfinite(value) and value > 0):
@@ -122,9 +142,23 @@ def barrier_geometry(
     return BarrierGeometry(h=r - safe_distance_m, d_i=d_i, d_o=d_o, phi_dot=phi_dot)
 
 
-def psi_bar_1(geo: BarrierGeometry, v_i: np.ndarray, v_o: np.ndarray, k4: float) -> np.ndarray:
-    """The sufficient first-order barrier v_i (1 - |D_i|) + v_o (1 - |D_o|) + k4 h, shape (N, K)."""
-    return v_i[:, None] * (1.0 - np.abs(geo.d_i)) + v_o * (1.0 - np.abs(geo.d_o)) + k4 * geo.h
+def rounded_abs(d: np.ndarray, band_rad: float = KINK_BAND_RAD) -> tuple[np.ndarray, np.ndarray]:
+    """H(D) and H'(D) of the module docstring: |D| rounded off over |D| < band_rad (band 0: |D|, sgn(D))."""
+    abs_d = np.abs(d)
+    if band_rad <= 0:
+        return abs_d, np.sign(d)
+    inside = abs_d < band_rad
+    value = np.where(inside, d * d / (2.0 * band_rad) + 0.5 * band_rad, abs_d)
+    slope = np.where(inside, d / band_rad, np.sign(d))
+    return value, slope
+
+
+def psi_bar_1(geo: BarrierGeometry, v_i: np.ndarray, v_o: np.ndarray, k4: float,
+              band_rad: float = KINK_BAND_RAD) -> np.ndarray:
+    """The sufficient first-order barrier v_i (1 - H(D_i)) + v_o (1 - H(D_o)) + k4 h, shape (N, K)."""
+    h_i, _ = rounded_abs(geo.d_i, band_rad)
+    h_o, _ = rounded_abs(geo.d_o, band_rad)
+    return v_i[:, None] * (1.0 - h_i) + v_o * (1.0 - h_o) + k4 * geo.h
 
 
 def psi_1(geo: BarrierGeometry, v_i: np.ndarray, v_o: np.ndarray, k4: float) -> np.ndarray:
@@ -142,17 +176,16 @@ def barrier_rows(
     """Rows E (N, K, 2) and right-hand sides c (N, K) of E u_i <= c; ``k5_share`` is 1/2 (pairs) or 1,
     a scalar or one value per body (K,)."""
     vi = v_i[:, None]
-    abs_d = np.abs(geo.d_i)
-    sgn = np.sign(geo.d_i)
+    abs_d, slope = rounded_abs(geo.d_i, params.kink_band_rad)
     e = np.empty((*geo.d_i.shape, 2))
     e[..., 0] = abs_d - 1.0
-    e[..., 1] = vi * sgn
+    e[..., 1] = vi * slope
     c = (
-        vi * sgn * geo.phi_dot
+        vi * slope * geo.phi_dot
         - params.da_max_m_s2 * np.abs(1.0 - abs_d)
-        - params.dw_max_rad_s * vi
+        - params.dw_max_rad_s * vi * np.abs(slope)
         + params.k4 * vi * np.cos(geo.d_i)
-        + k5_share * params.k5 * psi_bar_1(geo, v_i, v_o, params.k4)
+        + k5_share * params.k5 * psi_bar_1(geo, v_i, v_o, params.k4, params.kink_band_rad)
     )
     return e, c
 

@@ -72,10 +72,10 @@ def test_nonrobust_rows_equal_robust_rows_with_bounds_zero() -> None:
                      (r_non.speed_e, r_zero.speed_e), (r_non.speed_c, r_zero.speed_c)):
             np.testing.assert_array_equal(a, b)
         np.testing.assert_array_equal(r_non.collision_e, r_rob.collision_e)
-        # the robust rows remove exactly da_max |1 - |D_i|| + dw_max v_i from each right-hand side
+        # the robust rows remove exactly da_max |1 - H(D_i)| + dw_max v_i |H'(D_i)| from each right-hand side
         live = r_rob.collision_c < 1e29
-        abs_d = 1.0 + r_rob.collision_e[..., 0]  # E = [|D_i| - 1, v_i sgn D_i]
-        removed = hp.da_max_m_s2 * np.abs(1.0 - abs_d) + hp.dw_max_rad_s * spd[:, None]
+        abs_d = 1.0 + r_rob.collision_e[..., 0]  # E = [H(D_i) - 1, v_i H'(D_i)]
+        removed = hp.da_max_m_s2 * np.abs(1.0 - abs_d) + hp.dw_max_rad_s * np.abs(r_rob.collision_e[..., 1])
         np.testing.assert_allclose((r_non.collision_c - r_rob.collision_c)[live], removed[live], atol=1e-9)
         dv = np.abs(spd - hp.v_centre_m_s)
         np.testing.assert_allclose(r_non.speed_c - r_rob.speed_c, dv * hp.da_max_m_s2, atol=1e-12)

@@ -1,5 +1,6 @@
-"""`sitl compare` and the adversarial disturbance: the table is computed, the adversary stays in its bounds and
-is harsher than the paper's sinusoid, and the proposed method stays safe under it."""
+"""`sitl compare` and the adversarial disturbance: the table's figures are those of the runs, the adversary stays
+in its bounds and picks the candidate that minimises its predicted barrier, and the proposed method stays safe
+under it."""
 
 from __future__ import annotations
 
@@ -12,10 +13,11 @@ import numpy as np
 import pytest
 from tomlgen import toml_dumps
 
-from aircraft.disturbance import AdversarialDisturbance
+from aircraft.disturbance import ADVERSARY_CANDIDATES, AdversarialDisturbance
 from sitl.cli import main
 from sitl.compare import COMPARE_METHODS, PAPER_TABLE1, barrier_minima, compare_methods, render_markdown, write_table
 from sitl.methods import build_controller
+from sitl.metrics import pairwise_separation
 from sitl.run import run_scenario
 from sitl.scenario import Scenario, load_scenario
 
@@ -54,6 +56,18 @@ def test_compare_rows_are_measured(short_result, tmp_path) -> None:
         paper.pop("time_ratio_to_proposed")
         assert paper == PAPER_TABLE1[m]
     assert res["methods"]["robust_hocbf"]["time_ratio_to_proposed"] == 1.0
+    # the safety figures are those of the method's own run, recomputed here from its trajectory
+    base = _with(_load("paper_5uav"), duration_s=SHORT_S, disturbance="adversarial")
+    obst = base.obstacles()
+    for m in ("robust_hocbf", "hocbf_nonrobust", "potential_field"):
+        sm = dataclasses.replace(base, method=m)
+        pos = run_scenario(sm, controller=build_controller(sm)).position_m
+        d = pos[:, :, None, :] - obst.centre_m[None, None]
+        row = res["methods"][m]
+        assert row["min_separation_m"] == pytest.approx(float(pairwise_separation(pos).min()), abs=1e-12)
+        assert row["min_obstacle_clearance_m"] == pytest.approx(
+            float((np.hypot(d[..., 0], d[..., 1]) - obst.safe_radius_m).min()), abs=1e-12)
+        assert row["collision_avoidance"] == (row["min_separation_m"] >= 2.0 and row["min_obstacle_clearance_m"] >= 0)
     paths = write_table(res, tmp_path, "sitl compare x")
     assert {p.name for p in paths} == {"table1.md", "table1.json"}
     stored = json.loads((tmp_path / "table1.json").read_text())
@@ -113,22 +127,54 @@ def test_adversary_stays_in_bounds_and_is_deterministic() -> None:
     assert choice[0, 1] == -1.0
 
 
-@pytest.fixture(scope="module")
-def paper_minima() -> dict[tuple[str, str], dict]:
-    s = _load("paper_5uav")
-    out = {}
-    for method in ("robust_hocbf", "hocbf_nonrobust"):
-        for dist in ("sinusoid", "adversarial"):
-            sm = _with(s, method=method, disturbance=dist)
-            out[(method, dist)] = barrier_minima(sm, run_scenario(sm, controller=build_controller(sm)))
+def _coast_margin(adv: AdversarialDisturbance, state: np.ndarray, centres: np.ndarray, safe: np.ndarray,
+                  d_s: float, lookahead_s: float, fine_step_s: float) -> np.ndarray:
+    """The adversary's objective written out again: the smallest barrier (C, N) of each UAV coasting under each
+    candidate held constant (fine explicit steps, speed floored at 0), against still obstacles and other UAVs
+    flying straight, sampled every ``adv``'s look-ahead step."""
+    n = state.shape[0]
+    out = np.full((ADVERSARY_CANDIDATES.shape[0], n), np.inf)
+    n_fine = round(lookahead_s / fine_step_s)
+    sample_every = round(LOOKAHEAD_STEP_S / fine_step_s)
+    for c, (ca, cw) in enumerate(ADVERSARY_CANDIDATES):
+        p, v, th = state[:, :2].copy(), state[:, 2].copy(), state[:, 3].copy()
+        others = state[:, :2].copy()
+        vel = np.column_stack([state[:, 2] * np.cos(state[:, 3]), state[:, 2] * np.sin(state[:, 3])])
+        for k in range(n_fine + 1):
+            if k % sample_every == 0:
+                dist_o = np.hypot(*(p[:, None, :] - centres[None]).transpose(2, 0, 1)) - safe
+                dist_u = np.hypot(*(p[:, None, :] - others[None]).transpose(2, 0, 1)) - d_s
+                np.fill_diagonal(dist_u, np.inf)
+                out[c] = np.minimum(out[c], np.minimum(dist_o.min(axis=1), dist_u.min(axis=1)))
+            v_next = np.maximum(v + adv.a_amp * ca * fine_step_s, 0.0)
+            th_next = th + adv.omega_amp * cw * fine_step_s
+            p += 0.5 * fine_step_s * (np.column_stack([v * np.cos(th), v * np.sin(th)])
+                                      + np.column_stack([v_next * np.cos(th_next), v_next * np.sin(th_next)]))
+            v, th = v_next, th_next
+            others += fine_step_s * vel
     return out
 
 
-@pytest.mark.parametrize("method", ["robust_hocbf", "hocbf_nonrobust"])
-def test_adversary_is_harsher_than_the_sinusoid(paper_minima, method) -> None:
-    sin, adv = paper_minima[(method, "sinusoid")], paper_minima[(method, "adversarial")]
-    for key in ("h_pair_m", "h_obstacle_m", "psi1_pair", "psi1_obstacle", "h_speed"):
-        assert adv[key] < sin[key], (method, key, adv[key], sin[key])
+#: The adversary's look-ahead and its sampling step [s] in the check below (the scenario defaults).
+LOOKAHEAD_S = 3.0
+LOOKAHEAD_STEP_S = 0.1
+
+
+def test_adversary_picks_the_candidate_with_the_lowest_predicted_barrier() -> None:
+    """What the adversary is defined to do (aircraft.disturbance): per UAV, the candidate of least predicted
+    barrier over the look-ahead, checked against the objective written out again."""
+    s = _with(_load("paper_5uav"), disturbance="adversarial")
+    obst = s.obstacles()
+    adv = AdversarialDisturbance(0.5, 0.1, 2.0, obst.centre_m, obst.safe_radius_m, 0.5, LOOKAHEAD_S,
+                                 LOOKAHEAD_STEP_S)
+    rng = np.random.default_rng(5)
+    for _ in range(20):
+        state = np.column_stack([rng.uniform(20, 70, (5, 2)), rng.uniform(0.5, 3.0, 5), rng.uniform(-3, 3, 5)])
+        ours = _coast_margin(adv, state, obst.centre_m, obst.safe_radius_m, 2.0, LOOKAHEAD_S, 0.001)
+        np.testing.assert_allclose(adv.predicted_margin(state), ours, atol=1e-3)
+        chosen = adv.choose(state)
+        idx = [int(np.flatnonzero(np.all(ch == ADVERSARY_CANDIDATES, axis=1))[0]) for ch in chosen]
+        np.testing.assert_allclose(ours[idx, np.arange(5)], ours.min(axis=0), atol=2e-3)
 
 
 @pytest.mark.parametrize("name", ["paper_5uav", "crossing_groups"])

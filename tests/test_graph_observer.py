@@ -65,3 +65,48 @@ def test_observer_tracks_a_turning_leader_through_a_chain(substep_s):
     errs = np.array(errs)
     assert errs[0, 0] > 1.0
     assert np.all(errs[int(6.0 / dt):] < 1e-2), errs[int(6.0 / dt):].max(axis=0)
+
+
+def test_one_substep_of_the_super_twisting_channels_by_hand():
+    """One explicit-Euler substep of DESIGN section 3's observer for one follower hearing only the leader
+    (a_10 = 1), written out by hand, with four different gains so that each one shows:
+
+        s_v = v0_1 - v0_0 = 1.0 - 2.0 = -1,  s_t = wrap(th0_1 - th0_0) = 0.0 - 0.5 = -0.5   (outside the layers)
+        v0'  = -b_v1 |s_v|^(1/2) sgn(s_v) + a0_1 = +b_v1,        a0' = -b_v2 sgn(s_v) = +b_v2
+        th0' = -b_t1 |s_t|^(1/2) sgn(s_t) + w0_1 = +b_t1 sqrt(0.5) + 0.2,   w0' = +b_t2
+        X' = v0 [cos, sin](th0) - alpha sgn(X - p_0), the sign term solved at the end of the step.
+    """
+    h = 0.01
+    params = ObserverParams(alpha_m_s=2.0, b_v1=1.5, b_v2=1.1, b_theta1=1.3, b_theta2=0.9, substep_s=h)
+    router = InboxRouter(CommGraph.from_edges(1, [(0, 1)]))
+    est = LeaderEstimate(np.array([[1.0, -1.0]]), np.array([1.0]), np.array([0.3]), np.array([0.0]),
+                         np.array([0.2]), np.zeros(1))
+    leader = LeaderEstimate(np.zeros((1, 2)), np.array([2.0]), np.zeros(1), np.array([0.5]), np.zeros(1),
+                            np.zeros(1))
+    nxt = observer_step(est, router.route(est, leader), 0.0, h, params)
+    assert nxt.speed_m_s[0] == pytest.approx(1.0 + h * (0.3 + 1.5 * 1.0), abs=1e-15)
+    assert nxt.accel_m_s2[0] == pytest.approx(0.3 + h * 1.1, abs=1e-15)
+    assert nxt.course_rad[0] == pytest.approx(0.0 + h * (0.2 + 1.3 * np.sqrt(0.5)), abs=1e-15)
+    assert nxt.course_rate_rad_s[0] == pytest.approx(0.2 + h * 0.9, abs=1e-15)
+    # position: drift h v0 [cos 0, sin 0] = (0.01, 0), then the sign term moves each axis by h alpha = 0.02
+    # towards the leader (at about (0.02, 0.01) at the end of the step, farther than 0.02 on both axes)
+    np.testing.assert_allclose(nxt.position_m[0], [1.0 + h * 1.0 - 2.0 * h, -1.0 + 2.0 * h], atol=1e-15)
+    assert nxt.stamp_s[0] == pytest.approx(h)
+
+
+def test_inside_the_layer_the_channels_are_linear():
+    """|s| < layer: |s|^(1/2) sgn(s) becomes s / layer^(1/2) and sgn(s) becomes s / layer (observer docstring)."""
+    h = 0.01
+    params = ObserverParams(b_v1=1.5, b_v2=1.1, b_theta1=1.3, b_theta2=0.9, layer_v_m_s=0.2,
+                            layer_theta_rad=0.1, substep_s=h)
+    router = InboxRouter(CommGraph.from_edges(1, [(0, 1)]))
+    est = LeaderEstimate(np.zeros((1, 2)), np.array([2.05]), np.zeros(1), np.array([0.53]), np.zeros(1),
+                         np.zeros(1))
+    leader = LeaderEstimate(np.zeros((1, 2)), np.array([2.0]), np.zeros(1), np.array([0.5]), np.zeros(1),
+                            np.zeros(1))
+    nxt = observer_step(est, router.route(est, leader), 0.0, h, params)
+    s_v, s_t = 0.05, 0.03
+    assert nxt.speed_m_s[0] == pytest.approx(2.05 - h * 1.5 * s_v / np.sqrt(0.2), abs=1e-14)
+    assert nxt.accel_m_s2[0] == pytest.approx(-h * 1.1 * s_v / 0.2, abs=1e-14)
+    assert nxt.course_rad[0] == pytest.approx(0.53 - h * 1.3 * s_t / np.sqrt(0.1), abs=1e-14)
+    assert nxt.course_rate_rad_s[0] == pytest.approx(-h * 0.9 * s_t / 0.1, abs=1e-14)

@@ -1,22 +1,27 @@
 """The HOCBF rows: the corrected bearing and disturbance term, checked against the simulated model.
 
 Every barrier value here is recomputed by this file's own formulas from positions and headings, and every
-derivative is a finite difference of the simulated unicycle, so a regression in controller.hocbf shows.
+derivative is a one-sided (forward) finite difference of the simulated unicycle, which is what the barrier
+condition needs at the kinks of |D| (D = 0 and D = +-pi, both included on purpose), so a regression in
+controller.hocbf shows.  Tests named ``test_check_...`` show that a check of this file has the power to see a
+formula of the paper as printed; they exercise this file's formulas, not the code (the evidence that the code
+does not use those formulas is the mutation table, docs/mutations.md).
 """
 
 from __future__ import annotations
 
 import numpy as np
-import pytest
 
 from controller.geometry import wrap_angle
 from controller.hocbf import (
+    KINK_BAND_RAD,
     HocbfParams,
     barrier_geometry,
     obstacle_rows,
     pair_rows,
     psi_1,
     psi_bar_1,
+    rounded_abs,
     speed_row,
 )
 from controller.qp import ExactQp, QpParams, QpRows
@@ -26,6 +31,9 @@ PARAMS = HocbfParams(d_s_m=2.0, k4=1.0, k5=2.0, k6=1.0, v_min_m_s=0.5, v_max_m_s
 A_MAX, W_MAX = 6.0, 3.0
 N_STATES = 10_000
 FD_EPS_S = 1e-5
+#: Step of the one-sided difference [s] and the tolerance it leaves (O(step) times the second derivative).
+FWD_EPS_S = 1e-7
+FWD_TOL = 1e-4
 
 
 def random_pairs(rng: np.random.Generator, n: int) -> tuple[np.ndarray, ...]:
@@ -38,14 +46,20 @@ def random_pairs(rng: np.random.Generator, n: int) -> tuple[np.ndarray, ...]:
     return p_i, v_i, th_i, p_j, v_j, th_j
 
 
-def own_psi_bar(p_i, th_i, v_i, p_o, th_o, v_o, d_s, k4, bearing="away"):
+def own_h(d, band=KINK_BAND_RAD):
+    """H(D): |D| rounded off to a parabola over |D| < band (the value only; band 0 is |D|)."""
+    a = np.abs(d)
+    return a if band == 0 else np.where(a < band, d * d / (2 * band) + band / 2, a)
+
+
+def own_psi_bar(p_i, th_i, v_i, p_o, th_o, v_o, d_s, k4, bearing="away", band=KINK_BAND_RAD):
     """psi_bar_1 written out independently of controller.hocbf (bearing 'away' or the paper's 'toward')."""
     d = p_i - p_o if bearing == "away" else p_o - p_i
     phi = np.arctan2(d[..., 1], d[..., 0])
     d_i = wrap_angle(th_i - phi)
     d_o = wrap_angle(th_o - phi - np.pi)
     r = np.hypot(*(p_i - p_o).T) if p_i.ndim == 2 else np.hypot(*(p_i - p_o))
-    return v_i * (1 - np.abs(d_i)) + v_o * (1 - np.abs(d_o)) + k4 * (r - d_s)
+    return v_i * (1 - own_h(d_i, band)) + v_o * (1 - own_h(d_o, band)) + k4 * (r - d_s)
 
 
 def own_psi_1(p_i, th_i, v_i, p_o, th_o, v_o, d_s, k4):
@@ -67,15 +81,38 @@ def test_away_bearing_gives_a_lower_bound_on_psi_1():
     # psi_1 from the library equals the one computed here, and psi_bar_1 is the away-bearing form
     np.testing.assert_allclose(psi_1(geo, v_i, v_j[:, None], PARAMS.k4)[:, 0], exact, atol=1e-9)
     np.testing.assert_allclose(bar, own_psi_bar(p_i, th_i, v_i, p_j, th_j, v_j, 2.0, 1.0), atol=1e-12)
+    # the rounded |D| lowers psi_bar_1 only inside the band, by at most v b / 2 per body
+    paper = own_psi_bar(p_i, th_i, v_i, p_j, th_j, v_j, 2.0, 1.0, band=0)
+    assert np.all(bar <= paper + 1e-12)
+    assert np.all(paper - bar <= 0.5 * KINK_BAND_RAD * (v_i + v_j) + 1e-12)
 
 
-def test_printed_toward_bearing_is_not_a_lower_bound():
-    """The check above catches the paper's printed bearing: it fails in a large share of states."""
+def test_check_sees_that_the_printed_toward_bearing_is_not_a_lower_bound():
+    """The lower-bound check above has the power to see the paper's printed bearing: with it the bound fails in
+    a large share of states (a check of this file's formulas; the code's bearing is checked above)."""
     rng = np.random.default_rng(1)
     p_i, v_i, th_i, p_j, v_j, th_j = random_pairs(rng, N_STATES)
-    printed = own_psi_bar(p_i, th_i, v_i, p_j, th_j, v_j, 2.0, 1.0, bearing="toward")
+    printed = own_psi_bar(p_i, th_i, v_i, p_j, th_j, v_j, 2.0, 1.0, bearing="toward", band=0)
     exact = own_psi_1(p_i, th_i, v_i, p_j, th_j, v_j, 2.0, 1.0)
     assert np.mean(printed > exact + 1e-12) > 0.2
+
+
+def test_rounded_abs_is_continuously_differentiable_and_above_abs():
+    d = np.concatenate([np.linspace(-np.pi, np.pi, 20001), [0.0, KINK_BAND_RAD, -KINK_BAND_RAD]])
+    value, slope = rounded_abs(d)
+    assert np.all(value >= np.abs(d)) and np.all(np.abs(slope) <= 1.0)
+    np.testing.assert_array_equal(value[np.abs(d) >= KINK_BAND_RAD], np.abs(d[np.abs(d) >= KINK_BAND_RAD]))
+    # one-sided difference quotients from both sides agree with the slope, at 0 and at the band's edges
+    for x in (0.0, KINK_BAND_RAD, -KINK_BAND_RAD, 0.05):
+        eps = 1e-7
+        right = (rounded_abs(np.array([x + eps]))[0] - rounded_abs(np.array([x]))[0]) / eps
+        left = (rounded_abs(np.array([x]))[0] - rounded_abs(np.array([x - eps]))[0]) / eps
+        s = rounded_abs(np.array([x]))[1]
+        np.testing.assert_allclose([right[0], left[0]], [s[0], s[0]], atol=1e-6)
+    # band 0 is the paper's |D| with sgn(0) = 0
+    v0, s0 = rounded_abs(np.array([-0.3, 0.0, 0.3]), 0.0)
+    np.testing.assert_array_equal(v0, [0.3, 0.0, 0.3])
+    np.testing.assert_array_equal(s0, [-1.0, 0.0, 1.0])
 
 
 def test_bearing_points_away_and_head_on_wraps_to_plus_pi():
@@ -115,84 +152,112 @@ def inputs_satisfying(e: np.ndarray, c: np.ndarray, speed_e: np.ndarray, speed_c
     return sol.u, sol.infeasible
 
 
-def away_from_kinks(d: np.ndarray, margin: float = 1e-3) -> np.ndarray:
-    a = np.abs(d)
-    return (a > margin) & (np.pi - a > margin)
-
-
 CORNERS = np.array([[1, 1], [1, -1], [-1, 1], [-1, -1]], dtype=float)
 
 
-@pytest.mark.parametrize("printed_da_term", [False, True])
-def test_pair_rows_keep_the_hocbf_condition_at_every_disturbance_corner(printed_da_term):
-    rng = np.random.default_rng(2)
-    n = 4000
+def with_kinks(rng: np.random.Generator, n: int) -> tuple[np.ndarray, ...]:
+    """Random pair states of which a share sits exactly on a kink: D_i = 0 (i flies straight away from j),
+    D_j = 0, both, D_i = +-pi (head-on), or inside the band around 0."""
     p_i, v_i, th_i, p_j, v_j, th_j = random_pairs(rng, n)
-    # stay outside the safe distance, where the rows are what keeps h > 0
-    far = np.hypot(*(p_i - p_j).T) > PARAMS.d_s_m + 0.1
-    e_i, c_i = pair_rows(p_i, v_i, th_i, p_j[:, None], v_j[:, None], th_j[:, None], np.ones((n, 1), bool), PARAMS)
-    e_j, c_j = pair_rows(p_j, v_j, th_j, p_i[:, None], v_i[:, None], th_i[:, None], np.ones((n, 1), bool), PARAMS)
+    away_i = np.arctan2(*(p_i - p_j).T[::-1])  # the bearing from j to i, computed as controller.hocbf does
+    away_j = np.arctan2(*(p_j - p_i).T[::-1])
+    kind = rng.integers(0, 6, n)
+    th_i = np.where((kind == 1) | (kind == 3), away_i, th_i)  # D_i = 0 exactly
+    th_j = np.where((kind == 2) | (kind == 3), away_j, th_j)  # D_j = 0 exactly
+    th_i = np.where(kind == 4, wrap_angle(away_i + np.pi), th_i)  # D_i = pi: straight at j
+    th_i = np.where(kind == 5, wrap_angle(away_i + rng.uniform(-KINK_BAND_RAD, KINK_BAND_RAD, n)), th_i)
+    return p_i, v_i, th_i, p_j, v_j, th_j, kind
+
+
+def pair_condition_worst(params: HocbfParams, rng: np.random.Generator, n: int = N_STATES,
+                         printed_da_term: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """min over the 16 disturbance corners of psi_bar_1' + k5 psi_bar_1 (one-sided derivative, the simulated
+    pair under inputs that meet both agents' rows), per state; the states used; the kind of each state."""
+    p_i, v_i, th_i, p_j, v_j, th_j, kind = with_kinks(rng, n)
+    far = np.hypot(*(p_i - p_j).T) > params.d_s_m + 0.1
+    one = np.ones((n, 1), bool)
+    e_i, c_i = pair_rows(p_i, v_i, th_i, p_j[:, None], v_j[:, None], th_j[:, None], one, params)
+    e_j, c_j = pair_rows(p_j, v_j, th_j, p_i[:, None], v_i[:, None], th_i[:, None], one, params)
     if printed_da_term:  # the paper's -da (1 - |D|) in place of -da |1 - |D||
-        geo_i = barrier_geometry(p_i, v_i, th_i, p_j[:, None], v_j[:, None], th_j[:, None], 2.0)
-        geo_j = barrier_geometry(p_j, v_j, th_j, p_i[:, None], v_i[:, None], th_i[:, None], 2.0)
-        for c, geo in ((c_i, geo_i), (c_j, geo_j)):
-            ad = np.abs(geo.d_i)
-            c += PARAMS.da_max_m_s2 * (np.abs(1 - ad) - (1 - ad))
-    se_i, sc_i = speed_row(v_i, PARAMS)
-    se_j, sc_j = speed_row(v_j, PARAMS)
+        for c, (pa, ta, pb) in ((c_i, (p_i, th_i, p_j)), (c_j, (p_j, th_j, p_i))):
+            ad = own_h(wrap_angle(ta - np.arctan2(*(pa - pb).T[::-1])), params.kink_band_rad)
+            c += params.da_max_m_s2 * (np.abs(1 - ad) - (1 - ad))[:, None]
+    se_i, sc_i = speed_row(v_i, params)
+    se_j, sc_j = speed_row(v_j, params)
     u_i, inf_i = inputs_satisfying(e_i, c_i, se_i, sc_i, rng)
     u_j, inf_j = inputs_satisfying(e_j, c_j, se_j, sc_j, rng)
-    geo = barrier_geometry(p_i, v_i, th_i, p_j[:, None], v_j[:, None], th_j[:, None], 2.0)
-    use = far & ~inf_i & ~inf_j & away_from_kinks(geo.d_i[:, 0]) & away_from_kinks(geo.d_o[:, 0])
+    use = far & ~inf_i & ~inf_j
     x_i = np.column_stack([p_i, v_i, th_i])
     x_j = np.column_stack([p_j, v_j, th_j])
+    band = params.kink_band_rad
+    psi = own_psi_bar(p_i, th_i, v_i, p_j, th_j, v_j, params.d_s_m, params.k4, band=band)
     worst = np.full(n, np.inf)
     for ci in CORNERS:
         for cj in CORNERS:
-            d_i = np.broadcast_to(ci * [PARAMS.da_max_m_s2, PARAMS.dw_max_rad_s], (n, 2))
-            d_j = np.broadcast_to(cj * [PARAMS.da_max_m_s2, PARAMS.dw_max_rad_s], (n, 2))
-            vals = []
-            for dt in (FD_EPS_S, -FD_EPS_S):
-                a = simulate(x_i, u_i, d_i, dt)
-                b = simulate(x_j, u_j, d_j, dt)
-                vals.append(own_psi_bar(a[:, :2], a[:, 3], a[:, 2], b[:, :2], b[:, 3], b[:, 2], 2.0, 1.0))
-            deriv = (vals[0] - vals[1]) / (2 * FD_EPS_S)
-            psi = own_psi_bar(p_i, th_i, v_i, p_j, th_j, v_j, 2.0, 1.0)
-            worst = np.minimum(worst, deriv + PARAMS.k5 * psi)
-    assert use.sum() > n // 2
-    if printed_da_term:
-        # the printed term is not the worst case: some admissible input and disturbance break the condition
-        assert np.min(worst[use]) < -1e-3
-    else:
-        assert np.min(worst[use]) >= -1e-6
+            d_i = np.broadcast_to(ci * [params.da_max_m_s2, params.dw_max_rad_s], (n, 2))
+            d_j = np.broadcast_to(cj * [params.da_max_m_s2, params.dw_max_rad_s], (n, 2))
+            a = simulate(x_i, u_i, d_i, FWD_EPS_S)
+            b = simulate(x_j, u_j, d_j, FWD_EPS_S)
+            later = own_psi_bar(a[:, :2], a[:, 3], a[:, 2], b[:, :2], b[:, 3], b[:, 2], params.d_s_m, params.k4,
+                                band=band)
+            worst = np.minimum(worst, (later - psi) / FWD_EPS_S + params.k5 * psi)
+    return worst, use, kind
 
 
-def test_obstacle_rows_keep_the_hocbf_condition_at_every_disturbance_corner():
+def test_pair_rows_keep_the_hocbf_condition_at_every_disturbance_corner_and_kink():
+    """10^4 random pair states, a sixth of them each with D_i = 0, D_j = 0, both, D_i = pi or D_i in the band."""
+    worst, use, kind = pair_condition_worst(PARAMS, np.random.default_rng(2))
+    assert use.sum() > N_STATES // 2
+    for k in range(6):
+        assert (use & (kind == k)).sum() > N_STATES // 20, k
+    assert np.min(worst[use]) >= -FWD_TOL, np.min(worst[use])
+
+
+def test_check_sees_the_gap_of_the_paper_abs_at_d_zero():
+    """With the paper's |D| and sgn(0) = 0 (band 0) the one-sided condition breaks in some D_i = 0 states (9 %
+    of them here, for inputs the QP picks from random nominal commands): the check above has the power to see
+    the kink, and the code's band is what closes it."""
+    paper = HocbfParams(**{**PARAMS.__dict__, "kink_band_rad": 0.0})
+    worst, use, kind = pair_condition_worst(paper, np.random.default_rng(2))
+    at_zero = use & (kind == 1)
+    assert np.mean(worst[at_zero] < -FWD_TOL) > 0.05
+    # away from D = 0 the paper's |D| is fine
+    assert np.min(worst[use & (kind == 0)]) >= -FWD_TOL
+
+
+def test_check_sees_that_the_printed_da_term_is_not_the_worst_case():
+    """The printed -da (1 - |D|) lets some admissible input and disturbance break the condition."""
+    worst, use, _ = pair_condition_worst(PARAMS, np.random.default_rng(2), printed_da_term=True)
+    assert np.min(worst[use]) < -1e-3
+
+
+def test_obstacle_rows_keep_the_hocbf_condition_at_every_disturbance_corner_and_kink():
     rng = np.random.default_rng(3)
-    n = 4000
+    n = N_STATES
     centre = np.array([[0.0, 0.0]])
     radius = np.array([3.0])
     p_i = rng.uniform(-12, 12, (n, 2))
     v_i = rng.uniform(0.5, 3.0, n)
-    th_i = rng.uniform(-np.pi, np.pi, n)
+    away = np.arctan2(p_i[:, 1], p_i[:, 0])
+    kind = rng.integers(0, 4, n)
+    th_i = np.select([kind == 1, kind == 2, kind == 3],
+                     [away, wrap_angle(away + np.pi), wrap_angle(away + rng.uniform(-0.2, 0.2, n))],
+                     rng.uniform(-np.pi, np.pi, n))
     e, c = obstacle_rows(p_i, v_i, th_i, centre, radius, np.ones((n, 1), bool), PARAMS)
     se, sc = speed_row(v_i, PARAMS)
     u, inf = inputs_satisfying(e, c, se, sc, rng)
-    geo = barrier_geometry(p_i, v_i, th_i, np.zeros((n, 1, 2)), np.zeros((n, 1)), np.zeros((n, 1)), 3.0)
-    use = (np.hypot(*p_i.T) > 3.1) & ~inf & away_from_kinks(geo.d_i[:, 0])
+    use = (np.hypot(*p_i.T) > 3.1) & ~inf
     x = np.column_stack([p_i, v_i, th_i])
     zeros = np.zeros(n)
+    psi = own_psi_bar(p_i, th_i, v_i, np.zeros((n, 2)), zeros, zeros, 3.0, 1.0)
     worst = np.full(n, np.inf)
     for corner in CORNERS:
         d = np.broadcast_to(corner * [PARAMS.da_max_m_s2, PARAMS.dw_max_rad_s], (n, 2))
-        a = simulate(x, u, d, FD_EPS_S)
-        b = simulate(x, u, d, -FD_EPS_S)
-        psi_a = own_psi_bar(a[:, :2], a[:, 3], a[:, 2], np.zeros((n, 2)), zeros, zeros, 3.0, 1.0)
-        psi_b = own_psi_bar(b[:, :2], b[:, 3], b[:, 2], np.zeros((n, 2)), zeros, zeros, 3.0, 1.0)
-        psi = own_psi_bar(p_i, th_i, v_i, np.zeros((n, 2)), zeros, zeros, 3.0, 1.0)
-        worst = np.minimum(worst, (psi_a - psi_b) / (2 * FD_EPS_S) + PARAMS.k5 * psi)
-    assert use.sum() > n // 2
-    assert np.min(worst[use]) >= -1e-6
+        a = simulate(x, u, d, FWD_EPS_S)
+        later = own_psi_bar(a[:, :2], a[:, 3], a[:, 2], np.zeros((n, 2)), zeros, zeros, 3.0, 1.0)
+        worst = np.minimum(worst, (later - psi) / FWD_EPS_S + PARAMS.k5 * psi)
+    assert use.sum() > n // 2 and (use & (kind == 1)).sum() > n // 10
+    assert np.min(worst[use]) >= -FWD_TOL, np.min(worst[use])
 
 
 def test_speed_row_keeps_the_speed_cbf_condition():
@@ -223,5 +288,7 @@ def test_non_robust_rows_equal_robust_rows_with_zero_bounds():
     e_n, c_n = pair_rows(p_i, v_i, th_i, p_j[:, None], v_j[:, None], th_j[:, None], valid, zero)
     np.testing.assert_array_equal(e_r, e_n)
     geo = barrier_geometry(p_i, v_i, th_i, p_j[:, None], v_j[:, None], th_j[:, None], 2.0)
-    robust_margin = 0.5 * np.abs(1 - np.abs(geo.d_i)) + 0.1 * v_i[:, None]
+    abs_d = own_h(geo.d_i)
+    slope = np.where(np.abs(geo.d_i) < KINK_BAND_RAD, geo.d_i / KINK_BAND_RAD, np.sign(geo.d_i))
+    robust_margin = 0.5 * np.abs(1 - abs_d) + 0.1 * v_i[:, None] * np.abs(slope)
     np.testing.assert_allclose(c_n - c_r, robust_margin, atol=1e-12)

@@ -57,7 +57,10 @@ def test_exact_solution_is_feasible_and_no_feasible_point_is_nearer():
     sol = ExactQp(PARAMS).solve(u_nom, rows)
     lhs = np.einsum("nkd,nd->nk", rows.collision_e, sol.u)
     assert np.all(lhs <= rows.collision_c + 1e-7)
+    assert np.all(rows.speed_e[:, 0] * sol.u[:, 0] + rows.speed_e[:, 1] * sol.u[:, 1] <= rows.speed_c + 1e-7)
     assert np.all(np.abs(sol.u[:, 0]) <= 6.0 + 1e-12) and np.all(np.abs(sol.u[:, 1]) <= 3.0 + 1e-12)
+    # the speed row binds in a share of these problems: the check above can fail
+    assert np.mean(np.abs(rows.speed_e[:, 0] * sol.u[:, 0] - rows.speed_c) < 1e-9) > 0.05
     # brute force: feasible grid points are never nearer to u_nom than the solution
     a, w = np.meshgrid(np.linspace(-6, 6, 121), np.linspace(-3, 3, 61))
     grid = np.column_stack([a.ravel(), w.ravel()])

@@ -1,0 +1,108 @@
+"""The safety metrics against hand-placed positions: every UAV pair in turn is the closest one, and the obstacle
+clearance is measured against radius + margin read from the scenario file itself (not from the loader's field).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import tomllib
+
+import numpy as np
+import pytest
+from conftest import SCENARIOS
+
+from sitl.metrics import obstacle_clearance, pairwise_separation, separation_events, separation_stats, summarize
+from sitl.run import RunLog, run_scenario
+from sitl.scenario import load_scenario
+
+N_UAV = 5
+#: Spacing of the far-apart layout [m] and the distance the chosen pair is brought to [m].
+FAR_M = 40.0
+CLOSE_M = 1.5
+D_S_M = 2.0
+#: Obstacle margin of the safe-radius case [m]: wider than the clearance paper_5uav keeps without one (0.69 m),
+#: so a controller that keeps only the radius clear enters radius + margin.
+MARGIN_M = 1.5
+
+
+def layout(pair: tuple[int, int], close_m: float = CLOSE_M) -> np.ndarray:
+    """Five UAVs on a line FAR_M apart, then UAV pair[1] moved to close_m east of UAV pair[0]: (1, N, 2)."""
+    pos = np.column_stack([np.arange(N_UAV) * FAR_M, np.zeros(N_UAV)])
+    pos[pair[1]] = pos[pair[0]] + [0.0, close_m]
+    return pos[None]
+
+
+PAIRS = list(itertools.combinations(range(N_UAV), 2))
+
+
+@pytest.mark.parametrize("pair", PAIRS, ids=[f"{i}-{j}" for i, j in PAIRS])
+def test_pairwise_separation_sees_every_pair(pair):
+    sep = pairwise_separation(layout(pair))
+    assert sep.shape == (1, N_UAV * (N_UAV - 1) // 2)
+    assert sep.min() == pytest.approx(CLOSE_M, abs=1e-12)
+
+
+@pytest.mark.parametrize("probe_m", [10.0, 1.0], ids=["pair-within-probe", "all-pairs-fallback"])
+@pytest.mark.parametrize("pair", PAIRS, ids=[f"{i}-{j}" for i, j in PAIRS])
+def test_separation_events_see_every_pair(pair, probe_m):
+    """Within the probe radius the neighbour search finds the pair; beyond it the all-pairs fallback must."""
+    close = CLOSE_M if probe_m > CLOSE_M else 3.0  # the fallback case: no pair within the probe radius
+    pos = np.concatenate([layout(pair, 30.0), layout(pair, close), layout(pair, 30.0)])
+    min_sep, episodes = separation_events(pos, D_S_M, probe_m)
+    np.testing.assert_allclose(min_sep, [min(30.0, FAR_M), close, 30.0], atol=1e-12)
+    if close < D_S_M:
+        assert [(e.i, e.j, e.start, e.stop) for e in episodes] == [(*pair, 1, 2)]
+        assert episodes[0].min_m == pytest.approx(close, abs=1e-12)
+    else:
+        assert episodes == []
+    assert separation_stats(pos, D_S_M, probe_m)[1] == len(episodes)
+
+
+def test_obstacle_clearance_sees_every_uav_and_obstacle():
+    centres = np.array([[0.0, 0.0], [100.0, 0.0], [0.0, 100.0]])
+    safe = np.array([3.0, 4.0, 5.0])
+    for i, k in itertools.product(range(N_UAV), range(3)):
+        pos = np.column_stack([np.arange(N_UAV) * 7.0 + 40.0, np.full(N_UAV, 50.0)])[None]
+        pos[0, i] = centres[k] + [0.0, safe[k] + 0.25]
+        clear = obstacle_clearance(pos, centres, safe)
+        assert clear.shape == (1, N_UAV, 3)
+        assert clear.min() == pytest.approx(0.25, abs=1e-12)
+        assert np.unravel_index(np.argmin(clear), clear.shape) == (0, i, k)
+
+
+@pytest.fixture(scope="module")
+def margin_scenario(tmp_path_factory):
+    """paper_5uav with a margin on every obstacle, and the safe radii computed from the file's own numbers."""
+    table = tomllib.loads((SCENARIOS / "paper_5uav.toml").read_text())
+    margin = MARGIN_M
+    for o in table["obstacle"]:
+        o["margin_m"] = margin
+    from tomlgen import toml_dumps
+
+    path = tmp_path_factory.mktemp("margin") / "margin.toml"
+    path.write_text(toml_dumps(table))
+    centres = np.array([o["centre_ned_m"] for o in table["obstacle"]], dtype=float)
+    safe = np.array([o["radius_m"] + margin for o in table["obstacle"]], dtype=float)
+    return load_scenario(path), centres, safe
+
+
+def test_the_loader_adds_the_margin_to_the_safe_radius(margin_scenario):
+    s, centres, safe = margin_scenario
+    obst = s.obstacles()
+    np.testing.assert_array_equal(obst.centre_m, centres)
+    np.testing.assert_array_equal(obst.safe_radius_m, safe)
+
+
+def test_the_controller_keeps_radius_plus_margin_clear(margin_scenario):
+    """Flown with a margin, the clearance to radius + margin (computed here from the file) stays >= 0 and the
+    summary reports exactly that clearance."""
+    s, centres, safe = margin_scenario
+    s = dataclasses.replace(s, duration_s=60.0)
+    log: RunLog = run_scenario(s)
+    d = log.position_m[:, :, None, :] - centres[None, None]
+    clear = np.hypot(d[..., 0], d[..., 1]) - safe
+    assert clear.min() >= 0.0
+    # the obstacles are met: some UAV passes within a metre of the safe circle
+    assert clear.min() < 1.0
+    assert summarize(s, log)["min_obstacle_clearance_m"] == pytest.approx(float(clear.min()), abs=1e-12)
