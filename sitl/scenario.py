@@ -474,6 +474,27 @@ def validate(s: Scenario) -> None:
     except GraphError as exc:
         raise ScenarioError(f"graph.edges: {exc}") from exc
     _check_initial_safety(s)
+    _check_sensing_radius(s)
+
+
+def guaranteed_sensing_radius_m(s: Scenario) -> float:
+    """The smallest sensing radius [m] with which every collision row switches on inside its safe set.
+
+    A pair row starts when r < R, at psi_bar_1 >= v_i (1 - pi) + v_j (1 - pi) + k4 (R - D_s) (the worst
+    bearings, H(D) <= pi), so psi_bar_1 > 0 on entry for all speeds up to v_max needs
+    R > D_s + 2 v_max (pi - 1) / k4.  An obstacle row starts when the clearance r - D_sO < R, at
+    psi_bar_1 >= v_i (1 - pi) + k4 R, which needs only R > v_max (pi - 1) / k4.
+    """
+    return s.safety.d_s_m + 2.0 * s.bounds.v_max_m_s * (math.pi - 1.0) / s.hocbf.k4
+
+
+def _check_sensing_radius(s: Scenario) -> None:
+    need = guaranteed_sensing_radius_m(s)
+    if not s.safety.sensing_radius_m > need:
+        raise ScenarioError(
+            f"safety.sensing_radius_m: {s.safety.sensing_radius_m} m is too small for the guarantee; a pair row must "
+            f"switch on beyond d_s_m + 2 v_max_m_s (pi - 1) / k4 = {need:.2f} m"
+        )
 
 
 def _validate_baselines(s: Scenario) -> None:

@@ -59,6 +59,13 @@ def test_separation_events_see_every_pair(pair, probe_m):
     assert separation_stats(pos, D_S_M, probe_m)[1] == len(episodes)
 
 
+@pytest.mark.parametrize("pair", PAIRS, ids=[f"{i}-{j}" for i, j in PAIRS])
+def test_a_violation_still_open_at_the_end_is_counted(pair):
+    pos = np.concatenate([layout(pair, 30.0), layout(pair, CLOSE_M), layout(pair, CLOSE_M)])
+    _, episodes = separation_events(pos, D_S_M, 10.0)
+    assert [(e.i, e.j, e.start, e.stop) for e in episodes] == [(*pair, 1, 3)]
+
+
 def test_obstacle_clearance_sees_every_uav_and_obstacle():
     centres = np.array([[0.0, 0.0], [100.0, 0.0], [0.0, 100.0]])
     safe = np.array([3.0, 4.0, 5.0])

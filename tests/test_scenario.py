@@ -8,10 +8,12 @@ import sys
 import tomllib
 from pathlib import Path
 
+import numpy as np
 import pytest
 from tomlgen import toml_dumps
 
-from sitl.scenario import load_scenario
+from controller.hocbf import HocbfParams, barrier_geometry, psi_bar_1
+from sitl.scenario import guaranteed_sensing_radius_m, load_scenario
 from sitl.schema import ScenarioError
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -124,3 +126,36 @@ def test_warning_for_initial_state_outside_the_guaranteed_set(tmp_path, caplog):
     with caplog.at_level("WARNING"):
         load_scenario(f)
     assert any("psi_bar_1(0)" in r.message for r in caplog.records)
+
+
+def test_sensing_radius_the_guarantee_needs(tmp_path):
+    """R > D_s + 2 v_max (pi - 1) / k4 (14.85 m with the paper's numbers): at that range every pair state with
+    speeds in the bounds has psi_bar_1 > 0, so a row that switches on starts inside its safe set; at 10 m a
+    head-on pair at v_max starts at psi_bar_1 = -4.85.  The loader rejects a smaller radius, naming the field."""
+    need = 2.0 + 2.0 * 3.0 * (np.pi - 1.0) / 1.0
+    assert guaranteed_sensing_radius_m(load_scenario(PAPER)) == pytest.approx(need, abs=1e-12)
+    assert need == pytest.approx(14.85, abs=0.01)
+    rng = np.random.default_rng(0)
+    hp = HocbfParams(d_s_m=2.0, k4=1.0, k5=2.0, k6=1.0, v_min_m_s=0.5, v_max_m_s=3.0, da_max_m_s2=0.5,
+                     dw_max_rad_s=0.1)
+
+    def entry_psi(r: float, n: int = 20_000) -> np.ndarray:
+        ang = rng.uniform(-np.pi, np.pi, n)
+        p_j = np.column_stack([r * np.cos(ang), r * np.sin(ang)])
+        v_i, v_j = rng.uniform(0.5, 3.0, n), rng.uniform(0.5, 3.0, n)
+        th_i, th_j = rng.uniform(-np.pi, np.pi, n), rng.uniform(-np.pi, np.pi, n)
+        geo = barrier_geometry(np.zeros((n, 2)), v_i, th_i, p_j[:, None], v_j[:, None], th_j[:, None], 2.0)
+        return psi_bar_1(geo, v_i, v_j[:, None], hp.k4)[:, 0]
+
+    assert entry_psi(need + 1e-6).min() > 0.0
+    # head-on at v_max, 10 m apart: i flies north at j, j flies south at i
+    geo = barrier_geometry(np.zeros((1, 2)), np.array([3.0]), np.array([0.0]), np.array([[[10.0, 0.0]]]),
+                           np.array([[3.0]]), np.array([[np.pi]]), 2.0)
+    assert psi_bar_1(geo, np.array([3.0]), np.array([[3.0]]), hp.k4)[0, 0] == pytest.approx(-4.85, abs=0.01)
+    f = tmp_path / "short_range.toml"
+    f.write_text(toml_dumps(set_path(base(), "safety.sensing_radius_m", 14.8)))
+    with pytest.raises(ScenarioError, match=r"^safety\.sensing_radius_m: 14\.8 m is too small.* = 14\.85 m$"):
+        load_scenario(f)
+    # the radius needed grows with v_max and shrinks with k4
+    f.write_text(toml_dumps(set_path(set_path(base(), "safety.sensing_radius_m", 14.8), "hocbf.k4", 1.2)))
+    assert load_scenario(f).safety.sensing_radius_m == 14.8
