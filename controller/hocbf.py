@@ -248,3 +248,28 @@ def _mask(e: np.ndarray, c: np.ndarray, valid: np.ndarray) -> tuple[np.ndarray, 
     e = np.where(valid[..., None], e, 0.0)
     c = np.where(valid, c, INACTIVE_RHS)
     return e, c
+
+
+def intersample_dip_bound_m(dt_s: float, params: HocbfParams, a_max_m_s2: float, omega_max_rad_s: float,
+                            r_floor_m: float, moving_bodies: int) -> float:
+    """How far [m] h = r - D can fall between two samples dt_s apart below the smaller of its two sampled values.
+
+    Over a tick the commands are held and |a| <= a_max, |omega| <= omega_max, the disturbances are within the
+    bounds of ``params`` and speeds stay within [v_min, v_max].  h is then continuously differentiable with
+    h'' = (|dv|^2 - h'^2) / r + (dp / r) . (acc_i - acc_o) almost everywhere, each unicycle's acceleration
+    vector (a + delta_a, v (omega + delta_omega)) in the body frame, so
+
+        |h''| <= M = (n v_max)^2 / r_floor + n sqrt((a_max + da_max)^2 + v_max^2 (omega_max + dw_max)^2)
+
+    with n = ``moving_bodies`` (2 for a UAV pair, 1 for a UAV and a static obstacle) and r_floor a lower bound
+    of r over the tick (for instance the smaller sampled distance minus n v_max dt / 2).  A function with
+    |f''| <= M lies at most M t (dt - t) / 2 <= M dt^2 / 8 below the chord between its end values, so
+
+        min over the tick of h >= min(h(t_k), h(t_k + dt)) - M dt^2 / 8.
+    """
+    if not (dt_s > 0 and r_floor_m > 0 and moving_bodies in (1, 2)):
+        raise HocbfConfigError("dt_s and r_floor_m must be > 0 and moving_bodies 1 or 2")
+    n = float(moving_bodies)
+    accel = float(np.hypot(a_max_m_s2 + params.da_max_m_s2, params.v_max_m_s * (omega_max_rad_s + params.dw_max_rad_s)))
+    curvature = (n * params.v_max_m_s) ** 2 / r_floor_m + n * accel
+    return curvature * dt_s * dt_s / 8.0
