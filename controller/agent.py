@@ -28,7 +28,10 @@ from controller.qp import ExactQp, OsqpQp, QpParams, QpRows, QpSolution
 
 SOLVERS = ("exact", "osqp")
 #: Slack penalty of an obstacle row relative to a UAV-pair row.  When the rows are infeasible the pair rows give
-#: way first: the other UAV carries its own half of the pair's condition, an obstacle cannot move.
+#: way first: the other UAV carries its own half of the pair's condition, an obstacle cannot move.  The penalty
+#: is on the squared slack, so at the relaxed optimum an obstacle row is violated about sqrt(100) = 10 times less
+#: than a pair row of the same geometry (with equal weights, paper_5uav under the adversarial disturbance split
+#: a pair/obstacle clash evenly and gave up obstacle clearance).
 OBSTACLE_SLACK_WEIGHT = 100.0
 
 

@@ -39,14 +39,14 @@ class ObserverConfigError(ValueError):
 
 @dataclass(frozen=True)
 class ObserverParams:
-    """Gains of the observer; ``layer_*`` are boundary-layer widths (0 = raw sign) in the units of the sum."""
+    """Gains of the observer; ``layer_*`` are the super-twisting channels' boundary-layer widths (0 = raw sign) in
+    the units of the sum.  The position channel has none: its sign term is solved implicitly (see observer_step)."""
 
     alpha_m_s: float = 2.0
     b_v1: float = 1.5
     b_v2: float = 1.1
     b_theta1: float = 1.5
     b_theta2: float = 1.1
-    layer_pos_m: float = 0.05
     layer_v_m_s: float = 0.05
     layer_theta_rad: float = 0.05
     substep_s: float = 0.01
@@ -65,7 +65,7 @@ class ObserverParams:
             value = getattr(self, name)
             if not (np.isfinite(value) and value > 0):
                 raise ObserverConfigError(f"{name} must be a finite number > 0, got {value}")
-        for name in ("layer_pos_m", "layer_v_m_s", "layer_theta_rad"):
+        for name in ("layer_v_m_s", "layer_theta_rad"):
             value = getattr(self, name)
             if not (np.isfinite(value) and value >= 0):
                 raise ObserverConfigError(f"{name} must be a finite number >= 0, got {value}")

@@ -14,13 +14,15 @@ keeps the feasible ones and takes the nearest: the optimum is always among them.
 Priorities when the rows are jointly infeasible: the box is physics and the speed row keeps the aircraft out of
 a stall, so both stay hard.  If even the speed row cannot be met inside the box it is tightened to the box
 (full acceleration towards the centre speed; counted).  Then only the collision rows are relaxed, with slack
-s >= 0 at a heavy quadratic penalty rho:
+s >= 0 at a heavy quadratic penalty rho_k = ``slack_penalty`` times the row's weight (``QpRows.collision_weight``):
 
-    minimise   |u - u_nom|^2 + rho |s|^2
+    minimise   |u - u_nom|^2 + sum_k rho_k s_k^2
     subject to E_k u <= c_k + s_k, s >= 0, speed row, box
 
-solved by OSQP (one solver per row count, set up once and updated).  The result is finite whatever the input
-rows (non-finite rows are refused by the caller, see ``controller.agent``).
+The exact path (:class:`ExactQp`, the default) solves this relaxation exactly in 2-D as well (:func:`relax_exact`,
+a semismooth Newton iteration over the hard rectangle); the reference path (:class:`OsqpQp`) solves it with OSQP
+(:class:`SlackSolver`, one solver per row count, set up once and updated), and the tests compare the two.  The
+result is finite whatever the input rows (non-finite rows are refused by the caller, see ``controller.agent``).
 """
 
 from __future__ import annotations

@@ -94,6 +94,8 @@ class ObserverSpec:
     b_v2: float = 1.1
     b_theta1: float = 1.5
     b_theta2: float = 1.1
+    #: Retired: the position channel is solved implicitly and has no boundary layer.  Still accepted so that
+    #: existing files load; never validated, never read.
     layer_pos_m: float = 0.05
     layer_v_m_s: float = 0.05
     layer_theta_rad: float = 0.05
@@ -450,7 +452,7 @@ def validate(s: Scenario) -> None:
         _positive(getattr(s.nominal, name), f"nominal.{name}", allow_zero=True)
     for name in ("alpha_m_s", "b_v1", "b_v2", "b_theta1", "b_theta2", "substep_s", "converged_tol", "gain_age_s"):
         _positive(getattr(s.observer, name), f"observer.{name}")
-    for name in ("layer_pos_m", "layer_v_m_s", "layer_theta_rad"):
+    for name in ("layer_v_m_s", "layer_theta_rad"):
         _positive(getattr(s.observer, name), f"observer.{name}", allow_zero=True)
     d = s.disturbance
     _positive(d.a_amp_m_s2, "disturbance.a_amp_m_s2", allow_zero=True)
