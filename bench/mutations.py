@@ -150,10 +150,23 @@ def apply(m: Mutation, tree: Path) -> None:
     path.write_text(text.replace(m.old, m.new), encoding="utf-8")
 
 
+def copy_env(tree: Path) -> dict[str, str]:
+    """The environment that puts ``tree`` first on the import path."""
+    return {**os.environ, "PYTHONPATH": str(tree) + os.pathsep + os.environ.get("PYTHONPATH", "")}
+
+
+def imports_from(tree: Path) -> bool:
+    """Whether Python started in ``tree`` imports the project's packages from the copy (not an installed tree)."""
+    probe = "import controller, sitl; print(controller.__file__); print(sitl.__file__)"
+    out = subprocess.run([sys.executable, "-c", probe], cwd=tree, env=copy_env(tree), capture_output=True,
+                         text=True, check=False).stdout.split()
+    return len(out) == 2 and all(Path(p).resolve().is_relative_to(tree.resolve()) for p in out)
+
+
 def run_tests(tree: Path, tests: list[str], marker: str) -> Outcome:
     """pytest in ``tree`` with ``tree`` first on the import path; failures and errors from its JUnit report."""
     report = tree / "mutation-report.xml"
-    env = {**os.environ, "PYTHONPATH": str(tree) + os.pathsep + os.environ.get("PYTHONPATH", "")}
+    env = copy_env(tree)
     cmd = [sys.executable, "-m", "pytest", "-q", "-m", marker, "-p", "no:cacheprovider", f"--junitxml={report}",
            *tests]
     t0 = time.monotonic()
@@ -189,12 +202,17 @@ def markdown(rows: list[tuple[Mutation, Outcome | str]], baseline: Outcome, test
         "|---|---|---|---|---|",
     ]
     for m, res in rows:
+        what = m.what.replace("|", "\\|")  # a bar inside a table cell must be escaped
         if isinstance(res, str):
-            lines.append(f"| `{m.name}` | `{m.path}` | {m.what} | not applied | {res} |")
+            lines.append(f"| `{m.name}` | `{m.path}` | {what} | not applied | {res} |")
             continue
         shown = ", ".join(f"`{t}`" for t in res.failed[:SHOWN_TESTS]) + (" ..." if len(res.failed) > SHOWN_TESTS
                                                                           else "")
-        lines.append(f"| `{m.name}` | `{m.path}` | {m.what} | {len(res.failed)} | {shown or '**survives**'} |")
+        lines.append(f"| `{m.name}` | `{m.path}` | {what} | {len(res.failed)} | {shown or '**survives**'} |")
+    lines += ["", "Every killing test, per mutation:", ""]
+    for m, res in rows:
+        if not isinstance(res, str):
+            lines.append(f"- `{m.name}`: " + (", ".join(f"`{t}`" for t in res.failed) or "none"))
     return "\n".join(lines) + "\n"
 
 
@@ -220,6 +238,9 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory(prefix="mutation-base-") as tmp:
         base_tree = Path(tmp)
         copy_tree(ROOT, base_tree, files)
+        if not imports_from(base_tree):
+            log.error("a copy does not import its own packages (an installed tree comes first): nothing checked")
+            return 1
         baseline = run_tests(base_tree, tests, NON_SLOW)
     log.info("unmutated: %d tests, %d failing, %.0f s", baseline.n_tests, len(baseline.failed), baseline.wall_s)
     if baseline.n_tests == 0:

@@ -20,10 +20,10 @@ H is |D| with its kink at D = 0 rounded off over the band |D| < b (``kink_band_r
 H >= |D| everywhere, H is continuously differentiable through D = 0, and equals the paper's |D| outside the
 band.  With the paper's |D| and sgn(0) = 0, a row puts no limit on omega exactly when a UAV flies straight
 away from the other body (D = 0), while the one-sided derivative of |D| there is |D'| > 0: the HOCBF condition
-then fails for most inputs.  With H the derivative is H'(D) D' on both sides, so the rows below hold through
-D = 0.  The kink of |D| at D = +-pi (flying straight at o) is a maximum of H: moving off it in either direction
-lowers H, so the one-sided derivative of -H there is |D'| and either sign's row is sufficient (b = 0 gives the
-paper's |D|, kink included).
+can then fail (docs/mathematics-checks.md).  With H the derivative is H'(D) D' on both sides, so the rows below
+hold through D = 0.  The kink of |D| at D = +-pi (flying straight at o) is a maximum of H: moving off it in either
+direction lowers H, so the one-sided derivative of -H there is |D'| and either sign's row is sufficient (b = 0
+gives the paper's |D|, kink included).
 
 Requiring psi_bar_1' + k5 psi_bar_1 >= 0 for every disturbance |delta_a| <= da_max, |delta_w| <= dw_max
 gives one row per agent, E u_i <= c with u_i = [a_i, omega_i]:
@@ -270,6 +270,7 @@ def intersample_dip_bound_m(dt_s: float, params: HocbfParams, a_max_m_s2: float,
     if not (dt_s > 0 and r_floor_m > 0 and moving_bodies in (1, 2)):
         raise HocbfConfigError("dt_s and r_floor_m must be > 0 and moving_bodies 1 or 2")
     n = float(moving_bodies)
-    accel = float(np.hypot(a_max_m_s2 + params.da_max_m_s2, params.v_max_m_s * (omega_max_rad_s + params.dw_max_rad_s)))
+    accel = float(np.hypot(a_max_m_s2 + params.da_max_m_s2,
+                           params.v_max_m_s * (omega_max_rad_s + params.dw_max_rad_s)))
     curvature = (n * params.v_max_m_s) ** 2 / r_floor_m + n * accel
     return curvature * dt_s * dt_s / 8.0

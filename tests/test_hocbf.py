@@ -4,8 +4,8 @@ Every barrier value here is recomputed by this file's own formulas from position
 derivative is a one-sided (forward) finite difference of the simulated unicycle, which is what the barrier
 condition needs at the kinks of |D| (D = 0 and D = +-pi, both included on purpose), so a regression in
 controller.hocbf shows.  Tests named ``test_check_...`` show that a check of this file has the power to see a
-formula of the paper as printed; they exercise this file's formulas, not the code (the evidence that the code
-does not use those formulas is the mutation table, docs/mutations.md).
+formula of the paper as printed, put in by the test itself; they are not evidence that the code avoids that
+formula (the evidence is the mutation table, docs/mutations.md).
 """
 
 from __future__ import annotations
@@ -30,6 +30,8 @@ PARAMS = HocbfParams(d_s_m=2.0, k4=1.0, k5=2.0, k6=1.0, v_min_m_s=0.5, v_max_m_s
                      da_max_m_s2=0.5, dw_max_rad_s=0.1)
 A_MAX, W_MAX = 6.0, 3.0
 N_STATES = 10_000
+#: States drawn for the pair worst-case check: some are infeasible or inside D_s, and at least N_STATES are used.
+N_PAIR_DRAWS = 11_000
 FD_EPS_S = 1e-5
 #: Step of the one-sided difference [s] and the tolerance it leaves (O(step) times the second derivative).
 FWD_EPS_S = 1e-7
@@ -169,7 +171,7 @@ def with_kinks(rng: np.random.Generator, n: int) -> tuple[np.ndarray, ...]:
     return p_i, v_i, th_i, p_j, v_j, th_j, kind
 
 
-def pair_condition_worst(params: HocbfParams, rng: np.random.Generator, n: int = N_STATES,
+def pair_condition_worst(params: HocbfParams, rng: np.random.Generator, n: int = N_PAIR_DRAWS,
                          printed_da_term: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """min over the 16 disturbance corners of psi_bar_1' + k5 psi_bar_1 (one-sided derivative, the simulated
     pair under inputs that meet both agents' rows), per state; the states used; the kind of each state."""
@@ -205,16 +207,17 @@ def pair_condition_worst(params: HocbfParams, rng: np.random.Generator, n: int =
 
 
 def test_pair_rows_keep_the_hocbf_condition_at_every_disturbance_corner_and_kink():
-    """10^4 random pair states, a sixth of them each with D_i = 0, D_j = 0, both, D_i = pi or D_i in the band."""
+    """At least 10^4 random pair states, a sixth of them each with D_i = 0, D_j = 0, both, D_i = pi, D_i in the
+    band, and free."""
     worst, use, kind = pair_condition_worst(PARAMS, np.random.default_rng(2))
-    assert use.sum() > N_STATES // 2
+    assert use.sum() >= N_STATES
     for k in range(6):
         assert (use & (kind == k)).sum() > N_STATES // 20, k
     assert np.min(worst[use]) >= -FWD_TOL, np.min(worst[use])
 
 
 def test_check_sees_the_gap_of_the_paper_abs_at_d_zero():
-    """With the paper's |D| and sgn(0) = 0 (band 0) the one-sided condition breaks in some D_i = 0 states (9 %
+    """With the paper's |D| and sgn(0) = 0 (band 0) the one-sided condition breaks in some D_i = 0 states (7 %
     of them here, for inputs the QP picks from random nominal commands): the check above has the power to see
     the kink, and the code's band is what closes it."""
     paper = HocbfParams(**{**PARAMS.__dict__, "kink_band_rad": 0.0})
@@ -233,7 +236,7 @@ def test_check_sees_that_the_printed_da_term_is_not_the_worst_case():
 
 def test_obstacle_rows_keep_the_hocbf_condition_at_every_disturbance_corner_and_kink():
     rng = np.random.default_rng(3)
-    n = N_STATES
+    n = N_PAIR_DRAWS
     centre = np.array([[0.0, 0.0]])
     radius = np.array([3.0])
     p_i = rng.uniform(-12, 12, (n, 2))
@@ -256,7 +259,7 @@ def test_obstacle_rows_keep_the_hocbf_condition_at_every_disturbance_corner_and_
         a = simulate(x, u, d, FWD_EPS_S)
         later = own_psi_bar(a[:, :2], a[:, 3], a[:, 2], np.zeros((n, 2)), zeros, zeros, 3.0, 1.0)
         worst = np.minimum(worst, (later - psi) / FWD_EPS_S + PARAMS.k5 * psi)
-    assert use.sum() > n // 2 and (use & (kind == 1)).sum() > n // 10
+    assert use.sum() >= N_STATES and (use & (kind == 1)).sum() > n // 10
     assert np.min(worst[use]) >= -FWD_TOL, np.min(worst[use])
 
 
