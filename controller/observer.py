@@ -36,14 +36,14 @@ STAMP_TOL_S = 1e-9
 
 @dataclass(frozen=True)
 class ObserverParams:
-    """Gains of the observer; ``layer_*`` are boundary-layer widths (0 = raw sign) in the units of the sum."""
+    """Gains of the observer; ``layer_*`` are the super-twisting channels' boundary-layer widths (0 = raw sign) in
+    the units of the sum.  The position channel has none: its sign term is solved implicitly (see observer_step)."""
 
     alpha_m_s: float = 2.0
     b_v1: float = 1.5
     b_v2: float = 1.1
     b_theta1: float = 1.5
     b_theta2: float = 1.1
-    layer_pos_m: float = 0.05
     layer_v_m_s: float = 0.05
     layer_theta_rad: float = 0.05
     substep_s: float = 0.01
@@ -59,7 +59,7 @@ class ObserverParams:
             if not getattr(self, name) > 0:
                 raise ConfigError(f"{name} must be > 0, got {getattr(self, name)}")
         check_fields(self, ("alpha_m_s", "b_v1", "b_v2", "b_theta1", "b_theta2", "substep_s"))
-        check_fields(self, ("layer_pos_m", "layer_v_m_s", "layer_theta_rad"), zero_ok=True)
+        check_fields(self, ("layer_v_m_s", "layer_theta_rad"), zero_ok=True)
 
 
 @dataclass(frozen=True)

@@ -94,6 +94,8 @@ class ObserverSpec:
     b_v2: float = 1.1
     b_theta1: float = 1.5
     b_theta2: float = 1.1
+    #: Retired: the position channel is solved implicitly and has no boundary layer.  Still accepted so that
+    #: existing files load; never validated, never read.
     layer_pos_m: float = 0.05
     layer_v_m_s: float = 0.05
     layer_theta_rad: float = 0.05
@@ -461,7 +463,7 @@ def validate(s: Scenario) -> None:
         _positive(getattr(s.nominal, name), f"nominal.{name}", allow_zero=True)
     for name in ("alpha_m_s", "b_v1", "b_v2", "b_theta1", "b_theta2", "substep_s", "converged_tol", "gain_age_s"):
         _positive(getattr(s.observer, name), f"observer.{name}")
-    for name in ("layer_pos_m", "layer_v_m_s", "layer_theta_rad"):
+    for name in ("layer_v_m_s", "layer_theta_rad"):
         _positive(getattr(s.observer, name), f"observer.{name}", allow_zero=True)
     d = s.disturbance
     _positive(d.a_amp_m_s2, "disturbance.a_amp_m_s2", allow_zero=True)
@@ -485,6 +487,27 @@ def validate(s: Scenario) -> None:
     except GraphError as exc:
         raise ScenarioError(f"graph.edges: {exc}") from exc
     _check_initial_safety(s)
+    _check_sensing_radius(s)
+
+
+def guaranteed_sensing_radius_m(s: Scenario) -> float:
+    """The smallest sensing radius [m] with which every collision row switches on inside its safe set.
+
+    A pair row starts when r < R, at psi_bar_1 >= v_i (1 - pi) + v_j (1 - pi) + k4 (R - D_s) (the worst
+    bearings, H(D) <= pi), so psi_bar_1 > 0 on entry for all speeds up to v_max needs
+    R > D_s + 2 v_max (pi - 1) / k4.  An obstacle row starts when the clearance r - D_sO < R, at
+    psi_bar_1 >= v_i (1 - pi) + k4 R, which needs only R > v_max (pi - 1) / k4.
+    """
+    return s.safety.d_s_m + 2.0 * s.bounds.v_max_m_s * (math.pi - 1.0) / s.hocbf.k4
+
+
+def _check_sensing_radius(s: Scenario) -> None:
+    need = guaranteed_sensing_radius_m(s)
+    if not s.safety.sensing_radius_m > need:
+        raise ScenarioError(
+            f"safety.sensing_radius_m: {s.safety.sensing_radius_m} m is too small for the guarantee; a pair row must "
+            f"switch on beyond d_s_m + 2 v_max_m_s (pi - 1) / k4 = {need:.2f} m"
+        )
 
 
 def _validate_baselines(s: Scenario) -> None:

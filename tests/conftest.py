@@ -20,8 +20,8 @@ SCENARIOS = ROOT / "scenarios"
 
 UNIT_MODULES = frozenset({
     "test_baselines", "test_bridge_mapping", "test_graph_observer", "test_head_on", "test_hocbf",
-    "test_mavlink_signing", "test_outputs", "test_overrides", "test_qp", "test_scale", "test_scenario",
-    "test_speed_paths", "test_swarm_faults",
+    "test_mavlink_signing", "test_metrics", "test_nominal", "test_outputs", "test_overrides", "test_qp",
+    "test_sampled_data", "test_scale", "test_scenario", "test_speed_paths", "test_swarm_faults",
 })
 INTEGRATION_MODULES = frozenset({
     "test_bad_scenarios", "test_cli", "test_cli_messages", "test_closed_loop", "test_compare", "test_digests",
