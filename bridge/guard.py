@@ -34,7 +34,7 @@ from collections import Counter
 from collections.abc import Callable
 from pathlib import Path
 
-from bridge.wire import CHECKSUM_LEN, HEADER_V2, MAGIC_V2, SIGNATURE_LEN, SIGNED_FLAG, mavlink
+from bridge.wire import CHECKSUM_LEN, HEADER_V2, MAGIC_V2, SIGNATURE_LEN, SIGNED_FLAG, SeqTracker, mavlink
 
 KEY_BYTES = 32
 KEY_HEX_DIGITS = 2 * KEY_BYTES
@@ -101,6 +101,8 @@ class FrameGuard:
         self.unsigned_allowed = unsigned_allowed
         self.rejected: Counter[str] = Counter()
         self.signed_ok = 0
+        self.seq = SeqTracker()
+        """Sequence gaps per sending stream, over every whole frame (wanted or not)."""
         self._wall = wall
         self._streams: dict[tuple[int, int, int], int] = {}
 
@@ -126,6 +128,7 @@ class FrameGuard:
                 break
             frame = data[pos:end]
             pos = end
+            self.seq.see(frame)
             msgid = int.from_bytes(frame[_MSGID], "little")
             if msgid not in self.wanted:
                 self.rejected["unused_msgid"] += 1

@@ -80,7 +80,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from bridge.wire import mavlink
+from bridge.wire import frame, mavlink
 
 GRAVITY_M_S2 = 9.80665
 PROFILES = ("native", "guided")
@@ -128,6 +128,8 @@ CM_PER_M = 100.0
 PERCENT = 100.0
 UINT16_MAX = 65535
 INT16_MAX = 32767
+#: HEARTBEAT.mavlink_version (the value pymavlink writes: the MAVLink 1 protocol version field).
+MAVLINK_WIRE_VERSION = 3
 
 
 # ---- plain values -------------------------------------------------------------------------------------------
@@ -219,53 +221,78 @@ class MappingError(ValueError):
 
 
 # ---- plant -> agent / ground station ------------------------------------------------------------------------
+# The ``*_msg`` builders make messages that a plant endpoint packs once per link (each link counts its own
+# sequence numbers); the ``encode_*`` forms pack them with one codec.
+def heartbeat_msg(custom_mode: int = 0, base_mode: int = HEARTBEAT_BASE_MODE,
+                  autopilot: int = mavlink.MAV_AUTOPILOT_GENERIC,
+                  system_status: int = mavlink.MAV_STATE_ACTIVE) -> mavlink.MAVLink_message:
+    return mavlink.MAVLink_heartbeat_message(
+        mavlink.MAV_TYPE_FIXED_WING, autopilot, base_mode, custom_mode, system_status, MAVLINK_WIRE_VERSION)
+
+
 def encode_heartbeat(codec: mavlink.MAVLink) -> bytes:
-    return codec.heartbeat_encode(
-        mavlink.MAV_TYPE_FIXED_WING, mavlink.MAV_AUTOPILOT_GENERIC, HEARTBEAT_BASE_MODE, 0,
-        mavlink.MAV_STATE_ACTIVE,
-    ).pack(codec)
+    return frame(codec, heartbeat_msg())
 
 
 def encode_agent_heartbeat(codec: mavlink.MAVLink) -> bytes:
     """The agent's heartbeat (an onboard controller): it also tells a plant where to send telemetry."""
-    return codec.heartbeat_encode(
-        mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, mavlink.MAV_STATE_ACTIVE
-    ).pack(codec)
+    return frame(codec, codec.heartbeat_encode(
+        mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, mavlink.MAV_STATE_ACTIVE))
+
+
+def local_position_msg(s: VehicleSample) -> mavlink.MAVLink_message:
+    return mavlink.MAVLink_local_position_ned_message(
+        s.time_ms, s.north_m, s.east_m, s.down_m, s.v_north_m_s, s.v_east_m_s, s.v_down_m_s)
 
 
 def encode_local_position(codec: mavlink.MAVLink, s: VehicleSample) -> bytes:
-    return codec.local_position_ned_encode(
-        s.time_ms, s.north_m, s.east_m, s.down_m, s.v_north_m_s, s.v_east_m_s, s.v_down_m_s
-    ).pack(codec)
+    return frame(codec, local_position_msg(s))
+
+
+def course_deg(s: VehicleSample) -> float:
+    """Course over ground of a sample [deg, 0..360)."""
+    return math.degrees(math.atan2(s.v_east_m_s, s.v_north_m_s)) % 360.0
+
+
+def attitude_msg(s: VehicleSample, x: AuxSample) -> mavlink.MAVLink_message:
+    return mavlink.MAVLink_attitude_message(
+        s.time_ms, x.roll_rad, x.pitch_rad, x.yaw_rad, x.roll_rate_rad_s, x.pitch_rate_rad_s, x.yaw_rate_rad_s)
+
+
+def vfr_hud_msg(s: VehicleSample, x: AuxSample) -> mavlink.MAVLink_message:
+    return mavlink.MAVLink_vfr_hud_message(
+        x.airspeed_m_s, math.hypot(s.v_north_m_s, s.v_east_m_s), round(math.degrees(x.yaw_rad)) % 360,
+        round(min(max(x.throttle, 0.0), 1.0) * PERCENT), x.alt_msl_m, x.climb_rate_m_s)
+
+
+def global_position_msg(s: VehicleSample, x: AuxSample) -> mavlink.MAVLink_message:
+    return mavlink.MAVLink_global_position_int_message(
+        s.time_ms, round(x.lat_deg * DEG_E7), round(x.lon_deg * DEG_E7), round(x.alt_msl_m * MM_PER_M),
+        round(x.alt_rel_m * MM_PER_M), _int16(s.v_north_m_s * CM_PER_M), _int16(s.v_east_m_s * CM_PER_M),
+        _int16(s.v_down_m_s * CM_PER_M), round(course_deg(s) * 100.0) % 36000)
+
+
+def aux_msgs(s: VehicleSample, x: AuxSample) -> list[mavlink.MAVLink_message]:
+    """ATTITUDE, VFR_HUD and GLOBAL_POSITION_INT of one sample."""
+    return [attitude_msg(s, x), vfr_hud_msg(s, x), global_position_msg(s, x)]
 
 
 def encode_aux(codec: mavlink.MAVLink, s: VehicleSample, x: AuxSample) -> list[bytes]:
-    """ATTITUDE, VFR_HUD and GLOBAL_POSITION_INT of one sample."""
-    ground_speed = math.hypot(s.v_north_m_s, s.v_east_m_s)
-    course_deg = math.degrees(math.atan2(s.v_east_m_s, s.v_north_m_s)) % 360.0
-    return [
-        codec.attitude_encode(
-            s.time_ms, x.roll_rad, x.pitch_rad, x.yaw_rad, x.roll_rate_rad_s, x.pitch_rate_rad_s, x.yaw_rate_rad_s
-        ).pack(codec),
-        codec.vfr_hud_encode(
-            x.airspeed_m_s, ground_speed, round(math.degrees(x.yaw_rad)) % 360,
-            round(min(max(x.throttle, 0.0), 1.0) * PERCENT), x.alt_msl_m, x.climb_rate_m_s,
-        ).pack(codec),
-        codec.global_position_int_encode(
-            s.time_ms, round(x.lat_deg * DEG_E7), round(x.lon_deg * DEG_E7), round(x.alt_msl_m * MM_PER_M),
-            round(x.alt_rel_m * MM_PER_M), _int16(s.v_north_m_s * CM_PER_M), _int16(s.v_east_m_s * CM_PER_M),
-            _int16(s.v_down_m_s * CM_PER_M), round(course_deg * 100.0) % 36000,
-        ).pack(codec),
-    ]
+    """ATTITUDE, VFR_HUD and GLOBAL_POSITION_INT of one sample, packed."""
+    return [frame(codec, m) for m in aux_msgs(s, x)]
 
 
 def _int16(x: float) -> int:
     return int(min(max(round(x), -INT16_MAX), INT16_MAX))
 
 
+def command_ack_msg(command: int, result: int, target_system: int, target_component: int) -> mavlink.MAVLink_message:
+    return mavlink.MAVLink_command_ack_message(command, result, 0, 0, target_system, target_component)
+
+
 def encode_command_ack(codec: mavlink.MAVLink, command: int, result: int, target_system: int,
                        target_component: int) -> bytes:
-    return codec.command_ack_encode(command, result, 0, 0, target_system, target_component).pack(codec)
+    return frame(codec, command_ack_msg(command, result, target_system, target_component))
 
 
 def planar_fix(msg: mavlink.MAVLink_local_position_ned_message) -> PlanarFix:
@@ -296,7 +323,7 @@ def encode_native(codec: mavlink.MAVLink, target_system: int, cmd: MotionCommand
         cmd.time_ms, target_system, mavlink.MAV_COMP_ID_AUTOPILOT1, NATIVE_FRAME, NATIVE_TYPE_MASK,
         0.0, 0.0, 0.0, 0.0, 0.0, 0.0, cmd.a_m_s2, 0.0, 0.0, 0.0, cmd.omega_rad_s,
     )
-    return [msg.pack(codec)]
+    return [frame(codec, msg)]
 
 
 def encode_guided(codec: mavlink.MAVLink, target_system: int, cmd: MotionCommand, speed_m_s: float,
@@ -312,7 +339,7 @@ def encode_guided(codec: mavlink.MAVLink, target_system: int, cmd: MotionCommand
         cmd.time_ms, target_system, mavlink.MAV_COMP_ID_AUTOPILOT1, GUIDED_ROLL_TYPE_MASK,
         [math.cos(half), math.sin(half), 0.0, 0.0], 0.0, 0.0, 0.0, 0.0,
     )
-    return [speed.pack(codec), roll.pack(codec)]
+    return [frame(codec, speed), frame(codec, roll)]
 
 
 def native_command(msg: mavlink.MAVLink_set_position_target_local_ned_message) -> MotionCommand:
@@ -349,7 +376,7 @@ def speed_target(msg: mavlink.MAVLink_message) -> SpeedTarget:
 def encode_swarm(codec: mavlink.MAVLink, p: SwarmPacket) -> bytes:
     data = [*p.state, *p.estimate]
     data += [0.0] * (SWARM_FLOATS - len(data))
-    return codec.debug_float_array_encode(p.time_us, SWARM_NAME, SWARM_ARRAY_ID, data).pack(codec)
+    return frame(codec, codec.debug_float_array_encode(p.time_us, SWARM_NAME, SWARM_ARRAY_ID, data))
 
 
 def swarm_packet(msg: mavlink.MAVLink_debug_float_array_message) -> SwarmPacket:

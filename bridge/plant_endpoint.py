@@ -43,15 +43,25 @@ from bridge.mapping import (
     AuxSample,
     MappingError,
     VehicleSample,
-    encode_aux,
-    encode_command_ack,
-    encode_heartbeat,
-    encode_local_position,
+    aux_msgs,
+    command_ack_msg,
+    heartbeat_msg,
+    local_position_msg,
     native_command,
     roll_target,
     speed_target,
 )
-from bridge.wire import COMP_AGENT, COMP_AUTOPILOT, Address, LinkError, UdpSocket, mavlink, new_codec, wait_readable
+from bridge.wire import (
+    COMP_AGENT,
+    COMP_AUTOPILOT,
+    Address,
+    LinkError,
+    UdpSocket,
+    frame,
+    mavlink,
+    new_codec,
+    wait_readable,
+)
 
 #: At most this many peers get telemetry (the least recently heard one gives way to a new one).
 MAX_PEERS = 8
@@ -95,12 +105,13 @@ class PlantEndpoint:
         self.counters = EndpointCounters()
         self.guard = FrameGuard(PLANT_WANTS, signing_key)
         self.socket = UdpSocket(*bind)
-        self._tx = new_codec(uav_id, COMP_AUTOPILOT)
-        if signing_key is not None:
-            sign_outgoing(self._tx, signing_key)
+        self._key = signing_key
         self._rx = new_codec(uav_id, COMP_AUTOPILOT)
         self._static = frozenset(static_peers)
-        self.peers: dict[Address, None] = dict.fromkeys(static_peers)
+        self.peers: dict[Address, mavlink.MAVLink] = {p: self._new_link() for p in static_peers}
+        """Where telemetry goes, each with its own encoder (a link counts its own sequence numbers)."""
+        self._spare = self._new_link()
+        """The encoder of replies to a peer that is not kept (every kept slot is a static peer)."""
         self._accepted: tuple[object, ...] | None = None
         self.lost = False
         """Lockstep: the agent stopped answering and this endpoint flies in failsafe."""
@@ -113,8 +124,20 @@ class PlantEndpoint:
         self.resend_at_s = self.opened_s + clock.resend_s
         """When the open tick's telemetry is sent again if its command has not come [s, monotonic]."""
         self.speed_m_s = initial_speed_m_s
-        self._last = b""
+        self._open: list[mavlink.MAVLink_message] = []
+        """The open tick's telemetry (packed afresh for each link and each resend)."""
         self._last_setpoint_ms = -1
+
+    def _new_link(self) -> mavlink.MAVLink:
+        codec = new_codec(self.uav_id, COMP_AUTOPILOT)
+        if self._key is not None:
+            sign_outgoing(codec, self._key)
+        return codec
+
+    def _send(self, msgs: Sequence[mavlink.MAVLink_message], peer: Address) -> None:
+        """Pack ``msgs`` on ``peer``'s link into one datagram (pymavlink and MAVProxy parse several per datagram)."""
+        codec = self.peers.get(peer, self._spare)
+        self.socket.send(b"".join(frame(codec, m) for m in msgs), peer)
 
     # ---- publishing ---------------------------------------------------------------------------------
     def publish(self, tick: int, sample: VehicleSample, speed_m_s: float, aux: AuxSample | None = None,
@@ -123,20 +146,20 @@ class PlantEndpoint:
         self.tick, self.released, self.speed_m_s = tick, False, speed_m_s
         self.opened_s = time.monotonic()
         self.resend_at_s = self.opened_s + self.clock.resend_s
-        packets = [encode_local_position(self._tx, sample)]
+        msgs = [local_position_msg(sample)]
         if aux is not None:
-            packets += encode_aux(self._tx, sample, aux)
+            msgs += aux_msgs(sample, aux)
         if heartbeat:
-            packets.append(encode_heartbeat(self._tx))
-        self._last = b"".join(packets)  # one datagram per tick (pymavlink and MAVProxy parse several per datagram)
+            msgs.append(heartbeat_msg())
+        self._open = msgs
         for peer in self.peers:
-            self.socket.send(self._last, peer)
+            self._send(msgs, peer)
 
     def resend(self) -> None:
         """Send the open tick's telemetry again (a lost datagram costs a delay, never a deadlock)."""
         self.resend_at_s = time.monotonic() + self.clock.resend_s
         for peer in self.peers:
-            self.socket.send(self._last, peer)
+            self._send(self._open, peer)
 
     # ---- receiving ----------------------------------------------------------------------------------
     @property
@@ -165,17 +188,16 @@ class PlantEndpoint:
         """A valid datagram came from ``peer``: keep it (most recent last) as a telemetry destination."""
         if peer in self.peers:
             if peer not in self._static:
-                del self.peers[peer]
-                self.peers[peer] = None
+                self.peers[peer] = self.peers.pop(peer)
             return
         if len(self.peers) >= MAX_PEERS:
             oldest = next((p for p in self.peers if p not in self._static), None)
             if oldest is None:
                 return
             del self.peers[oldest]
-        self.peers[peer] = None
-        if self._last:
-            self.socket.send(self._last, peer)  # a new peer gets the open tick at once
+        self.peers[peer] = self._new_link()
+        if self._open:
+            self._send(self._open, peer)  # a new peer gets the open tick at once
 
     def _refuse(self, reason: str) -> bool:
         self.refused[reason] += 1
@@ -259,8 +281,7 @@ class PlantEndpoint:
             result = mavlink.MAV_RESULT_UNSUPPORTED
             self.counters.unsupported_commands += 1
             self.refused["unsupported_command"] += 1
-        ack = encode_command_ack(self._tx, msg.command, result, msg.get_srcSystem(), msg.get_srcComponent())
-        self.socket.send(ack, peer)
+        self._send([command_ack_msg(msg.command, result, msg.get_srcSystem(), msg.get_srcComponent())], peer)
         self.counters.acks_sent += 1
 
     # ---- plant input --------------------------------------------------------------------------------

@@ -24,7 +24,19 @@ import numpy as np
 
 from bridge.lockstep import Deadline, TickClock
 from bridge.mapping import MappingError, SwarmPacket, encode_swarm, swarm_packet
-from bridge.wire import COMP_AGENT, Address, LinkError, UdpSocket, decode, mavlink, new_codec, wait_readable
+from bridge.wire import (
+    COMP_AGENT,
+    HEADER_V2,
+    MAGIC_V2,
+    Address,
+    LinkError,
+    SeqTracker,
+    UdpSocket,
+    decode,
+    mavlink,
+    new_codec,
+    wait_readable,
+)
 
 
 @dataclass(frozen=True)
@@ -84,39 +96,44 @@ class SwarmHub:
         self.socket = UdpSocket(*bind) if self.peers else None
         self._tx = {i: new_codec(i, COMP_AGENT) for i in self.local_ids}
         self._rx = new_codec(0, COMP_AGENT)
+        self.seq = SeqTracker()
+        """Sequence gaps of the other hubs' senders (0 on a clean link)."""
         self._arrived: dict[int, dict[int, SwarmPacket]] = {s: {} for s in self.all_ids}
         self._lost = {(s, r): model.lost(s, r, n_ticks) for r in self.local_ids for s in self.all_ids if s != r}
         self._latest: dict[tuple[int, int], SwarmPacket] = {}
         self._seen_tick = -1
-        self._recent: list[list[bytes]] = []
+        self._recent: list[list[SwarmPacket]] = []
 
     # ---- sending ------------------------------------------------------------------------------------
     def publish(self, packets: Sequence[SwarmPacket]) -> None:
         """Send this tick's packets of the local agents to every other hub and to the local agents."""
-        batch = []
         for p in packets:
-            if self.socket is not None:  # only other hubs need the bytes
-                batch.append(encode_swarm(self._tx[p.sender_id], p))
             self._arrive(as_received(p))
-        if self.socket is not None:
+        if self.socket is not None:  # only other hubs need the bytes
+            batch = list(packets)
             self._recent = [*self._recent[-(self.model.delay_ticks + 1):], batch]
             self._send(batch)
         self.counters.published += len(packets)
 
-    def _send(self, batch: list[bytes]) -> None:
+    def _send(self, batch: Sequence[SwarmPacket]) -> None:
+        """Encode (each sender's link counts its own sequence numbers) and send to every other hub."""
         if self.socket is None:
             return
+        frames = [encode_swarm(self._tx[p.sender_id], p) for p in batch]
         for peer in self.peers:
-            for data in batch:
+            for data in frames:
                 self.socket.send(data, peer)
 
     def resend(self) -> None:
-        """Send the last few ticks' packets again (a peer may have missed one)."""
+        """Send the last few ticks' packets again (a peer may have missed one), encoded afresh: a byte copy
+        would repeat a sequence number, which a receiver counts as 255 frames lost."""
         for batch in self._recent:
             self._send(batch)
 
     # ---- receiving ----------------------------------------------------------------------------------
     def _deliver(self, data: bytes) -> None:
+        if len(data) >= HEADER_V2 and data[0] == MAGIC_V2:  # one frame per datagram
+            self.seq.see(data)
         for msg in decode(self._rx, data):
             kind = msg.get_type()
             if kind == "BAD_DATA":

@@ -36,6 +36,10 @@ COMP_AUTOPILOT = mavlink.MAV_COMP_ID_AUTOPILOT1
 COMP_AGENT = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER
 
 
+#: MAVLink's sequence number counts up modulo this, per link.
+SEQ_MODULUS = 256
+
+
 class LinkError(RuntimeError):
     """A socket could not be opened or a peer did not answer in time; the message names the port or peer."""
 
@@ -45,6 +49,35 @@ def new_codec(system_id: int, component_id: int) -> mavlink.MAVLink:
     codec = mavlink.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
     codec.robust_parsing = True
     return codec
+
+
+def frame(codec: mavlink.MAVLink, msg: mavlink.MAVLink_message) -> bytes:
+    """Pack one message with ``codec`` and advance its sequence number (pymavlink does so only in ``send()``).
+
+    One codec is one link: every frame sent on a link goes through its own codec, so a receiver sees the
+    sequence numbers 0, 1, ..., 255, 0, ... without a gap."""
+    data = msg.pack(codec)
+    codec.seq = (codec.seq + 1) % SEQ_MODULUS
+    return data
+
+
+class SeqTracker:
+    """Counts the frames missing from each stream (source system, source component) by sequence number, as
+    MAVProxy's ``link`` does: a frame whose sequence is not the previous one + 1 (mod 256) adds the gap."""
+
+    def __init__(self) -> None:
+        self.frames = 0
+        self.gaps = 0
+        self._last: dict[tuple[int, int], int] = {}
+
+    def see(self, header: bytes) -> None:
+        """One MAVLink 2 frame (at least its 10-byte header)."""
+        stream, seq = (header[5], header[6]), header[4]
+        last = self._last.get(stream)
+        if last is not None:
+            self.gaps += (seq - last - 1) % SEQ_MODULUS
+        self._last[stream] = seq
+        self.frames += 1
 
 
 def parse_address(text: str) -> Address:
