@@ -29,13 +29,12 @@ import numpy as np
 
 from aircraft.autopilot import FW110_GAINS, Autopilot, AutopilotGains, AutopilotInput, SurfaceCommands
 from aircraft.base import PlanarState, Plant, PlantError, PlantEvent, PlantTelemetry
+from aircraft.geodesy import LocalTangent
 
 log = logging.getLogger(__name__)
 
 M_PER_FT = 0.3048
 KNOT_M_S = 0.514444
-WGS84_A_M = 6378137.0
-WGS84_F = 1.0 / 298.257223563
 
 PROJECT_ROOT = Path(__file__).resolve().parent.parent
 """Folder that holds ``aircraft/`` (the JSBSim root directory of this project)."""
@@ -174,30 +173,6 @@ def _wrap(angle: np.ndarray | float) -> np.ndarray:
     return np.pi - np.mod(np.pi - np.asarray(angle, dtype=float), 2.0 * np.pi)
 
 
-class _LocalTangent:
-    """Flat-earth NED <-> geodetic about a home point (WGS84 radii of curvature at home)."""
-
-    def __init__(self, lat_deg: float, lon_deg: float) -> None:
-        self.lat0 = math.radians(lat_deg)
-        self.lon0 = math.radians(lon_deg)
-        e2 = WGS84_F * (2.0 - WGS84_F)
-        w = 1.0 - e2 * math.sin(self.lat0) ** 2
-        self.r_north = WGS84_A_M * (1.0 - e2) / w**1.5
-        self.r_east = WGS84_A_M / math.sqrt(w) * math.cos(self.lat0)
-
-    def to_geodetic_deg(self, north_m: float, east_m: float) -> tuple[float, float]:
-        return (
-            math.degrees(self.lat0 + north_m / self.r_north),
-            math.degrees(self.lon0 + east_m / self.r_east),
-        )
-
-    def to_ned_m(self, lat_deg: float, lon_deg: float) -> tuple[float, float]:
-        return (
-            (math.radians(lat_deg) - self.lat0) * self.r_north,
-            (math.radians(lon_deg) - self.lon0) * self.r_east,
-        )
-
-
 MEASURED_PROPERTIES = (
     "velocities/vt-fps", "velocities/v-north-fps", "velocities/v-east-fps", "position/h-sl-ft",
     "velocities/h-dot-fps", "attitude/phi-rad", "attitude/theta-rad", "attitude/psi-rad", "velocities/p-rad_sec",
@@ -314,7 +289,7 @@ class JsbsimPlant(Plant):
         self._n = config.n_uav
         self._dt = float(config.physics_dt_s)
         self._ap_every = round(1.0 / (config.autopilot_rate_hz * self._dt))
-        self._tangent = _LocalTangent(config.home_lat_deg, config.home_lon_deg)
+        self._tangent = LocalTangent(config.home_lat_deg, config.home_lon_deg)
         self._alt_ref = config.altitudes_m()
         self._tick = 0
         self._time = 0.0

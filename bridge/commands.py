@@ -118,8 +118,8 @@ class CommandState:
         self._agent_heard(now_s)
         return True
 
-    def speed(self, target: SpeedTarget, guided: bool, now_s: float | None = None) -> int:
-        """Take a speed command; returns the MAV_RESULT for its COMMAND_ACK."""
+    def check_speed(self, target: SpeedTarget, guided: bool) -> int:
+        """The MAV_RESULT a speed command's values earn (ACCEPTED or DENIED, counted), without taking it."""
         lim = self.limits
         allowed = (SPEED_TYPE_AIRSPEED,) if guided else (SPEED_TYPE_AIRSPEED, SPEED_TYPE_GROUNDSPEED)
         if target.speed_type not in allowed:
@@ -132,11 +132,19 @@ class CommandState:
         if not (math.isfinite(v) and lim.v_min_m_s - tol <= v <= lim.v_max_m_s + tol):
             self._reject("speed.speed_m_s")
             return mavlink.MAV_RESULT_DENIED
-        rate = target.accel_m_s2 if guided else GCS_ACCEL_FRACTION * lim.a_max_m_s2
-        if not (math.isfinite(rate) and 0.0 <= rate <= lim.a_max_m_s2 * (1.0 + BOUND_REL_TOL)):
+        if guided and not (math.isfinite(target.accel_m_s2)
+                           and 0.0 <= target.accel_m_s2 <= lim.a_max_m_s2 * (1.0 + BOUND_REL_TOL)):
             self._reject("speed.accel_m_s2")
             return mavlink.MAV_RESULT_DENIED
-        self._speed_target, self._speed_rate = v, rate
+        return mavlink.MAV_RESULT_ACCEPTED
+
+    def speed(self, target: SpeedTarget, guided: bool, now_s: float | None = None) -> int:
+        """Take a speed command; returns the MAV_RESULT for its COMMAND_ACK."""
+        result = self.check_speed(target, guided)
+        if result != mavlink.MAV_RESULT_ACCEPTED or (not guided and target.speed_m_s == SPEED_UNCHANGED):
+            return result
+        rate = target.accel_m_s2 if guided else GCS_ACCEL_FRACTION * self.limits.a_max_m_s2
+        self._speed_target, self._speed_rate = target.speed_m_s, rate
         if guided and now_s is not None:
             self._agent_heard(now_s)
         if not guided:

@@ -27,7 +27,7 @@ from aircraft.jsbsim_plant import JsbsimPlant
 from bridge.commands import CommandLimits
 from bridge.lockstep import TickClock, WallPacer
 from bridge.mapping import AuxSample, VehicleSample
-from bridge.plant_endpoint import PlantEndpoint, poll_all, wait_ready
+from bridge.plant_endpoint import Home, PlantEndpoint, poll_all, wait_ready
 from bridge.wire import Address
 from sitl.fleet import build_plants
 from sitl.parts import ProgressWriter, write_part
@@ -107,16 +107,19 @@ def run_plant_process(s: Scenario, opts: PlantProcessOptions) -> int:
         plants = build_plants(s, ids)
         limits = command_limits(s)
         key = m.signing_key()
+        home = Home(s.jsbsim.home_lat_deg, s.jsbsim.home_lon_deg, s.jsbsim.home_alt_m)
         for i, p in zip(ids, plants, strict=True):
             endpoints.append(PlantEndpoint(i, (m.host, m.plant_base_port + i), limits, clock,
                                            float(p.state().speed_m_s[0]), opts.gcs_peers, signing_key=key,
-                                           failsafe_after_s=m.failsafe_after_s))
+                                           failsafe_after_s=m.failsafe_after_s, home=home,
+                                           aux_every_ticks=m.aux_every_ticks, autopilot=p.autopilots[0]))
         log.info("plants %s listening on %s:%d.. (%s)", ids, m.host, m.plant_base_port + ids[0], m.clock)
         hb_every = max(1, round(HEARTBEAT_PERIOD_S / dt))
         home_alt = s.jsbsim.home_alt_m
 
         def open_tick(c: int, k: int) -> None:  # record UAV c's state at tick k and publish it
-            sample, aux, speed, course = _samples(plants[c], clock.time_ms(k), home_alt, k % m.aux_every_ticks == 0)
+            with_aux = k % m.aux_every_ticks == 0 or endpoints[c].wants_aux(k)  # a ground station's rates
+            sample, aux, speed, course = _samples(plants[c], clock.time_ms(k), home_alt, with_aux)
             rec["position_m"][k, c] = (sample.north_m, sample.east_m)
             rec["speed_m_s"][k, c] = speed
             rec["course_rad"][k, c] = course

@@ -168,7 +168,7 @@ class HostileSender:
     def unknown_msgid(self) -> bytes:
         """A well-formed MAVLink 2 frame (bad checksum, unused id) or a known message the plant does not use."""
         if self.rng.random() < 0.5:
-            return self.agent.param_request_list_encode(self.uav_id, COMP_AUTOPILOT).pack(self.agent)
+            return self.agent.manual_control_encode(self.uav_id, 0, 0, 0, 0, 0).pack(self.agent)  # a joystick
         msgid = self.rng.randint(UNKNOWN_MSGID_MIN, UNKNOWN_MSGID_MAX)
         payload = self.rng.randbytes(self.rng.randint(1, 40))
         header = bytes([MAGIC_V2, len(payload), 0, 0, 0, self.uav_id, COMP_AGENT]) + msgid.to_bytes(3, "little")

@@ -22,10 +22,10 @@ from _mavlink_util import ROOT, SCENARIO, free_bases, port_sets, sitl_argv
 from bridge.agent_link import AgentLink, ProfileSettings
 from bridge.commands import CommandLimits
 from bridge.lockstep import TickClock
-from bridge.mapping import MotionCommand, SwarmPacket, VehicleSample
+from bridge.mapping import MotionCommand, SwarmPacket, VehicleSample, encode_agent_heartbeat
 from bridge.plant_endpoint import PlantEndpoint
 from bridge.swarm import NetworkModel, SwarmHub
-from bridge.wire import SEQ_MODULUS, SeqTracker, UdpSocket, frame, mavlink, new_codec, wait_readable
+from bridge.wire import COMP_AGENT, SEQ_MODULUS, SeqTracker, UdpSocket, frame, mavlink, new_codec, wait_readable
 
 LIMITS = CommandLimits(1.0, 0.35, 14.0, 28.0)
 CLOCK = TickClock(20)
@@ -69,8 +69,11 @@ def test_frame_advances_the_sequence_per_codec() -> None:
 
 def test_plant_links_have_no_gaps_with_resends_and_acks_to_one_peer() -> None:
     with UdpSocket(HOST, 0) as agent_rx, UdpSocket(HOST, 0) as gcs, \
-            PlantEndpoint(1, (HOST, 0), LIMITS, CLOCK, 20.0, static_peers=(agent_rx.address,)) as plant:
+            PlantEndpoint(1, (HOST, 0), LIMITS, CLOCK, 20.0, static_peers=(gcs.address,)) as plant:
         to_gcs, to_agent = SeqTracker(), SeqTracker()
+        agent_rx.send(encode_agent_heartbeat(new_codec(1, COMP_AGENT)), plant.socket.address)  # the agent's hello
+        wait_readable([plant.socket], 0.2)
+        plant.poll()
         gcs_codec = new_codec(255, mavlink.MAV_COMP_ID_MISSIONPLANNER)
         speed = mavlink.MAVLink_command_long_message(1, 1, mavlink.MAV_CMD_DO_CHANGE_SPEED, 0, 0, 21, -1, 0, 0, 0, 0)
         for k in range(N_TICKS):
@@ -83,7 +86,7 @@ def test_plant_links_have_no_gaps_with_resends_and_acks_to_one_peer() -> None:
                 plant.poll()
             _drain(gcs, to_gcs)
             _drain(agent_rx, to_agent)
-        assert to_agent.frames > N_TICKS and to_gcs.frames > N_TICKS // 11
+        assert to_agent.frames > N_TICKS and to_gcs.frames > N_TICKS // 5
         assert (to_agent.gaps, to_gcs.gaps) == (0, 0)
         assert plant.counters.acks_sent == len(range(0, N_TICKS, 11))
 
