@@ -6,8 +6,8 @@ home point; course over ground clockwise from north; omega = course rate (> 0 ri
 
 Plant -> agent / ground station (source system = UAV id, component MAV_COMP_ID_AUTOPILOT1)
 ---------------------------------------------------------------------------------------------
-* HEARTBEAT: type MAV_TYPE_FIXED_WING, autopilot MAV_AUTOPILOT_GENERIC, base_mode custom | guided | armed,
-  system_status ACTIVE (1 Hz).
+* HEARTBEAT: type MAV_TYPE_FIXED_WING, autopilot MAV_AUTOPILOT_ARDUPILOTMEGA, custom_mode = the ArduPlane
+  mode, base_mode and system_status true to the state (:mod:`bridge.modes`, :mod:`bridge.identity`) (1 Hz).
 * LOCAL_POSITION_NED: x, y, z = north_m, east_m, down_m; vx, vy, vz = v_north_m_s, v_east_m_s, v_down_m_s
   (every control tick: the agent's planar state is speed = hypot(vx, vy), course = atan2(vy, vx)).
 * ATTITUDE: roll, pitch, yaw [rad], rollspeed, pitchspeed, yawspeed [rad/s] (body rates).
@@ -16,7 +16,13 @@ Plant -> agent / ground station (source system = UAV id, component MAV_COMP_ID_A
 * GLOBAL_POSITION_INT: lat, lon [degE7] (the aircraft's geodetic position; the plant started it from the
   scenario's home point plus its local start), alt [mm MSL], relative_alt [mm above home], vx, vy, vz [cm/s NED],
   hdg [cdeg] (course over ground).
-* COMMAND_ACK: one for every COMMAND_LONG / COMMAND_INT addressed to the UAV (ACCEPTED, DENIED, UNSUPPORTED).
+* COMMAND_ACK: one for every COMMAND_LONG / COMMAND_INT addressed to the UAV, with its true result.
+* To a ground station also (rates per link, :mod:`bridge.streams`): SYS_STATUS, GPS_RAW_INT, HOME_POSITION,
+  EXTENDED_SYS_STATE, SYSTEM_TIME, BATTERY_STATUS, AUTOPILOT_VERSION (:mod:`bridge.identity`), PARAM_VALUE
+  (:mod:`bridge.params`), the mission protocol (:mod:`bridge.mission`), STATUSTEXT.  What a ground station may
+  send and what it gets back is written down in ``docs/ground-station.md``.
+* Every link (one peer of an endpoint, one agent link, one swarm sender) counts its own sequence numbers
+  (:func:`bridge.wire.frame`).
 
 Agent -> plant: two command profiles (the agent's u = (a [m/s^2], omega [rad/s]) for one tick)
 -----------------------------------------------------------------------------------------------
@@ -38,7 +44,9 @@ Agent -> plant: two command profiles (the agent's u = (a [m/s^2], omega [rad/s])
   airspeed: in wind the difference is part of the measured disturbance).  On loopback both packets of a tick
   arrive in order; lockstep is released by the SET_ATTITUDE_TARGET.
 Ground station -> plant: COMMAND_LONG MAV_CMD_DO_CHANGE_SPEED (178): param1 = 0 or 1 (air or ground speed),
-  param2 = target speed [m/s] (-1 = unchanged), reached at :data:`GCS_ACCEL_FRACTION` of a_max; ACKed.
+  param2 = target speed [m/s] (-1 = unchanged), reached at :data:`GCS_ACCEL_FRACTION` of a_max when no agent
+  flies the UAV (TEMPORARILY_REJECTED while one does), the speed of the operator's modes otherwise; ACKed.
+  Modes, arming, guided goto, parameters and missions: :mod:`bridge.plant_endpoint` and the modules it names.
 
 Agent <-> agent: the swarm link (source system = UAV id, component MAV_COMP_ID_ONBOARD_COMPUTER)
 ---------------------------------------------------------------------------------------------
@@ -50,17 +58,17 @@ Agent <-> agent: the swarm link (source system = UAV id, component MAV_COMP_ID_O
 What a plant refuses, signing and link loss (details in :mod:`bridge.guard`, :mod:`bridge.plant_endpoint`,
 :mod:`bridge.commands`)
 ------------------------------------------------------------------------------------------------------------
-* Before decoding: datagrams that are not MAVLink 2 (``not_mavlink2``), cut frames (``truncated``), junk after
-  the last frame (``trailing_bytes``), ids a plant does not handle, unknown ones included (``unused_msgid``;
-  a plant decodes only HEARTBEAT, SET_POSITION_TARGET_LOCAL_NED, SET_ATTITUDE_TARGET, COMMAND_LONG,
-  COMMAND_INT), bad checksums (``bad_crc``).  After decoding: another target system (``foreign_target``), a
-  setpoint or GUIDED_CHANGE_SPEED not from this UAV's agent (system = UAV id, component
-  MAV_COMP_ID_ONBOARD_COMPUTER: ``wrong_source``), a setpoint stamped for another tick (``stale_setpoint``,
-  ``future_setpoint``), non-finite or out-of-bound values (``native.*``, ``roll.*``, ``speed.*``), other
-  COMMAND_LONG / COMMAND_INT (``unsupported_command``, ACKed UNSUPPORTED).  A resend of the setpoint last
-  accepted is counted apart (``duplicate_setpoints``), not refused.  All of them end in summary.json as
-  ``rejected_packets`` (by reason) and ``rejected_packets_total``; only accepted setpoints release a
-  lockstep tick.
+* Before decoding: datagrams that are not MAVLink 2 (``not_mavlink2``), cut frames (``truncated``), junk after the
+  last frame (``trailing_bytes``), ids a plant does not handle, unknown ones included (``unused_msgid``; a plant
+  decodes HEARTBEAT, SET_POSITION_TARGET_LOCAL_NED, SET_ATTITUDE_TARGET, COMMAND_LONG, COMMAND_INT and the
+  ground-station messages of :data:`bridge.plant_endpoint.GCS_MESSAGES`), bad checksums (``bad_crc``). After
+  decoding: another target system (``foreign_target``), a setpoint or GUIDED_CHANGE_SPEED not from this UAV's
+  agent (system = UAV id, component MAV_COMP_ID_ONBOARD_COMPUTER: ``wrong_source``), a setpoint stamped for
+  another tick (``stale_setpoint``, ``future_setpoint``), non-finite or out-of-bound values (``native.*``,
+  ``roll.*``, ``speed.*``), other COMMAND_LONG / COMMAND_INT (``unsupported_command``, ACKed UNSUPPORTED), refused
+  ground-station requests (``param.*``, ``mission.*``, ``mode.*``, ...). A resend of the setpoint last accepted is
+  counted apart (``duplicate_setpoints``), not refused. All of them end in summary.json as ``rejected_packets``
+  (by reason) and ``rejected_packets_total``; only accepted setpoints release a lockstep tick.
 * Signing (``[mavlink] signing_key_file``): every frame of agent -> plant and plant -> agent is MAVLink 2
   signed (link id 0, timestamp from the wall clock); receivers refuse ``unsigned`` frames except HEARTBEAT,
   ``bad_signature`` and ``replayed`` (timestamp not newer than the stream's last).  The swarm link is not

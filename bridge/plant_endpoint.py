@@ -1,9 +1,18 @@
 """The plant side: one UDP MAVLink endpoint per UAV (system id = UAV id), like one ArduPilot SITL instance.
 
-It publishes what :mod:`bridge.mapping` lists (HEARTBEAT, LOCAL_POSITION_NED, ATTITUDE, VFR_HUD,
-GLOBAL_POSITION_INT) to every peer it knows, answers COMMAND_LONG / COMMAND_INT with COMMAND_ACK, and keeps the
-commands in force in a :class:`~bridge.commands.CommandState`.  Peers are learnt from what arrives (as with
-``udpin:``) plus any given at start (e.g. a ground station listening on ``udpin:``).
+It sends each peer (its *link*: own encoder and sequence numbers, own rates, :mod:`bridge.streams`) the
+telemetry of :mod:`bridge.mapping` and :mod:`bridge.identity`, answers every COMMAND_LONG / COMMAND_INT with
+a COMMAND_ACK whose result is true, and keeps the agent's commands in force in a
+:class:`~bridge.commands.CommandState`.  Peers are learnt from what arrives (as with ``udpin:``) plus any given
+at start (e.g. a ground station listening on ``udpin:``); a learnt peer whose first frames came from this
+UAV's agent is the agent's link, any other a ground station's.
+
+A ground station sees an ArduPlane (``docs/ground-station.md``): modes and arming (:mod:`bridge.modes`),
+parameters (:mod:`bridge.params`), the mission protocol (:mod:`bridge.mission`), and the operator's modes
+flown by :mod:`bridge.navigation` (path following in :mod:`aircraft.guidance`).  In the formation mode
+(GUIDED) the agent flies the UAV; any other mode, or a guided goto, hands it to the operator, and
+:meth:`PlantEndpoint.command` then returns the operator mode's (a, omega) instead of the agent's.  Every
+hand-over, mode, parameter and mission event lands in :attr:`PlantEndpoint.events`.
 
 Lockstep (:mod:`bridge.lockstep`): :meth:`PlantEndpoint.publish` opens tick k; the tick is *released* when a
 setpoint stamped with tick k arrives (SET_POSITION_TARGET_LOCAL_NED, or the GUIDED pair's SET_ATTITUDE_TARGET),
