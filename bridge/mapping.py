@@ -72,8 +72,8 @@ What a plant refuses, signing and link loss (details in :mod:`bridge.guard`, :mo
 * Signing (``[mavlink] signing_key_file``): every frame of agent -> plant and plant -> agent is MAVLink 2
   signed (link id 0, timestamp from the wall clock); receivers refuse ``unsigned`` frames except HEARTBEAT,
   ``bad_signature`` and ``replayed`` (timestamp not newer than the stream's last).  The swarm link is not
-  signed yet: its hubs resend byte-for-byte copies for lost packets, which a signed receiver would refuse
-  as replays, and it carries no command; see the README.
+  signed yet (it carries no command; see the README); its hubs encode resent packets afresh, so signing it
+  would not make them replays.
 * Link loss: failsafe = hold altitude, hold the speed flown at entry (clipped to [v_min, v_max]), wings
   level; entered after ``failsafe_after_s`` (0.2 s) of sim time without an agent command, or in lockstep after
   ``failsafe_wait_s`` (3 s) of wall time waiting for a tick's command (then at the next tick: 0.02 s of sim
