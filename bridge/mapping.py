@@ -6,8 +6,8 @@ home point; course over ground clockwise from north; omega = course rate (> 0 ri
 
 Plant -> agent / ground station (source system = UAV id, component MAV_COMP_ID_AUTOPILOT1)
 ---------------------------------------------------------------------------------------------
-* HEARTBEAT: type MAV_TYPE_FIXED_WING, autopilot MAV_AUTOPILOT_GENERIC, base_mode custom | guided | armed,
-  system_status ACTIVE (1 Hz).
+* HEARTBEAT: type MAV_TYPE_FIXED_WING, autopilot MAV_AUTOPILOT_ARDUPILOTMEGA, custom_mode = the ArduPlane
+  mode, base_mode and system_status true to the state (:mod:`bridge.modes`, :mod:`bridge.identity`) (1 Hz).
 * LOCAL_POSITION_NED: x, y, z = north_m, east_m, down_m; vx, vy, vz = v_north_m_s, v_east_m_s, v_down_m_s
   (every control tick: the agent's planar state is speed = hypot(vx, vy), course = atan2(vy, vx)).
 * ATTITUDE: roll, pitch, yaw [rad], rollspeed, pitchspeed, yawspeed [rad/s] (body rates).
@@ -16,7 +16,13 @@ Plant -> agent / ground station (source system = UAV id, component MAV_COMP_ID_A
 * GLOBAL_POSITION_INT: lat, lon [degE7] (the aircraft's geodetic position; the plant started it from the
   scenario's home point plus its local start), alt [mm MSL], relative_alt [mm above home], vx, vy, vz [cm/s NED],
   hdg [cdeg] (course over ground).
-* COMMAND_ACK: one for every COMMAND_LONG / COMMAND_INT addressed to the UAV (ACCEPTED, DENIED, UNSUPPORTED).
+* COMMAND_ACK: one for every COMMAND_LONG / COMMAND_INT addressed to the UAV, with its true result.
+* To a ground station also (rates per link, :mod:`bridge.streams`): SYS_STATUS, GPS_RAW_INT, HOME_POSITION,
+  EXTENDED_SYS_STATE, SYSTEM_TIME, BATTERY_STATUS, AUTOPILOT_VERSION (:mod:`bridge.identity`), PARAM_VALUE
+  (:mod:`bridge.params`), the mission protocol (:mod:`bridge.mission`), STATUSTEXT.  What a ground station may
+  send and what it gets back is written down in ``docs/ground-station.md``.
+* Every link (one peer of an endpoint, one agent link, one swarm sender) counts its own sequence numbers
+  (:func:`bridge.wire.frame`).
 
 Agent -> plant: two command profiles (the agent's u = (a [m/s^2], omega [rad/s]) for one tick)
 -----------------------------------------------------------------------------------------------
@@ -38,7 +44,9 @@ Agent -> plant: two command profiles (the agent's u = (a [m/s^2], omega [rad/s])
   airspeed: in wind the difference is part of the measured disturbance).  On loopback both packets of a tick
   arrive in order; lockstep is released by the SET_ATTITUDE_TARGET.
 Ground station -> plant: COMMAND_LONG MAV_CMD_DO_CHANGE_SPEED (178): param1 = 0 or 1 (air or ground speed),
-  param2 = target speed [m/s] (-1 = unchanged), reached at :data:`GCS_ACCEL_FRACTION` of a_max; ACKed.
+  param2 = target speed [m/s] (-1 = unchanged), reached at :data:`GCS_ACCEL_FRACTION` of a_max when no agent
+  flies the UAV (TEMPORARILY_REJECTED while one does), the speed of the operator's modes otherwise; ACKed.
+  Modes, arming, guided goto, parameters and missions: :mod:`bridge.plant_endpoint` and the modules it names.
 
 Agent <-> agent: the swarm link (source system = UAV id, component MAV_COMP_ID_ONBOARD_COMPUTER)
 ---------------------------------------------------------------------------------------------
@@ -50,22 +58,22 @@ Agent <-> agent: the swarm link (source system = UAV id, component MAV_COMP_ID_O
 What a plant refuses, signing and link loss (details in :mod:`bridge.guard`, :mod:`bridge.plant_endpoint`,
 :mod:`bridge.commands`)
 ------------------------------------------------------------------------------------------------------------
-* Before decoding: datagrams that are not MAVLink 2 (``not_mavlink2``), cut frames (``truncated``), junk after
-  the last frame (``trailing_bytes``), ids a plant does not handle, unknown ones included (``unused_msgid``;
-  a plant decodes only HEARTBEAT, SET_POSITION_TARGET_LOCAL_NED, SET_ATTITUDE_TARGET, COMMAND_LONG,
-  COMMAND_INT), bad checksums (``bad_crc``).  After decoding: another target system (``foreign_target``), a
-  setpoint or GUIDED_CHANGE_SPEED not from this UAV's agent (system = UAV id, component
-  MAV_COMP_ID_ONBOARD_COMPUTER: ``wrong_source``), a setpoint stamped for another tick (``stale_setpoint``,
-  ``future_setpoint``), non-finite or out-of-bound values (``native.*``, ``roll.*``, ``speed.*``), other
-  COMMAND_LONG / COMMAND_INT (``unsupported_command``, ACKed UNSUPPORTED).  A resend of the setpoint last
-  accepted is counted apart (``duplicate_setpoints``), not refused.  All of them end in summary.json as
-  ``rejected_packets`` (by reason) and ``rejected_packets_total``; only accepted setpoints release a
-  lockstep tick.
+* Before decoding: datagrams that are not MAVLink 2 (``not_mavlink2``), cut frames (``truncated``), junk after the
+  last frame (``trailing_bytes``), ids a plant does not handle, unknown ones included (``unused_msgid``; a plant
+  decodes HEARTBEAT, SET_POSITION_TARGET_LOCAL_NED, SET_ATTITUDE_TARGET, COMMAND_LONG, COMMAND_INT and the
+  ground-station messages of :data:`bridge.plant_endpoint.GCS_MESSAGES`), bad checksums (``bad_crc``). After
+  decoding: another target system (``foreign_target``), a setpoint or GUIDED_CHANGE_SPEED not from this UAV's
+  agent (system = UAV id, component MAV_COMP_ID_ONBOARD_COMPUTER: ``wrong_source``), a setpoint stamped for
+  another tick (``stale_setpoint``, ``future_setpoint``), non-finite or out-of-bound values (``native.*``,
+  ``roll.*``, ``speed.*``), other COMMAND_LONG / COMMAND_INT (``unsupported_command``, ACKed UNSUPPORTED), refused
+  ground-station requests (``param.*``, ``mission.*``, ``mode.*``, ...). A resend of the setpoint last accepted is
+  counted apart (``duplicate_setpoints``), not refused. All of them end in summary.json as ``rejected_packets``
+  (by reason) and ``rejected_packets_total``; only accepted setpoints release a lockstep tick.
 * Signing (``[mavlink] signing_key_file``): every frame of agent -> plant and plant -> agent is MAVLink 2
   signed (link id 0, timestamp from the wall clock); receivers refuse ``unsigned`` frames except HEARTBEAT,
   ``bad_signature`` and ``replayed`` (timestamp not newer than the stream's last).  The swarm link is not
-  signed yet: its hubs resend byte-for-byte copies for lost packets, which a signed receiver would refuse
-  as replays, and it carries no command; see the README.
+  signed yet (it carries no command; see the README); its hubs encode resent packets afresh, so signing it
+  would not make them replays.
 * Link loss: failsafe = hold altitude, hold the speed flown at entry (clipped to [v_min, v_max]), wings
   level; entered after ``failsafe_after_s`` (0.2 s) of sim time without an agent command, or in lockstep after
   ``failsafe_wait_s`` (3 s) of wall time waiting for a tick's command (then at the next tick: 0.02 s of sim
@@ -80,7 +88,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from bridge.wire import mavlink
+from bridge.wire import frame, mavlink
 
 GRAVITY_M_S2 = 9.80665
 PROFILES = ("native", "guided")
@@ -127,6 +135,8 @@ MM_PER_M = 1000.0
 CM_PER_M = 100.0
 PERCENT = 100.0
 INT16_MAX = 32767
+#: HEARTBEAT.mavlink_version (the value pymavlink writes: the MAVLink 1 protocol version field).
+MAVLINK_WIRE_VERSION = 3
 
 
 # ---- plain values -------------------------------------------------------------------------------------------
@@ -218,53 +228,78 @@ class MappingError(ValueError):
 
 
 # ---- plant -> agent / ground station ------------------------------------------------------------------------
+# The ``*_msg`` builders make messages that a plant endpoint packs once per link (each link counts its own
+# sequence numbers); the ``encode_*`` forms pack them with one codec.
+def heartbeat_msg(custom_mode: int = 0, base_mode: int = HEARTBEAT_BASE_MODE,
+                  autopilot: int = mavlink.MAV_AUTOPILOT_GENERIC,
+                  system_status: int = mavlink.MAV_STATE_ACTIVE) -> mavlink.MAVLink_message:
+    return mavlink.MAVLink_heartbeat_message(
+        mavlink.MAV_TYPE_FIXED_WING, autopilot, base_mode, custom_mode, system_status, MAVLINK_WIRE_VERSION)
+
+
 def encode_heartbeat(codec: mavlink.MAVLink) -> bytes:
-    return codec.heartbeat_encode(
-        mavlink.MAV_TYPE_FIXED_WING, mavlink.MAV_AUTOPILOT_GENERIC, HEARTBEAT_BASE_MODE, 0,
-        mavlink.MAV_STATE_ACTIVE,
-    ).pack(codec)
+    return frame(codec, heartbeat_msg())
 
 
 def encode_agent_heartbeat(codec: mavlink.MAVLink) -> bytes:
     """The agent's heartbeat (an onboard controller): it also tells a plant where to send telemetry."""
-    return codec.heartbeat_encode(
-        mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, mavlink.MAV_STATE_ACTIVE
-    ).pack(codec)
+    return frame(codec, codec.heartbeat_encode(
+        mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, mavlink.MAV_STATE_ACTIVE))
+
+
+def local_position_msg(s: VehicleSample) -> mavlink.MAVLink_message:
+    return mavlink.MAVLink_local_position_ned_message(
+        s.time_ms, s.north_m, s.east_m, s.down_m, s.v_north_m_s, s.v_east_m_s, s.v_down_m_s)
 
 
 def encode_local_position(codec: mavlink.MAVLink, s: VehicleSample) -> bytes:
-    return codec.local_position_ned_encode(
-        s.time_ms, s.north_m, s.east_m, s.down_m, s.v_north_m_s, s.v_east_m_s, s.v_down_m_s
-    ).pack(codec)
+    return frame(codec, local_position_msg(s))
+
+
+def course_deg(s: VehicleSample) -> float:
+    """Course over ground of a sample [deg, 0..360)."""
+    return math.degrees(math.atan2(s.v_east_m_s, s.v_north_m_s)) % 360.0
+
+
+def attitude_msg(s: VehicleSample, x: AuxSample) -> mavlink.MAVLink_message:
+    return mavlink.MAVLink_attitude_message(
+        s.time_ms, x.roll_rad, x.pitch_rad, x.yaw_rad, x.roll_rate_rad_s, x.pitch_rate_rad_s, x.yaw_rate_rad_s)
+
+
+def vfr_hud_msg(s: VehicleSample, x: AuxSample) -> mavlink.MAVLink_message:
+    return mavlink.MAVLink_vfr_hud_message(
+        x.airspeed_m_s, math.hypot(s.v_north_m_s, s.v_east_m_s), round(math.degrees(x.yaw_rad)) % 360,
+        round(min(max(x.throttle, 0.0), 1.0) * PERCENT), x.alt_msl_m, x.climb_rate_m_s)
+
+
+def global_position_msg(s: VehicleSample, x: AuxSample) -> mavlink.MAVLink_message:
+    return mavlink.MAVLink_global_position_int_message(
+        s.time_ms, round(x.lat_deg * DEG_E7), round(x.lon_deg * DEG_E7), round(x.alt_msl_m * MM_PER_M),
+        round(x.alt_rel_m * MM_PER_M), _int16(s.v_north_m_s * CM_PER_M), _int16(s.v_east_m_s * CM_PER_M),
+        _int16(s.v_down_m_s * CM_PER_M), round(course_deg(s) * 100.0) % 36000)
+
+
+def aux_msgs(s: VehicleSample, x: AuxSample) -> list[mavlink.MAVLink_message]:
+    """ATTITUDE, VFR_HUD and GLOBAL_POSITION_INT of one sample."""
+    return [attitude_msg(s, x), vfr_hud_msg(s, x), global_position_msg(s, x)]
 
 
 def encode_aux(codec: mavlink.MAVLink, s: VehicleSample, x: AuxSample) -> list[bytes]:
-    """ATTITUDE, VFR_HUD and GLOBAL_POSITION_INT of one sample."""
-    ground_speed = math.hypot(s.v_north_m_s, s.v_east_m_s)
-    course_deg = math.degrees(math.atan2(s.v_east_m_s, s.v_north_m_s)) % 360.0
-    return [
-        codec.attitude_encode(
-            s.time_ms, x.roll_rad, x.pitch_rad, x.yaw_rad, x.roll_rate_rad_s, x.pitch_rate_rad_s, x.yaw_rate_rad_s
-        ).pack(codec),
-        codec.vfr_hud_encode(
-            x.airspeed_m_s, ground_speed, round(math.degrees(x.yaw_rad)) % 360,
-            round(min(max(x.throttle, 0.0), 1.0) * PERCENT), x.alt_msl_m, x.climb_rate_m_s,
-        ).pack(codec),
-        codec.global_position_int_encode(
-            s.time_ms, round(x.lat_deg * DEG_E7), round(x.lon_deg * DEG_E7), round(x.alt_msl_m * MM_PER_M),
-            round(x.alt_rel_m * MM_PER_M), _int16(s.v_north_m_s * CM_PER_M), _int16(s.v_east_m_s * CM_PER_M),
-            _int16(s.v_down_m_s * CM_PER_M), round(course_deg * 100.0) % 36000,
-        ).pack(codec),
-    ]
+    """ATTITUDE, VFR_HUD and GLOBAL_POSITION_INT of one sample, packed."""
+    return [frame(codec, m) for m in aux_msgs(s, x)]
 
 
 def _int16(x: float) -> int:
     return int(min(max(round(x), -INT16_MAX), INT16_MAX))
 
 
+def command_ack_msg(command: int, result: int, target_system: int, target_component: int) -> mavlink.MAVLink_message:
+    return mavlink.MAVLink_command_ack_message(command, result, 0, 0, target_system, target_component)
+
+
 def encode_command_ack(codec: mavlink.MAVLink, command: int, result: int, target_system: int,
                        target_component: int) -> bytes:
-    return codec.command_ack_encode(command, result, 0, 0, target_system, target_component).pack(codec)
+    return frame(codec, command_ack_msg(command, result, target_system, target_component))
 
 
 def planar_fix(msg: mavlink.MAVLink_local_position_ned_message) -> PlanarFix:
@@ -295,7 +330,7 @@ def encode_native(codec: mavlink.MAVLink, target_system: int, cmd: MotionCommand
         cmd.time_ms, target_system, mavlink.MAV_COMP_ID_AUTOPILOT1, NATIVE_FRAME, NATIVE_TYPE_MASK,
         0.0, 0.0, 0.0, 0.0, 0.0, 0.0, cmd.a_m_s2, 0.0, 0.0, 0.0, cmd.omega_rad_s,
     )
-    return [msg.pack(codec)]
+    return [frame(codec, msg)]
 
 
 def encode_guided(codec: mavlink.MAVLink, target_system: int, cmd: MotionCommand, speed_m_s: float,
@@ -311,7 +346,7 @@ def encode_guided(codec: mavlink.MAVLink, target_system: int, cmd: MotionCommand
         cmd.time_ms, target_system, mavlink.MAV_COMP_ID_AUTOPILOT1, GUIDED_ROLL_TYPE_MASK,
         [math.cos(half), math.sin(half), 0.0, 0.0], 0.0, 0.0, 0.0, 0.0,
     )
-    return [speed.pack(codec), roll.pack(codec)]
+    return [frame(codec, speed), frame(codec, roll)]
 
 
 def native_command(msg: mavlink.MAVLink_set_position_target_local_ned_message) -> MotionCommand:
@@ -348,7 +383,7 @@ def speed_target(msg: mavlink.MAVLink_message) -> SpeedTarget:
 def encode_swarm(codec: mavlink.MAVLink, p: SwarmPacket) -> bytes:
     data = [*p.state, *p.estimate]
     data += [0.0] * (SWARM_FLOATS - len(data))
-    return codec.debug_float_array_encode(p.time_us, SWARM_NAME, SWARM_ARRAY_ID, data).pack(codec)
+    return frame(codec, codec.debug_float_array_encode(p.time_us, SWARM_NAME, SWARM_ARRAY_ID, data))
 
 
 def swarm_packet(msg: mavlink.MAVLink_debug_float_array_message) -> SwarmPacket:

@@ -19,13 +19,15 @@ ROOT = Path(__file__).resolve().parent.parent
 SCENARIOS = ROOT / "scenarios"
 
 UNIT_MODULES = frozenset({
-    "test_baselines", "test_bridge_mapping", "test_graph_observer", "test_head_on", "test_hocbf",
+    "test_baselines", "test_bridge_mapping", "test_graph_observer", "test_ground_station_guidance", "test_head_on",
+    "test_hocbf",
     "test_mavlink_signing", "test_metrics", "test_nominal", "test_outputs", "test_overrides", "test_qp",
     "test_sampled_data", "test_scale", "test_scenario", "test_speed_paths", "test_swarm_faults",
 })
 INTEGRATION_MODULES = frozenset({
     "test_bad_scenarios", "test_cli", "test_cli_messages", "test_closed_loop", "test_compare", "test_digests",
-    "test_docs_commands", "test_honest_runs",
+    "test_docs_commands", "test_ground_station", "test_ground_station_docs", "test_ground_station_hostile",
+    "test_ground_station_mavproxy", "test_ground_station_mavsdk", "test_honest_runs", "test_mavlink_sequence",
     "test_jsbsim_plant", "test_lockstep_waits", "test_mavlink_hygiene", "test_mavlink_link_loss",
     "test_mavlink_lockstep", "test_mavlink_mavproxy", "test_mavlink_security", "test_monte_carlo",
     "test_recorder", "test_sweep",
