@@ -134,6 +134,7 @@ DEG_E7 = 1e7
 MM_PER_M = 1000.0
 CM_PER_M = 100.0
 PERCENT = 100.0
+UINT16_MAX = 65535  #: "unknown" in several uint16 telemetry fields
 INT16_MAX = 32767
 #: HEARTBEAT.mavlink_version (the value pymavlink writes: the MAVLink 1 protocol version field).
 MAVLINK_WIRE_VERSION = 3
