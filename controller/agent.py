@@ -7,6 +7,12 @@ Per agent i, at time t, from its own state, its inbox (graph neighbours' estimat
 3. u = argmin |u - u_nom|^2 over those rows and the input box (``controller.qp``);
 4. the observer and the nominal filter advance to t + dt with the inbox.
 
+With a disturbance observer (``ControllerParams.dob``, method ``dob_hocbf``, ``controller.disturbance_observer``)
+step 2 builds the rows with the observer's error bound in place of the disturbance bounds and shifts them by
+the estimate (E (u + d_hat) <= c(ebar)), step 3 projects u_nom - d_slow onto them within the input model's box
+(asymmetric, speed-dependent, rate-limited), and the observer keeps this tick's speed, course and command to
+measure the residual at the next one.
+
 Agents share nothing but the inbox and the sensed states, so batching over N changes no result.
 Non-finite inputs never reach the output: a non-finite sensed body is dropped from the rows, a non-finite own
 state or nominal command is replaced by zero before the QP, and each case is flagged.
@@ -20,6 +26,7 @@ from typing import Protocol
 
 import numpy as np
 
+from controller.disturbance_observer import DobParams, DobState, InputModel, observe, remember
 from controller.hocbf import INACTIVE_RHS, HocbfParams, barrier_geometry, barrier_rows, speed_row
 from controller.neighbours import Obstacles, SensedUavs
 from controller.nominal import NominalParams, nominal_step
@@ -46,6 +53,10 @@ class ControllerParams:
     qp: QpParams
     sensing_radius_m: float
     solver: str = "exact"
+    #: The disturbance observer of method ``dob_hocbf`` (None: the paper's rows with hocbf's bounds).
+    dob: DobParams | None = None
+    #: The reachable-input box of that method (None: the symmetric box of ``qp``).
+    input_model: InputModel | None = None
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.sensing_radius_m) and self.sensing_radius_m > 0):
@@ -79,6 +90,9 @@ class StepOutput:
     qp_time_s: float
     nonfinite_input: np.ndarray
     u_raw: np.ndarray | None = None
+    #: With a disturbance observer: the estimate d_hat (N, 2) the rows used and their error bound ebar (N, 2).
+    d_hat: np.ndarray | None = None
+    e_bound: np.ndarray | None = None
 
 
 class AgentController(Protocol):
@@ -124,9 +138,10 @@ class FormationController:
         return AgentState(estimate=est, phi=np.zeros(speed_m_s.shape[0]))
 
     def rows(self, position_m: np.ndarray, speed_m_s: np.ndarray, course_rad: np.ndarray,
-             sensed: SensedUavs, obstacles: Obstacles) -> QpRows:
-        """The QP rows of N agents: pair halves against the sensed UAVs, then obstacle rows; speed row."""
-        hp = self.params.hocbf
+             sensed: SensedUavs, obstacles: Obstacles, hocbf: HocbfParams | None = None) -> QpRows:
+        """The QP rows of N agents: pair halves against the sensed UAVs, then obstacle rows; speed row
+        (``hocbf``: other bounds than the parameters', e.g. an observer's error bound)."""
+        hp = self.params.hocbf if hocbf is None else hocbf
         n, k, m = speed_m_s.shape[0], sensed.speed_m_s.shape[1], obstacles.m
         sensed_ok = sensed.valid & np.isfinite(sensed.speed_m_s + sensed.course_rad) & np.isfinite(
             sensed.position_m[..., 0] + sensed.position_m[..., 1]
@@ -200,9 +215,19 @@ class FormationController:
         nom = nominal_step(pos, spd, crs, self.offset_d_m, state.estimate, state.phi, dt_s, self.params.nominal)
         nom_ok = own_ok & np.isfinite(nom.u_nom[:, 0] + nom.u_nom[:, 1])
         u_nom = nom.u_nom if nom_ok.all() else np.where(nom_ok[:, None], nom.u_nom, 0.0)
-        rows = self.rows(pos, spd, crs, sensed, obstacles)
+        dob = self.params.dob
+        d_state = d_hat = e_bound = None
+        u_ref = u_nom
+        if dob is None:
+            rows = self.rows(pos, spd, crs, sensed, obstacles)
+        else:
+            d_state = state.extra if isinstance(state.extra, DobState) else DobState.start(spd.shape[0])
+            d_state = observe(d_state, dob, np.where(own_ok, speed_m_s, np.nan), crs, dt_s)
+            d_hat, e_bound = d_state.d_hat, dob.bound(d_state.n_measured, dt_s)
+            rows = self._observer_rows(pos, spd, crs, sensed, obstacles, d_state, e_bound, dt_s)
+            u_ref = u_nom - d_state.d_slow
         t0 = clock() if clock is not None else 0.0
-        sol = self._qp.solve(u_nom, rows)
+        sol = self._qp.solve(u_ref, rows)
         qp_time = (clock() - t0) if clock is not None else 0.0
         u = np.where(np.all(np.isfinite(sol.u), axis=1)[:, None], sol.u, 0.0)
         phi_next = np.where(nom_ok, nom.phi_next, state.phi)
@@ -213,8 +238,27 @@ class FormationController:
             body_error=nom.body_error,
             qp_time_s=qp_time,
             nonfinite_input=~nom_ok,
+            d_hat=d_hat,
+            e_bound=e_bound,
         )
+        if d_state is not None:
+            return replace(state, phi=phi_next, extra=remember(d_state, speed_m_s, course_rad, u)), out
         return replace(state, phi=phi_next), out
+
+    def _observer_rows(self, pos: np.ndarray, spd: np.ndarray, crs: np.ndarray, sensed: SensedUavs,
+                       obstacles: Obstacles, d_state: DobState, e_bound: np.ndarray, dt_s: float) -> QpRows:
+        """Rows E (u + d_hat) <= c(ebar) as E u <= c(ebar) - E d_hat (ebar: the largest bound of the batch),
+        and the input model's box around the last command."""
+        hp = replace(self.params.hocbf, da_max_m_s2=float(e_bound[:, 0].max()),
+                     dw_max_rad_s=float(e_bound[:, 1].max()))
+        rows = self.rows(pos, spd, crs, sensed, obstacles, hp)
+        d_hat = d_state.d_hat
+        live = rows.collision_c < INACTIVE_RHS
+        shift = np.einsum("nkd,nd->nk", rows.collision_e, d_hat)
+        model = self.params.input_model
+        lo, hi = (None, None) if model is None else model.box(spd, d_state.last_u, dt_s)
+        return replace(rows, collision_c=np.where(live, rows.collision_c - shift, rows.collision_c),
+                       speed_c=rows.speed_c - np.sum(rows.speed_e * d_hat, axis=1), box_lo=lo, box_hi=hi)
 
     def advance(self, state: AgentState, inbox: Inbox, t_s: float, dt_s: float) -> AgentState:
         """Step 4: the leader estimates moved from ``t_s`` to ``t_s + dt_s`` [s] with the inbox (the neighbours'

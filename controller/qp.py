@@ -7,6 +7,9 @@ For each agent, with u = [a, omega]:
                e_s u <= c_s        the speed-CBF row                                    (hard)
                |a| <= a_max, |omega| <= omega_max                                       (hard)
 
+The box may instead be given per agent (``QpRows.box_lo`` / ``box_hi``, each inside the symmetric one): an
+asymmetric, speed-dependent and rate-limited box (``controller.disturbance_observer.InputModel``).
+
 This is the Euclidean projection of u_nom onto a convex polygon.  The exact solver enumerates the candidates
 of every active set (u_nom itself, its projection onto each row's line, each intersection of two rows' lines),
 keeps the feasible ones and takes the nearest: the optimum is always among them.  It is batched over agents.
@@ -89,6 +92,8 @@ class QpRows:
     speed_e: np.ndarray
     speed_c: np.ndarray
     collision_weight: np.ndarray | None = None
+    box_lo: np.ndarray | None = None  #: (N, 2) lower input bounds [a, omega]; None: -[a_max, omega_max]
+    box_hi: np.ndarray | None = None  #: (N, 2) upper input bounds; None: [a_max, omega_max]
 
 
 @dataclass(frozen=True)
@@ -102,16 +107,30 @@ class QpSolution:
     active_rows: np.ndarray  #: collision rows active at the solution
 
 
-def box_rows(n: int, params: QpParams) -> tuple[np.ndarray, np.ndarray]:
-    """The four box rows as G (N, 4, 2), h (N, 4)."""
+def input_box(rows: QpRows, params: QpParams) -> tuple[np.ndarray, np.ndarray]:
+    """Lower and upper input bounds (N, 2) of N agents: the rows' own box, else the symmetric one."""
+    n = rows.speed_c.shape[0]
+    sym = np.array([params.a_max_m_s2, params.omega_max_rad_s])
+    lo = np.broadcast_to(-sym, (n, 2)) if rows.box_lo is None else rows.box_lo
+    hi = np.broadcast_to(sym, (n, 2)) if rows.box_hi is None else rows.box_hi
+    return lo, hi
+
+
+def box_rows(n: int, params: QpParams, lo: np.ndarray | None = None,
+             hi: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """The four box rows as G (N, 4, 2), h (N, 4): symmetric, or from bounds lo, hi (N, 2)."""
     g = np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]])
-    h = np.array([params.a_max_m_s2, params.a_max_m_s2, params.omega_max_rad_s, params.omega_max_rad_s])
-    return np.broadcast_to(g, (n, 4, 2)), np.broadcast_to(h, (n, 4))
+    if lo is None or hi is None:
+        h = np.array([params.a_max_m_s2, params.a_max_m_s2, params.omega_max_rad_s, params.omega_max_rad_s])
+        return np.broadcast_to(g, (n, 4, 2)), np.broadcast_to(h, (n, 4))
+    return np.broadcast_to(g, (n, 4, 2)), np.stack([hi[:, 0], -lo[:, 0], hi[:, 1], -lo[:, 1]], axis=1)
 
 
 def tighten_speed_row(rows: QpRows, params: QpParams) -> tuple[np.ndarray, np.ndarray]:
     """Speed-row right-hand sides made feasible inside the box (N,), and where that changed them (N,)."""
-    reach = -np.abs(rows.speed_e[:, 0]) * params.a_max_m_s2  # smallest e_s u over the box
+    lo, hi = input_box(rows, params)
+    es = rows.speed_e[:, 0]
+    reach = np.where(es > 0, es * lo[:, 0], es * hi[:, 0])  # smallest e_s u over the box
     tightened = rows.speed_c < reach
     return np.where(tightened, reach, rows.speed_c), tightened
 
@@ -210,8 +229,10 @@ def relax_exact(
     speed_c: np.ndarray,
     weight: np.ndarray,
     params: QpParams,
+    box: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """The penalised-slack problem of N agents, solved exactly in 2-D.
+    """The penalised-slack problem of N agents, solved exactly in 2-D (``box``: per-agent bounds lo, hi (N, 2);
+    None: the symmetric box).
 
     With s_k = max(0, E_k u - c_k) eliminated it reads min |u - u_nom|^2 + rho sum_k w_k max(0, E_k u - c_k)^2
     over the hard set, which is a rectangle: the box, with the a-interval narrowed by the speed row (which
@@ -227,14 +248,18 @@ def relax_exact(
     Returns u (N, 2) and the largest collision-row violation at u (N,).
     """
     n = u_nom.shape[0]
-    a_lo, a_hi = np.full(n, -params.a_max_m_s2), np.full(n, params.a_max_m_s2)
+    if box is None:
+        a_lo, a_hi = np.full(n, -params.a_max_m_s2), np.full(n, params.a_max_m_s2)
+        w_lo, w_hi = np.full(n, -params.omega_max_rad_s), np.full(n, params.omega_max_rad_s)
+    else:
+        a_lo, a_hi, w_lo, w_hi = box[0][:, 0].copy(), box[1][:, 0].copy(), box[0][:, 1], box[1][:, 1]
     es = speed_e[:, 0]
     bound = np.divide(speed_c, es, out=np.zeros(n), where=es != 0)
     a_hi = np.where(es > 0, np.minimum(a_hi, bound), a_hi)
     a_lo = np.where(es < 0, np.maximum(a_lo, bound), a_lo)
     a_lo = np.minimum(a_lo, a_hi)  # the tightened speed row always leaves at least one a
-    lo = np.stack([a_lo, np.full(n, -params.omega_max_rad_s)], axis=1)
-    hi = np.stack([a_hi, np.full(n, params.omega_max_rad_s)], axis=1)
+    lo = np.stack([a_lo, w_lo], axis=1)
+    hi = np.stack([a_hi, w_hi], axis=1)
     rho = params.slack_penalty * weight
     live = np.any(coll_e != 0.0, axis=2)
 
@@ -302,6 +327,10 @@ class SlackSolver:
         self._params = params
         self._solvers: dict[int, osqp.OSQP] = {}
 
+    @property
+    def params(self) -> QpParams:
+        return self._params
+
     def solve(
         self,
         u_nom: np.ndarray,
@@ -310,14 +339,20 @@ class SlackSolver:
         speed_e: np.ndarray,
         speed_c: float,
         weight: np.ndarray | None = None,
+        lo: np.ndarray | None = None,
+        hi: np.ndarray | None = None,
     ) -> tuple[np.ndarray, float]:
-        """One agent: u_nom (2,), coll_e (K, 2), coll_c (K,), speed row, per-row penalty weights (K,);
-        returns u (2,) and the largest relaxation of a collision row."""
+        """One agent: u_nom (2,), coll_e (K, 2), coll_c (K,), speed row, per-row penalty weights (K,), input
+        bounds lo, hi (2,) (None: the symmetric box); returns u (2,) and the largest relaxation of a collision
+        row."""
         k = coll_c.shape[0]
+        sym = np.array([self._params.a_max_m_s2, self._params.omega_max_rad_s])
+        lo = -sym if lo is None else np.asarray(lo, dtype=float)
+        hi = sym if hi is None else np.asarray(hi, dtype=float)
         solver = self._solvers.get(k)
         a_data = _slack_matrix_data(coll_e, speed_e)
         q = np.concatenate([-2.0 * u_nom, np.zeros(k)])
-        lower, upper = self._bounds(coll_c, speed_c)
+        lower, upper = self._bounds(coll_c, speed_c, lo, hi)
         w = np.ones(k) if weight is None else np.asarray(weight, dtype=float)
         p_diag = np.concatenate([[2.0, 2.0], 2.0 * self._params.slack_penalty * w])
         if solver is None:
@@ -342,29 +377,24 @@ class SlackSolver:
         if x.shape != (2 + k,) or not np.all(np.isfinite(x[:2])):
             # OSQP gave up: the hard rows alone are always feasible (speed row tightened to the box), so
             # fall back to the exact projection onto them, which ignores the collision rows.
-            g_hard, h_hard = self._hard_rows(speed_e, speed_c)
+            g_hard, h_hard = self._hard_rows(speed_e, speed_c, lo, hi)
             u, _ = project_polygon(u_nom[None, :], g_hard[None], h_hard[None])
             slack = np.maximum(coll_e @ u[0] - coll_c, 0.0)
             return u[0], float(slack.max(initial=0.0))
-        u = np.clip(
-            x[:2],
-            [-self._params.a_max_m_s2, -self._params.omega_max_rad_s],
-            [self._params.a_max_m_s2, self._params.omega_max_rad_s],
-        )
+        u = np.clip(x[:2], lo, hi)
         slack = np.maximum(coll_e @ u - coll_c, 0.0)
         return u, float(slack.max(initial=0.0))
 
-    def _bounds(self, coll_c: np.ndarray, speed_c: float) -> tuple[np.ndarray, np.ndarray]:
+    def _bounds(self, coll_c: np.ndarray, speed_c: float, lo: np.ndarray,
+                hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         k = coll_c.shape[0]
-        p = self._params
-        lower = np.concatenate(
-            [np.full(k, -np.inf), np.zeros(k), [-np.inf, -p.a_max_m_s2, -p.omega_max_rad_s]]
-        )
-        upper = np.concatenate([coll_c, np.full(k, np.inf), [speed_c, p.a_max_m_s2, p.omega_max_rad_s]])
+        lower = np.concatenate([np.full(k, -np.inf), np.zeros(k), [-np.inf, lo[0], lo[1]]])
+        upper = np.concatenate([coll_c, np.full(k, np.inf), [speed_c, hi[0], hi[1]]])
         return lower, upper
 
-    def _hard_rows(self, speed_e: np.ndarray, speed_c: float) -> tuple[np.ndarray, np.ndarray]:
-        g_box, h_box = box_rows(1, self._params)
+    def _hard_rows(self, speed_e: np.ndarray, speed_c: float, lo: np.ndarray,
+                   hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        g_box, h_box = box_rows(1, self._params, lo[None], hi[None])
         return np.vstack([speed_e[None, :], g_box[0]]), np.concatenate([[speed_c], h_box[0]])
 
 
@@ -403,19 +433,19 @@ class ExactQp:
         p = self.params
         speed_c, tightened = tighten_speed_row(rows, p)
         e, c = rows.collision_e, rows.collision_c
+        lo, hi = input_box(rows, p)
         # agents whose nominal command already satisfies every row keep it (the common case)
         lhs = e[..., 0] * u_nom[:, 0:1] + e[..., 1] * u_nom[:, 1:2]
         keep = (
             np.all(lhs <= c + FEAS_TOL * (1.0 + np.abs(c)), axis=1)
             & (rows.speed_e[:, 0] * u_nom[:, 0] <= speed_c + FEAS_TOL * (1.0 + np.abs(speed_c)))
-            & (np.abs(u_nom[:, 0]) <= p.a_max_m_s2)
-            & (np.abs(u_nom[:, 1]) <= p.omega_max_rad_s)
+            & np.all((u_nom >= lo) & (u_nom <= hi), axis=1)
         )
         u = u_nom.copy()
         ok = keep.copy()
         idx = np.flatnonzero(~keep)
         if idx.size:
-            g_box, h_box = box_rows(idx.size, p)
+            g_box, h_box = box_rows(idx.size, p, lo[idx], hi[idx])
             g = np.concatenate([e[idx], rows.speed_e[idx, None, :], g_box], axis=1)
             h = np.concatenate([c[idx], speed_c[idx, None], h_box], axis=1)
             u[idx], ok[idx] = _enumerate(u_nom[idx], g, h)
@@ -442,12 +472,12 @@ class OsqpQp:
 
         u = np.full((n, 2), np.nan)
         ok = np.zeros(n, dtype=bool)
-        box = [self.params.a_max_m_s2, self.params.omega_max_rad_s]
-        lower = np.concatenate([np.full(k + 1, -np.inf), np.negative(box)])
+        lo, hi = input_box(rows, self.params)
         for i, solver in enumerate(self._solvers):
             col_a = np.concatenate([rows.collision_e[i, :, 0], [rows.speed_e[i, 0], 1.0]])
             col_w = np.concatenate([rows.collision_e[i, :, 1], [rows.speed_e[i, 1], 1.0]])
-            upper = np.concatenate([rows.collision_c[i], [speed_c[i]], box])
+            lower = np.concatenate([np.full(k + 1, -np.inf), lo[i]])
+            upper = np.concatenate([rows.collision_c[i], [speed_c[i]], hi[i]])
             solver.update(q=-2.0 * u_nom[i], l=lower, u=upper, Ax=np.concatenate([col_a, col_w]))
             res = solver.solve(raise_error=False)
             if res.info.status_val in (osqp.SolverStatus.OSQP_SOLVED, osqp.SolverStatus.OSQP_SOLVED_INACCURATE):
@@ -498,15 +528,17 @@ def _finish(
     bad = np.flatnonzero(~ok)
     if bad.size and isinstance(slack_solver, QpParams):
         w = np.ones(rows.collision_c.shape) if weight is None else weight
+        box = None if rows.box_lo is None else tuple(b[bad] for b in input_box(rows, slack_solver))
         u[bad], slack_max[bad] = relax_exact(
             u_nom[bad], rows.collision_e[bad], rows.collision_c[bad], rows.speed_e[bad], speed_c[bad], w[bad],
-            slack_solver,
+            slack_solver, box,
         )
     elif bad.size:
+        lo, hi = (None, None) if rows.box_lo is None else input_box(rows, slack_solver.params)
         for i in bad:
             u[i], slack_max[i] = slack_solver.solve(
                 u_nom[i], rows.collision_e[i], rows.collision_c[i], rows.speed_e[i], float(speed_c[i]),
-                None if weight is None else weight[i],
+                None if weight is None else weight[i], None if lo is None else lo[i], None if hi is None else hi[i],
             )
     e = rows.collision_e
     if lhs is None or changed is None:

@@ -67,7 +67,7 @@ class AgentProcessOptions:
 def build_group_controller(s: Scenario, idx: np.ndarray) -> FormationController:
     """The scenario's controller for the followers ``idx`` (0-based)."""
     ctrl = FormationController(s.controller_params(), s.offsets_d_m()[idx])
-    return ctrl if s.method == "robust_hocbf" else ctrl.with_rows(s.hocbf_params(robust=False))
+    return ctrl.with_rows(s.hocbf_params(robust=False)) if s.method == "hocbf_nonrobust" else ctrl
 
 
 def _newest_common_tick(links: list[AgentLink]) -> int:
@@ -180,7 +180,7 @@ def run_agent_process(s: Scenario, opts: AgentProcessOptions) -> int:
     obstacles = s.obstacles()
     leader = LeaderTrajectory(s.leader, s.duration_s, dt)
     tick_names = ("a_cmd", "omega_cmd", "a_nom", "omega_nom", "slack", "obs_err_pos_m", "obs_err_speed_m_s",
-                  "obs_err_course_rad", "a_raw", "omega_raw")
+                  "obs_err_course_rad", "a_raw", "omega_raw", "d_hat_a", "d_hat_omega", "e_bound_a", "e_bound_omega")
     rec = {name: np.zeros((n_ticks, g)) for name in tick_names}
     rec |= {"infeasible": np.zeros((n_ticks, g), dtype=bool), "active_rows": np.zeros((n_ticks, g), dtype=int),
             "nonfinite_input": np.zeros((n_ticks, g), dtype=bool), "qp_time_s": np.zeros(n_ticks),
@@ -270,6 +270,9 @@ def run_agent_process(s: Scenario, opts: AgentProcessOptions) -> int:
             rec["slack"][k] = out.qp.slack_max
             rec["qp_time_s"][k] = out.qp_time_s
             rec["nonfinite_input"][k] = out.nonfinite_input
+            if out.d_hat is not None and out.e_bound is not None:
+                rec["d_hat_a"][k], rec["d_hat_omega"][k] = out.d_hat[:, 0], out.d_hat[:, 1]
+                rec["e_bound_a"][k], rec["e_bound_omega"][k] = out.e_bound[:, 0], out.e_bound[:, 1]
             done = k + 1
             k += 1
             if clock.lockstep and delay > 0 and k < n_ticks:

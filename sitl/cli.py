@@ -65,8 +65,26 @@ def _table(summary: dict[str, Any]) -> str:
         ("QP solve p50 / p99", f"{summary['qp_solve_us_p50']:.1f} / {summary['qp_solve_us_p99']:.1f} us per agent"),
         ("QP infeasible agent-ticks", f"{summary['qp_infeasible_count']} of {summary['agent_ticks']}"),
     ]
+    rows += residual_rows(summary)
     width = max(len(k) for k, _ in rows)
     return "\n".join(f"  {k.ljust(width)}  {v}" for k, v in rows)
+
+
+def residual_rows(summary: dict[str, Any]) -> list[tuple[str, str]]:
+    """The residual the rows assume, per UAV: p99 / p99.9 / max against the bound, then holds or EXCEEDED."""
+    if "residual_per_uav" not in summary:
+        return []
+    rows = [("residual (rows assume)", summary["residual"])]
+    for row in summary["residual_per_uav"]:
+        cells = []
+        for name, unit in (("a_m_s2", "m/s^2"), ("omega_rad_s", "rad/s")):
+            st = row[name]
+            if st.get("samples", 0):
+                cells.append(f"{name.split('_')[0]} {st['p99']:.3f} / {st['p99_9']:.3f} / {st['max']:.3f} vs "
+                             f"{st['bound']:.3f} {unit} ({100 * st['fraction_over']:.2f} % over)")
+        rows.append((f"  uav {row['uav']} p99 / p99.9 / max", "; ".join(cells)))
+    rows.append(("residual assumption", summary["residual_note"]))
+    return rows
 
 
 def cmd_run(args: argparse.Namespace) -> int:

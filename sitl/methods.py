@@ -6,6 +6,7 @@
 | ``hocbf_nonrobust`` | the same controller with the disturbance bounds set to zero in the rows only |
 | ``potential_field`` | ``controller.potential_field.PotentialFieldController`` |
 | ``dmpc`` | ``controller.dmpc.DmpcController`` |
+| ``dob_hocbf`` | the same controller with a disturbance observer and the identified input box (not the paper's) |
 
 Every method uses the scenario's observer, offsets and actuator box, so a comparison differs only in the law.
 """
@@ -43,6 +44,8 @@ def build_controller(s: Scenario, method: str | None = None, record: bool = Fals
     robust = replace(s, method="robust_hocbf").controller_params()
     if name == "robust_hocbf":
         return FormationController(robust, s.offsets_d_m())
+    if name == "dob_hocbf":
+        return FormationController(replace(s, method=name).controller_params(), s.offsets_d_m())
     if name == "hocbf_nonrobust":
         return FormationController(robust, s.offsets_d_m()).with_rows(s.hocbf_params(robust=False))
     if name == "potential_field":

@@ -213,8 +213,67 @@ def summarize(s: Scenario, log: RunLog, method: str | None = None, plant: str | 
             "da_max_m_s2": s.disturbance_bounds.da_max_m_s2,
             "dw_max_rad_s": s.disturbance_bounds.dw_max_rad_s,
         },
+        **residual_report(s, log),
     }
     return summary
+
+
+#: The residual assumption holds when at most this fraction of samples is over the assumed bound ...
+RESIDUAL_OVER_FRACTION = 0.001
+#: ... and none is over this multiple of it.
+RESIDUAL_OVER_FACTOR = 1.5
+#: Percentiles of |residual| reported (p99, p99.9).
+RESIDUAL_PERCENTILES = (99.0, 99.9)
+
+
+def _residual_channel(x: np.ndarray, bound: np.ndarray) -> dict[str, Any]:
+    """Statistics of |x| against ``bound`` (same shape) over the finite samples; ``bound`` in the result is the
+    tightest bound used (an observer's steady bound), ``bound_max`` the loosest (its start-up)."""
+    ok = np.isfinite(x)
+    ax, b = np.abs(x[ok]), bound[ok]
+    if ax.size == 0:
+        return {"samples": 0}
+    p99, p999 = (float(np.percentile(ax, q)) for q in RESIDUAL_PERCENTILES)
+    ratio = ax / np.maximum(b, BOUND_TOL)
+    return {"samples": int(ax.size), "p99": p99, "p99_9": p999, "max": float(ax.max()),
+            "bound": float(b.min()), "bound_max": float(b.max()),
+            "fraction_over": float(np.mean(ratio > 1.0 + BOUND_TOL)), "max_over_bound": float(ratio.max())}
+
+
+def residual_report(s: Scenario, log: RunLog) -> dict[str, Any]:
+    """The residual the method's rows assume bounded, measured per UAV against that bound.
+
+    For the paper's methods the residual is the plant's tracking residual d = (v' - a_cmd, course' - omega_cmd)
+    against ``[disturbance_bounds]``; for ``dob_hocbf`` it is the observer's estimation error e = d - d_hat against
+    the error bound the rows used at each tick.  The assumption holds when at most RESIDUAL_OVER_FRACTION of the
+    samples is over the bound and none over RESIDUAL_OVER_FACTOR times it."""
+    k = log.ticks_done
+    d = np.stack([log.disturbance_a[:k], log.disturbance_omega[:k]], axis=-1)  # (T, N, 2)
+    observer = s.method == "dob_hocbf" and log.d_hat_a is not None and log.e_bound_a is not None
+    if observer:
+        d = d - np.stack([log.d_hat_a[:k], log.d_hat_omega[:k]], axis=-1)
+        bound = np.stack([log.e_bound_a[:k], log.e_bound_omega[:k]], axis=-1)
+    else:
+        db = s.disturbance_bounds
+        bound = np.broadcast_to(np.array([db.da_max_m_s2, db.dw_max_rad_s]), d.shape)
+    names = ("a_m_s2", "omega_rad_s")
+    per_uav = [{"uav": i + 1, **{names[c]: _residual_channel(d[:, i, c], bound[:, i, c]) for c in (0, 1)}}
+               for i in range(d.shape[1])]
+    overall = {names[c]: _residual_channel(d[..., c], bound[..., c]) for c in (0, 1)}
+    failed = []
+    for row in per_uav:
+        for c in names:
+            st = row[c]
+            if st.get("samples", 0) and (st["fraction_over"] > RESIDUAL_OVER_FRACTION
+                                         or st["max_over_bound"] > RESIDUAL_OVER_FACTOR):
+                failed.append(f"uav {row['uav']} {c}: {100 * st['fraction_over']:.2f} % of samples over "
+                              f"{st['bound']:.3g}, max {st['max']:.3g} ({st['max_over_bound']:.2f}x)")
+    kind = "observer error e = d - d_hat" if observer else "tracking residual d = (v' - a_cmd, course' - omega_cmd)"
+    note = ("EXCEEDED: " + "; ".join(failed) + " (the rows' guarantee does not cover these samples)" if failed
+            else f"holds: <= {100 * RESIDUAL_OVER_FRACTION:g} % of samples over the bound, none over "
+                 f"{RESIDUAL_OVER_FACTOR:g}x")
+    return {"residual": kind, "residual_holds": not failed, "residual_note": note, "residual_all": overall,
+            "residual_per_uav": per_uav}
 
 
 def write_json_atomic(path: Path, data: dict[str, Any]) -> None:

@@ -39,7 +39,9 @@ class RunLog:
     ``slack``, ``disturbance_a`` / ``disturbance_omega`` (applied or measured), ``obs_err_pos_m``,
     ``obs_err_speed_m_s``, ``obs_err_course_rad``; ``qp_time_s`` (T,) for the whole batch.
     Optional (None in a log built by hand): ``a_raw`` / ``omega_raw`` (T, N), what the method commanded before
-    any actuator limit; ``step_time_s`` (T,), the wall time of the whole controller step of all agents.
+    any actuator limit; ``step_time_s`` (T,), the wall time of the whole controller step of all agents;
+    ``d_hat_a`` / ``d_hat_omega`` and ``e_bound_a`` / ``e_bound_omega`` (T, N), a disturbance observer's estimate
+    and the error bound its rows assumed (zero for a method without one).
     """
 
     time_s: np.ndarray
@@ -67,13 +69,18 @@ class RunLog:
     a_raw: np.ndarray | None = None
     omega_raw: np.ndarray | None = None
     step_time_s: np.ndarray | None = None
+    d_hat_a: np.ndarray | None = None
+    d_hat_omega: np.ndarray | None = None
+    e_bound_a: np.ndarray | None = None
+    e_bound_omega: np.ndarray | None = None
 
     @staticmethod
     def allocate(n_ticks: int, n_uav: int) -> RunLog:
         t1, n = n_ticks + 1, n_uav
         tick = {name: np.zeros((n_ticks, n)) for name in (
             "a_cmd", "omega_cmd", "a_nom", "omega_nom", "slack", "disturbance_a", "disturbance_omega",
-            "obs_err_pos_m", "obs_err_speed_m_s", "obs_err_course_rad", "a_raw", "omega_raw")}
+            "obs_err_pos_m", "obs_err_speed_m_s", "obs_err_course_rad", "a_raw", "omega_raw", "d_hat_a", "d_hat_omega",
+            "e_bound_a", "e_bound_omega")}
         return RunLog(
             time_s=np.zeros(t1),
             position_m=np.zeros((t1, n, 2)),
@@ -183,6 +190,9 @@ def run_scenario(
             log.slack[k] = out.qp.slack_max
             log.qp_time_s[k] = out.qp_time_s
             log.nonfinite_input[k] = out.nonfinite_input
+            if out.d_hat is not None and out.e_bound is not None:
+                log.d_hat_a[k], log.d_hat_omega[k] = out.d_hat[:, 0], out.d_hat[:, 1]
+                log.e_bound_a[k], log.e_bound_omega[k] = out.e_bound[:, 0], out.e_bound[:, 1]
             if tel is not None:
                 log.disturbance_a[k] = tel.disturbance_a_m_s2
                 log.disturbance_omega[k] = tel.disturbance_omega_rad_s

@@ -26,6 +26,7 @@ from aircraft.disturbance import (
 )
 from bridge.guard import SigningError, load_key
 from controller.agent import ControllerParams
+from controller.disturbance_observer import DobParams, InputModel
 from controller.geometry import wrap_angle
 from controller.graph import CommGraph, GraphError
 from controller.hocbf import HocbfParams, barrier_geometry, psi_bar_1
@@ -39,7 +40,13 @@ log = logging.getLogger(__name__)
 T = TypeVar("T")
 
 PLANTS = ("kinematic", "jsbsim")
-METHODS = ("robust_hocbf", "hocbf_nonrobust", "potential_field", "dmpc")
+METHODS = ("robust_hocbf", "hocbf_nonrobust", "potential_field", "dmpc", "dob_hocbf")
+#: Methods that fly over MAVLink (``plant = "jsbsim"``).
+MAVLINK_METHODS = ("robust_hocbf", "hocbf_nonrobust", "dob_hocbf")
+#: Method with a disturbance observer (needs ``[disturbance_observer]``).
+DOB_METHOD = "dob_hocbf"
+#: Where the bounds of ``[disturbance_observer]`` and ``[input_model]`` are measured.
+IDENTIFY_COMMAND = "bench/identify_inner_loop.py"
 DISTURBANCES = ("none", "sinusoid", "random", "adversarial")
 #: The distributed MPC baseline must look at least this far ahead, in seconds and in steps (issue 3).
 DMPC_MIN_HORIZON_S = 2.0
@@ -75,6 +82,32 @@ class DisturbanceBoundSpec:
 
     da_max_m_s2: float
     dw_max_rad_s: float
+
+
+@dataclass(frozen=True)
+class InputModelSpec:
+    """What the inner loop can really do, as method ``dob_hocbf`` sees it (``controller.disturbance_observer``):
+    the identified a_min(v) table (``a_min_m_s2`` < 0 at the speeds ``a_min_speed_m_s``, covering the speed
+    bounds) and the command rate limits [m/s^3, rad/s^2] (0 = none)."""
+
+    a_min_speed_m_s: tuple[float, ...]
+    a_min_m_s2: tuple[float, ...]
+    a_rate_m_s3: float = 0.0
+    omega_rate_rad_s2: float = 0.0
+
+
+@dataclass(frozen=True)
+class DisturbanceObserverSpec:
+    """Method ``dob_hocbf``'s observer: time constants [s] (<= control_dt_s: the last measured residual), the
+    measured bounds of the residual's rate [m/s^3, rad/s^2] its error bound is derived from, and the time
+    constant [s] of the slow estimate the nominal command compensates (0 = none).  The residual bound before the
+    first measurement is ``[disturbance_bounds]``."""
+
+    rate_a_m_s3: float
+    rate_w_rad_s2: float
+    tau_a_s: float = 0.0
+    tau_w_s: float = 0.0
+    nominal_tau_s: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -328,6 +361,8 @@ class Scenario:
     potential_field: PotentialFieldSpec = field(default_factory=PotentialFieldSpec)
     dmpc: DmpcSpec = field(default_factory=DmpcSpec)
     adversary: AdversarySpec = field(default_factory=AdversarySpec)
+    input_model: InputModelSpec | None = None
+    disturbance_observer: DisturbanceObserverSpec | None = None
 
     # ---- derived objects -------------------------------------------------------------------------
     @property
@@ -372,7 +407,37 @@ class Scenario:
             dw_max_rad_s=db.dw_max_rad_s if robust else 0.0,
         )
 
+    def dob_params(self) -> DobParams | None:
+        """The observer of method ``dob_hocbf`` (None for the other methods or without the table)."""
+        o, db = self.disturbance_observer, self.disturbance_bounds
+        if self.method != DOB_METHOD or o is None:
+            return None
+        return DobParams(tau_a_s=o.tau_a_s, tau_w_s=o.tau_w_s, rate_a_m_s3=o.rate_a_m_s3,
+                         rate_w_rad_s2=o.rate_w_rad_s2, initial_a_m_s2=db.da_max_m_s2,
+                         initial_w_rad_s=db.dw_max_rad_s, nominal_tau_s=o.nominal_tau_s)
+
+    def input_model_params(self) -> InputModel | None:
+        """The reachable-input box of method ``dob_hocbf`` (None: the symmetric box)."""
+        m, b = self.input_model, self.bounds
+        if self.method != DOB_METHOD or m is None:
+            return None
+        return InputModel(a_max_m_s2=b.a_max_m_s2, omega_max_rad_s=b.omega_max_rad_s,
+                          a_min_speed_m_s=m.a_min_speed_m_s, a_min_m_s2=m.a_min_m_s2, a_rate_m_s3=m.a_rate_m_s3,
+                          omega_rate_rad_s2=m.omega_rate_rad_s2)
+
+    def assumed_bounds(self) -> tuple[float, float]:
+        """(a, omega) bounds the method's rows assume once started: the observer's steady error bound for
+        ``dob_hocbf``, else ``[disturbance_bounds]`` [m/s^2, rad/s]."""
+        dob = self.dob_params()
+        if dob is None:
+            return self.disturbance_bounds.da_max_m_s2, self.disturbance_bounds.dw_max_rad_s
+        ea, ew = dob.steady_bound(self.control_dt_s)
+        return float(ea), float(ew)
+
     def controller_params(self) -> ControllerParams:
+        """Every method's nominal law sees ``[disturbance_bounds]`` (its sign terms' gains, the same for the
+        paper's method and ``dob_hocbf``); the rows see :meth:`hocbf_params` (``dob_hocbf``: the observer's
+        error bound, per tick)."""
         db = self.disturbance_bounds
         return ControllerParams(
             observer=params_from_spec(ObserverParams, self.observer, max_age_s=self.swarm_link.max_age_s),
@@ -386,6 +451,8 @@ class Scenario:
             ),
             sensing_radius_m=self.safety.sensing_radius_m,
             solver=self.hocbf.solver,
+            dob=self.dob_params(),
+            input_model=self.input_model_params(),
         )
 
     def disturbance_model(self) -> Disturbance:
@@ -444,6 +511,9 @@ def validate(s: Scenario) -> None:
         _positive(getattr(s.disturbance_bounds, name), f"disturbance_bounds.{name}", allow_zero=True)
     if s.disturbance_bounds.da_max_m_s2 >= s.bounds.a_max_m_s2:
         raise ScenarioError("disturbance_bounds.da_max_m_s2: must be below bounds.a_max_m_s2, or no input is left")
+    if s.disturbance_bounds.dw_max_rad_s >= s.bounds.omega_max_rad_s:
+        raise ScenarioError("disturbance_bounds.dw_max_rad_s: must be below bounds.omega_max_rad_s, or no input "
+                            "is left")
     for name in ("alpha1_m_s", "k3"):
         _positive(getattr(s.nominal, name), f"nominal.{name}")
     for name in ("eps_a_m_s2", "eps_w_rad_s", "layer_s_m_s", "layer_theta"):
@@ -466,6 +536,7 @@ def validate(s: Scenario) -> None:
     _validate_baselines(s)
     _validate_uavs(s)
     _validate_leader(s)
+    _validate_input_model(s)
     for k, o in enumerate(s.obstacle):
         _positive(o.radius_m, f"obstacle[{k}].radius_m")
         _positive(o.margin_m, f"obstacle[{k}].margin_m", allow_zero=True)
@@ -474,6 +545,55 @@ def validate(s: Scenario) -> None:
     except GraphError as exc:
         raise ScenarioError(f"graph.edges: {exc}") from exc
     _check_initial_safety(s)
+
+
+def _validate_input_model(s: Scenario) -> None:
+    """[input_model] and [disturbance_observer]: an identified model that fits the scenario, and error bounds
+    the inputs can cover."""
+    m, o, b = s.input_model, s.disturbance_observer, s.bounds
+    if m is not None:
+        if len(m.a_min_speed_m_s) != len(m.a_min_m_s2) or not m.a_min_m_s2:
+            raise ScenarioError(f"input_model.a_min_m_s2: needs one value per input_model.a_min_speed_m_s entry "
+                                f"({len(m.a_min_speed_m_s)}), got {len(m.a_min_m_s2)}")
+        speeds = m.a_min_speed_m_s
+        if np.any(np.diff(speeds) <= 0):
+            raise ScenarioError(f"input_model.a_min_speed_m_s: must be increasing, got {list(speeds)}")
+        if speeds[0] > b.v_min_m_s or speeds[-1] < b.v_max_m_s:
+            raise ScenarioError(f"input_model.a_min_speed_m_s: the identified model covers {speeds[0]} .. "
+                                f"{speeds[-1]} m/s, not the speed bounds {b.v_min_m_s} .. {b.v_max_m_s} m/s "
+                                f"(measure it with {IDENTIFY_COMMAND})")
+        for k, a in enumerate(m.a_min_m_s2):
+            if not -b.a_max_m_s2 <= a < 0.0:
+                raise ScenarioError(f"input_model.a_min_m_s2[{k}]: must be in [-bounds.a_max_m_s2, 0) = "
+                                    f"[{-b.a_max_m_s2}, 0), got {a}")
+        _positive(m.a_rate_m_s3, "input_model.a_rate_m_s3", allow_zero=True)
+        _positive(m.omega_rate_rad_s2, "input_model.omega_rate_rad_s2", allow_zero=True)
+    if s.method == DOB_METHOD and o is None:
+        raise ScenarioError(f"disturbance_observer: method {DOB_METHOD} needs this table (residual-rate bounds "
+                            f"measured with {IDENTIFY_COMMAND})")
+    if o is None:
+        return
+    for name in ("rate_a_m_s3", "rate_w_rad_s2", "tau_a_s", "tau_w_s", "nominal_tau_s"):
+        _positive(getattr(o, name), f"disturbance_observer.{name}", allow_zero=True)
+    if s.method != DOB_METHOD:
+        return
+    ea, ew = s.assumed_bounds()
+    brake = -max(m.a_min_m_s2) if m is not None else b.a_max_m_s2  # the least deceleration the aircraft has
+    if ea >= min(brake, b.a_max_m_s2):
+        raise ScenarioError(f"disturbance_observer.rate_a_m_s3: gives an error bound of {ea:.3f} m/s^2, not below "
+                            f"the input authority {min(brake, b.a_max_m_s2):.3f} m/s^2 (least of bounds.a_max_m_s2"
+                            f" and -input_model.a_min_m_s2)")
+    if ew >= b.omega_max_rad_s:
+        raise ScenarioError(f"disturbance_observer.rate_w_rad_s2: gives an error bound of {ew:.3f} rad/s, not "
+                            f"below bounds.omega_max_rad_s {b.omega_max_rad_s}")
+    if m is not None:
+        v = s.leader.speed_m_s
+        for k, seg in enumerate(s.leader.segments):
+            reach = float(np.interp(v, m.a_min_speed_m_s, m.a_min_m_s2))
+            if seg.a_m_s2 < reach:
+                raise ScenarioError(f"leader.segments[{k}].a_m_s2: {seg.a_m_s2} is below what the aircraft can "
+                                    f"reach at {v:.1f} m/s (input_model.a_min_m_s2 gives {reach:.3f})")
+            v += seg.a_m_s2 * seg.duration_s
 
 
 def _validate_baselines(s: Scenario) -> None:
@@ -553,8 +673,9 @@ def _validate_jsbsim_mavlink(s: Scenario) -> None:
     ms = s.control_dt_s * 1000.0
     if s.plant == "jsbsim" and abs(ms - round(ms)) > 1e-9:
         raise ScenarioError(f"control_dt_s: {s.control_dt_s} must be a whole number of milliseconds (time_boot_ms)")
-    if s.plant == "jsbsim" and s.method not in ("robust_hocbf", "hocbf_nonrobust"):
-        raise ScenarioError(f"method: {s.method!r} does not run over MAVLink yet; use robust_hocbf or hocbf_nonrobust")
+    if s.plant == "jsbsim" and s.method not in MAVLINK_METHODS:
+        raise ScenarioError(f"method: {s.method!r} does not run over MAVLink yet; use one of "
+                            f"{', '.join(MAVLINK_METHODS)}")
 
 
 def _check_aircraft(name: str) -> None:

@@ -1,0 +1,189 @@
+"""Per-agent disturbance observer of the tracking residual, its error bound, and the inner-loop input model.
+
+Method ``dob_hocbf`` (beyond the paper; after E. Das and R. M. Murray, CDC 2022, and A. Alan, T. G. Molnar,
+E. Das, A. D. Ames, G. Orosz, IEEE L-CSS 2023).  One agent's plant answers a command u = [a, omega] held over a
+control tick [t_k, t_k+1] with
+
+    v'      = a     + d_a          (v ground speed [m/s], d_a [m/s^2])
+    theta'  = omega + d_w          (theta course [rad], d_w [rad/s])
+
+where d = [d_a, d_w] is the residual the inner loop leaves (lag, gusts).  Over a tick the agent measures it from
+its own telemetry: m_k = [(v_k+1 - v_k) / dt - a_k, wrap(theta_k+1 - theta_k) / dt - omega_k], known at t_k+1.
+
+Estimate (first order, one tick old), per channel with gain lam = dt / max(tau, dt) in (0, 1]:
+
+    d_hat_k+1 = d_hat_k + lam (m_k - d_hat_k),      d_hat_0 = 0.
+
+Error bound.  With e_k = d_k - d_hat_k (d_k the residual of tick k, the one the rows of tick k must cover):
+
+    e_k+1 = (d_k+1 - d_k) + (1 - lam) e_k.
+
+If the residual changes by at most R dt per tick (R [m/s^3, rad/s^2], a measured bound on its rate), then
+|e_k| <= ebar_k with
+
+    ebar_k = R dt / lam + (1 - lam)^k max(0, ebar_0 - R dt / lam),
+
+ebar_0 the bound of |d| itself (before any measurement the estimate is zero).  ``ebar_k`` is what the rows of
+tick k assume in place of the paper's da_max, dw_max.  Steps of the command make the residual jump (the aircraft
+lags the new command), so R only bounds the residual's rate while the command is rate limited: the QP box of
+this method carries |u_k - u_k-1| <= r dt (``InputModel``), and R is measured with that limit in place.
+
+Rows.  With d = d_hat + e, |e| <= ebar componentwise, the paper's worst case over the disturbance box becomes a
+worst case over the error box: E (u + d_hat) <= c(ebar), i.e. E u <= c(ebar) - E d_hat, with c built by the
+same row builder (``controller.hocbf``) from ebar.  The QP is min |u - u_ref|^2 with u_ref = u_nom - d_slow,
+d_slow a slower estimate (time constant ``nominal_tau_s``, 0 = none) that the nominal command compensates
+(only the slow part: compensating the fast estimate closes a lightly damped loop with the inner loop's lag).
+
+Input model (the inner loop as the outer loop sees it): the reachable acceleration depends on speed.  Idle
+deceleration is small at low speed, so the box of a is [a_min(v), a_max] with a_min(v) < 0 interpolated
+(clamped) from an identified table, and omega in [-omega_max, omega_max]; both intersected with the rate-limit
+box around the previous command.
+
+Shapes: N agents; commands and residuals (N, 2) = [a, omega]; speeds and courses (N,).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from controller.geometry import wrap_angle
+
+
+class DobConfigError(ValueError):
+    """Observer or input-model parameters are out of range; the message names the field."""
+
+
+def _check(value: float, name: str, allow_zero: bool = False) -> None:
+    if not np.isfinite(value) or value < 0 or (value == 0 and not allow_zero):
+        raise DobConfigError(f"{name} must be a finite number {'>= 0' if allow_zero else '> 0'}, got {value}")
+
+
+@dataclass(frozen=True)
+class DobParams:
+    """Observer time constants [s] (<= dt: the last measurement), the residual-rate bounds R [m/s^3, rad/s^2]
+    the error bound is derived from, the bound of the residual itself before any measurement [m/s^2, rad/s], and
+    the time constant of the slow estimate the nominal command compensates [s] (0 = none)."""
+
+    tau_a_s: float
+    tau_w_s: float
+    rate_a_m_s3: float
+    rate_w_rad_s2: float
+    initial_a_m_s2: float
+    initial_w_rad_s: float
+    nominal_tau_s: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name in ("tau_a_s", "tau_w_s", "rate_a_m_s3", "rate_w_rad_s2", "initial_a_m_s2", "initial_w_rad_s",
+                     "nominal_tau_s"):
+            _check(getattr(self, name), name, allow_zero=True)
+
+    def gains(self, dt_s: float) -> np.ndarray:
+        """lam (2,) of the fast estimate for a control period ``dt_s`` [s]."""
+        return np.array([dt_s / max(self.tau_a_s, dt_s), dt_s / max(self.tau_w_s, dt_s)])
+
+    def steady_bound(self, dt_s: float) -> np.ndarray:
+        """R dt / lam (2,): the error bound once the start-up has decayed, [m/s^2, rad/s]."""
+        return np.array([self.rate_a_m_s3, self.rate_w_rad_s2]) * dt_s / self.gains(dt_s)
+
+    def bound(self, n_measured: np.ndarray, dt_s: float) -> np.ndarray:
+        """ebar (N, 2) after ``n_measured`` (N,) measurements."""
+        lam, steady = self.gains(dt_s), self.steady_bound(dt_s)
+        start = np.maximum(np.array([self.initial_a_m_s2, self.initial_w_rad_s]) - steady, 0.0)
+        return steady + (1.0 - lam) ** np.asarray(n_measured, dtype=float)[:, None] * start
+
+
+@dataclass(frozen=True)
+class InputModel:
+    """Reachable inputs: a in [a_min(v), a_max] with a_min(v) < 0 from the table (``a_min_speed_m_s``
+    increasing, clamped outside), omega in [-omega_max, omega_max], and the command rate limits (0 = none)."""
+
+    a_max_m_s2: float
+    omega_max_rad_s: float
+    a_min_speed_m_s: tuple[float, ...]
+    a_min_m_s2: tuple[float, ...]
+    a_rate_m_s3: float = 0.0
+    omega_rate_rad_s2: float = 0.0
+
+    def __post_init__(self) -> None:
+        _check(self.a_max_m_s2, "a_max_m_s2")
+        _check(self.omega_max_rad_s, "omega_max_rad_s")
+        _check(self.a_rate_m_s3, "a_rate_m_s3", allow_zero=True)
+        _check(self.omega_rate_rad_s2, "omega_rate_rad_s2", allow_zero=True)
+        if len(self.a_min_speed_m_s) != len(self.a_min_m_s2) or not self.a_min_m_s2:
+            raise DobConfigError(f"a_min_m_s2 needs one value per a_min_speed_m_s entry "
+                                 f"({len(self.a_min_speed_m_s)}), got {len(self.a_min_m_s2)}")
+        if np.any(np.diff(self.a_min_speed_m_s) <= 0):
+            raise DobConfigError(f"a_min_speed_m_s must be increasing, got {list(self.a_min_speed_m_s)}")
+        for k, a in enumerate(self.a_min_m_s2):
+            if not (np.isfinite(a) and -self.a_max_m_s2 <= a < 0.0):
+                raise DobConfigError(f"a_min_m_s2[{k}] must be in [-a_max_m_s2, 0) = [{-self.a_max_m_s2}, 0), "
+                                     f"got {a}")
+
+    def a_min(self, speed_m_s: np.ndarray) -> np.ndarray:
+        """a_min(v) (N,) [m/s^2], clamped linear interpolation."""
+        return np.interp(speed_m_s, self.a_min_speed_m_s, self.a_min_m_s2)
+
+    def box(self, speed_m_s: np.ndarray, u_prev: np.ndarray | None, dt_s: float) -> tuple[np.ndarray, np.ndarray]:
+        """Lower and upper input bounds (N, 2) for speeds (N,) and the previous commands (N, 2) (None, or NaN
+        in a row: no rate limit yet).  The previous command is clipped into the reachable box first, so the two
+        boxes always meet and the result is never empty."""
+        n = speed_m_s.shape[0]
+        lo = np.stack([self.a_min(speed_m_s), np.full(n, -self.omega_max_rad_s)], axis=1)
+        hi = np.broadcast_to(np.array([self.a_max_m_s2, self.omega_max_rad_s]), (n, 2)).copy()
+        if u_prev is None:
+            return lo, hi
+        step = np.array([self.a_rate_m_s3, self.omega_rate_rad_s2]) * dt_s
+        limited = (step > 0) & np.isfinite(u_prev)
+        prev = np.clip(np.where(limited, u_prev, 0.0), lo, hi)
+        lo = np.where(limited, np.maximum(lo, prev - step), lo)
+        hi = np.where(limited, np.minimum(hi, prev + step), hi)
+        return lo, hi
+
+
+@dataclass(frozen=True)
+class DobState:
+    """Observer memory of N agents: fast and slow estimates (N, 2), the last speed, course (N,) and command
+    (N, 2) (NaN before the first command), and how many residuals each agent has measured (N,)."""
+
+    d_hat: np.ndarray
+    d_slow: np.ndarray
+    last_speed_m_s: np.ndarray
+    last_course_rad: np.ndarray
+    last_u: np.ndarray
+    n_measured: np.ndarray
+
+    @staticmethod
+    def start(n: int) -> DobState:
+        nan = np.full(n, np.nan)
+        return DobState(np.zeros((n, 2)), np.zeros((n, 2)), nan, nan.copy(), np.full((n, 2), np.nan),
+                        np.zeros(n, dtype=int))
+
+
+def measured_residual(state: DobState, speed_m_s: np.ndarray, course_rad: np.ndarray, dt_s: float) -> np.ndarray:
+    """m (N, 2) of the tick that just ended (NaN where no command was sent before or a value is not finite)."""
+    m = np.stack([(speed_m_s - state.last_speed_m_s) / dt_s - state.last_u[:, 0],
+                  wrap_angle(course_rad - state.last_course_rad) / dt_s - state.last_u[:, 1]], axis=1)
+    return np.where(np.isfinite(m), m, np.nan)
+
+
+def observe(state: DobState, params: DobParams, speed_m_s: np.ndarray, course_rad: np.ndarray,
+            dt_s: float) -> DobState:
+    """The estimates updated with the residual of the tick that just ended (no change where none is known)."""
+    m = measured_residual(state, speed_m_s, course_rad, dt_s)
+    ok = np.isfinite(m)
+    lam = params.gains(dt_s)
+    slow = dt_s / max(params.nominal_tau_s, dt_s) if params.nominal_tau_s > 0 else 0.0
+    d_hat = np.where(ok, state.d_hat + lam * (np.where(ok, m, 0.0) - state.d_hat), state.d_hat)
+    d_slow = np.where(ok, state.d_slow + slow * (np.where(ok, m, 0.0) - state.d_slow), state.d_slow)
+    counted = np.all(ok, axis=1)
+    return DobState(d_hat, d_slow, state.last_speed_m_s, state.last_course_rad, state.last_u,
+                    state.n_measured + counted)
+
+
+def remember(state: DobState, speed_m_s: np.ndarray, course_rad: np.ndarray, u: np.ndarray) -> DobState:
+    """The state with this tick's speed, course and sent command kept for the next measurement."""
+    return DobState(state.d_hat, state.d_slow, np.asarray(speed_m_s, dtype=float).copy(),
+                    np.asarray(course_rad, dtype=float).copy(), np.asarray(u, dtype=float).copy(),
+                    state.n_measured)
