@@ -83,10 +83,15 @@ def reachable(s: Scenario) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     b = s.bounds
     speeds = np.arange(math.floor(b.v_min_m_s), math.ceil(b.v_max_m_s) + 1.0)
     span = b.v_max_m_s - b.v_min_m_s + 2 * SWEEP_MARGIN_M_S
+    lo, hi = b.v_min_m_s - SWEEP_MARGIN_M_S, b.v_max_m_s + SWEEP_MARGIN_M_S
     out = []
-    for sign, v0 in ((-1.0, b.v_max_m_s + SWEEP_MARGIN_M_S), (1.0, b.v_min_m_s - SWEEP_MARGIN_M_S)):
-        rec = fly(s, v0, SWEEP_SETTLE_S + span / 0.5, lambda k, v, u, sign=sign: (sign * SATURATING_A_M_S2, 0.0))
-        use = rec["t"] >= SWEEP_SETTLE_S
+    for sign, v0 in ((-1.0, hi), (1.0, lo)):
+        def cmd(k: int, v: float, u: tuple[float, float], sign: float = sign) -> tuple[float, float]:
+            inside = lo <= v <= hi  # saturate only inside the swept range, then hold the speed
+            return (sign * SATURATING_A_M_S2 if inside else 0.0), 0.0
+
+        rec = fly(s, v0, SWEEP_SETTLE_S + span / 0.5, cmd)
+        use = (rec["t"] >= SWEEP_SETTLE_S) & (rec["a"] != 0.0)
         out.append(binned_mean(rec["v"][use], (rec["a"] + rec["da"])[use], speeds, 0.5))
     return speeds, out[0], out[1]
 

@@ -578,11 +578,14 @@ def _validate_input_model(s: Scenario) -> None:
     if s.method != DOB_METHOD:
         return
     ea, ew = s.assumed_bounds()
-    brake = -max(m.a_min_m_s2) if m is not None else b.a_max_m_s2  # the least deceleration the aircraft has
-    if ea >= min(brake, b.a_max_m_s2):
+    # the deceleration the aircraft has mid-range (near v_min the speed row asks for acceleration anyway)
+    v_c = 0.5 * (b.v_min_m_s + b.v_max_m_s)
+    brake = -float(np.interp(v_c, m.a_min_speed_m_s, m.a_min_m_s2)) if m is not None else b.a_max_m_s2
+    authority = min(brake, b.a_max_m_s2)
+    if ea >= authority:
         raise ScenarioError(f"disturbance_observer.rate_a_m_s3: gives an error bound of {ea:.3f} m/s^2, not below "
-                            f"the input authority {min(brake, b.a_max_m_s2):.3f} m/s^2 (least of bounds.a_max_m_s2"
-                            f" and -input_model.a_min_m_s2)")
+                            f"the input authority {authority:.3f} m/s^2 (bounds.a_max_m_s2, and -input_model.a_min_m_s2"
+                            f" at {v_c:g} m/s)")
     if ew >= b.omega_max_rad_s:
         raise ScenarioError(f"disturbance_observer.rate_w_rad_s2: gives an error bound of {ew:.3f} rad/s, not "
                             f"below bounds.omega_max_rad_s {b.omega_max_rad_s}")
