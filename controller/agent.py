@@ -26,7 +26,7 @@ from typing import Protocol
 
 import numpy as np
 
-from controller.disturbance_observer import DobParams, DobState, InputModel, observe, remember
+from controller.disturbance_observer import DobParams, DobState, InputModel, observe, remember, shift_rows
 from controller.hocbf import INACTIVE_RHS, HocbfParams, barrier_geometry, barrier_rows, speed_row
 from controller.neighbours import Obstacles, SensedUavs
 from controller.nominal import NominalParams, nominal_step
@@ -251,14 +251,10 @@ class FormationController:
         and the input model's box around the last command."""
         hp = replace(self.params.hocbf, da_max_m_s2=float(e_bound[:, 0].max()),
                      dw_max_rad_s=float(e_bound[:, 1].max()))
-        rows = self.rows(pos, spd, crs, sensed, obstacles, hp)
-        d_hat = d_state.d_hat
-        live = rows.collision_c < INACTIVE_RHS
-        shift = np.einsum("nkd,nd->nk", rows.collision_e, d_hat)
+        rows = shift_rows(self.rows(pos, spd, crs, sensed, obstacles, hp), d_state.d_hat)
         model = self.params.input_model
         lo, hi = (None, None) if model is None else model.box(spd, d_state.last_u, dt_s)
-        return replace(rows, collision_c=np.where(live, rows.collision_c - shift, rows.collision_c),
-                       speed_c=rows.speed_c - np.sum(rows.speed_e * d_hat, axis=1), box_lo=lo, box_hi=hi)
+        return replace(rows, box_lo=lo, box_hi=hi)
 
     def advance(self, state: AgentState, inbox: Inbox, t_s: float, dt_s: float) -> AgentState:
         """Step 4: the leader estimates moved from ``t_s`` to ``t_s + dt_s`` [s] with the inbox (the neighbours'

@@ -44,11 +44,14 @@ Shapes: N agents; commands and residuals (N, 2) = [a, omega]; speeds and courses
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
 
 from controller.geometry import wrap_angle
+from controller.hocbf import INACTIVE_RHS
+from controller.qp import QpRows
 
 
 class DobConfigError(ValueError):
@@ -187,3 +190,11 @@ def remember(state: DobState, speed_m_s: np.ndarray, course_rad: np.ndarray, u: 
     return DobState(state.d_hat, state.d_slow, np.asarray(speed_m_s, dtype=float).copy(),
                     np.asarray(course_rad, dtype=float).copy(), np.asarray(u, dtype=float).copy(),
                     state.n_measured)
+
+
+def shift_rows(rows: QpRows, d_hat: np.ndarray) -> QpRows:
+    """Rows E (u + d_hat) <= c as E u <= c - E d_hat (collision and speed rows; empty slots stay empty)."""
+    live = rows.collision_c < INACTIVE_RHS
+    shift = np.einsum("nkd,nd->nk", rows.collision_e, d_hat)
+    return dataclasses.replace(rows, collision_c=np.where(live, rows.collision_c - shift, rows.collision_c),
+                               speed_c=rows.speed_c - np.sum(rows.speed_e * d_hat, axis=1))

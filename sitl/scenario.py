@@ -583,9 +583,9 @@ def _validate_input_model(s: Scenario) -> None:
     brake = -float(np.interp(v_c, m.a_min_speed_m_s, m.a_min_m_s2)) if m is not None else b.a_max_m_s2
     authority = min(brake, b.a_max_m_s2)
     if ea >= authority:
+        source = "bounds.a_max_m_s2" + (f", -input_model.a_min_m_s2 at {v_c:g} m/s" if m is not None else "")
         raise ScenarioError(f"disturbance_observer.rate_a_m_s3: gives an error bound of {ea:.3f} m/s^2, not below "
-                            f"the input authority {authority:.3f} m/s^2 (bounds.a_max_m_s2, and -input_model.a_min_m_s2"
-                            f" at {v_c:g} m/s)")
+                            f"the input authority {authority:.3f} m/s^2 ({source})")
     if ew >= b.omega_max_rad_s:
         raise ScenarioError(f"disturbance_observer.rate_w_rad_s2: gives an error bound of {ew:.3f} rad/s, not "
                             f"below bounds.omega_max_rad_s {b.omega_max_rad_s}")

@@ -1,0 +1,219 @@
+"""Method dob_hocbf: the observer's error bound, the shifted rows at every corner of the error box, the input box.
+
+The rows' derivatives are finite differences of the simulated unicycle (tests/test_hocbf.py's helpers), driven by
+d = d_hat + e with e at each corner of the error box, so a regression in the shift or the bound shows.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+from test_hocbf import CORNERS, FD_EPS_S, away_from_kinks, own_psi_bar, random_pairs, simulate
+
+from controller.disturbance_observer import (
+    DobConfigError,
+    DobParams,
+    DobState,
+    InputModel,
+    observe,
+    remember,
+    shift_rows,
+)
+from controller.hocbf import HocbfParams, barrier_geometry, obstacle_rows, pair_rows, speed_row
+from controller.qp import ExactQp, OsqpQp, QpParams, QpRows
+
+#: The error box the rows assume and the scale of the estimates they are shifted by.
+EBAR = np.array([0.3, 0.08])
+D_HAT_SCALE = np.array([1.0, 0.3])
+PARAMS = HocbfParams(d_s_m=2.0, k4=1.0, k5=2.0, k6=1.0, v_min_m_s=0.5, v_max_m_s=3.0,
+                     da_max_m_s2=float(EBAR[0]), dw_max_rad_s=float(EBAR[1]))
+A_MAX, W_MAX = 6.0, 3.0
+DT = 0.02
+
+
+def shifted(e: np.ndarray, c: np.ndarray, se: np.ndarray, sc: np.ndarray, d_hat: np.ndarray) -> QpRows:
+    return shift_rows(QpRows(e, c, se, sc), d_hat)
+
+
+def solve(rows: QpRows, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """Random inputs that satisfy each state's rows (random u_nom projected by the exact QP)."""
+    n = rows.speed_c.shape[0]
+    u_nom = np.stack([rng.uniform(-A_MAX, A_MAX, n), rng.uniform(-W_MAX, W_MAX, n)], axis=1)
+    sol = ExactQp(QpParams(A_MAX, W_MAX)).solve(u_nom, rows)
+    return sol.u, sol.infeasible
+
+
+@pytest.mark.parametrize("shift", [True, False])
+def test_pair_rows_with_the_estimate_keep_the_hocbf_condition_at_every_corner_of_the_error_box(shift):
+    rng = np.random.default_rng(12)
+    n = 4000
+    p_i, v_i, th_i, p_j, v_j, th_j = random_pairs(rng, n)
+    dh_i = rng.uniform(-1, 1, (n, 2)) * D_HAT_SCALE
+    dh_j = rng.uniform(-1, 1, (n, 2)) * D_HAT_SCALE
+    valid = np.ones((n, 1), bool)
+    rows_i = shifted(*pair_rows(p_i, v_i, th_i, p_j[:, None], v_j[:, None], th_j[:, None], valid, PARAMS),
+                     *speed_row(v_i, PARAMS), dh_i if shift else np.zeros((n, 2)))
+    rows_j = shifted(*pair_rows(p_j, v_j, th_j, p_i[:, None], v_i[:, None], th_i[:, None], valid, PARAMS),
+                     *speed_row(v_j, PARAMS), dh_j if shift else np.zeros((n, 2)))
+    u_i, inf_i = solve(rows_i, rng)
+    u_j, inf_j = solve(rows_j, rng)
+    geo = barrier_geometry(p_i, v_i, th_i, p_j[:, None], v_j[:, None], th_j[:, None], 2.0)
+    far = np.hypot(*(p_i - p_j).T) > PARAMS.d_s_m + 0.1
+    use = far & ~inf_i & ~inf_j & away_from_kinks(geo.d_i[:, 0]) & away_from_kinks(geo.d_o[:, 0])
+    x_i, x_j = np.column_stack([p_i, v_i, th_i]), np.column_stack([p_j, v_j, th_j])
+    psi = own_psi_bar(p_i, th_i, v_i, p_j, th_j, v_j, 2.0, 1.0)
+    worst = np.full(n, np.inf)
+    for ci in CORNERS:
+        for cj in CORNERS:
+            d_i, d_j = dh_i + ci * EBAR, dh_j + cj * EBAR  # the true residual: estimate plus an error corner
+            vals = []
+            for dt in (FD_EPS_S, -FD_EPS_S):
+                a, b = simulate(x_i, u_i, d_i, dt), simulate(x_j, u_j, d_j, dt)
+                vals.append(own_psi_bar(a[:, :2], a[:, 3], a[:, 2], b[:, :2], b[:, 3], b[:, 2], 2.0, 1.0))
+            worst = np.minimum(worst, (vals[0] - vals[1]) / (2 * FD_EPS_S) + PARAMS.k5 * psi)
+    assert use.sum() > n // 2
+    if shift:
+        assert np.min(worst[use]) >= -1e-6
+    else:  # the error bound alone, without the estimate in the rows, does not cover d = d_hat + e
+        assert np.min(worst[use]) < -1e-3
+
+
+def test_obstacle_and_speed_rows_with_the_estimate_keep_their_conditions_at_every_corner():
+    rng = np.random.default_rng(13)
+    n = 4000
+    centre, radius = np.array([[0.0, 0.0]]), np.array([3.0])
+    p_i = rng.uniform(-12, 12, (n, 2))
+    v_i = rng.uniform(0.5, 3.0, n)
+    th_i = rng.uniform(-np.pi, np.pi, n)
+    d_hat = rng.uniform(-1, 1, (n, 2)) * D_HAT_SCALE
+    rows = shifted(*obstacle_rows(p_i, v_i, th_i, centre, radius, np.ones((n, 1), bool), PARAMS),
+                   *speed_row(v_i, PARAMS), d_hat)
+    u, inf = solve(rows, rng)
+    geo = barrier_geometry(p_i, v_i, th_i, np.zeros((n, 1, 2)), np.zeros((n, 1)), np.zeros((n, 1)), 3.0)
+    use = (np.hypot(*p_i.T) > 3.1) & ~inf & away_from_kinks(geo.d_i[:, 0])
+    x = np.column_stack([p_i, v_i, th_i])
+    zeros = np.zeros(n)
+    vc, half = PARAMS.v_centre_m_s, PARAMS.v_half_range_m_s
+
+    def h_v(s: np.ndarray) -> np.ndarray:
+        return half**2 - (s[:, 2] - vc) ** 2
+
+    worst, worst_speed = np.full(n, np.inf), np.full(n, np.inf)
+    psi = own_psi_bar(p_i, th_i, v_i, np.zeros((n, 2)), zeros, zeros, 3.0, 1.0)
+    for corner in CORNERS:
+        d = d_hat + corner * EBAR
+        a, b = simulate(x, u, d, FD_EPS_S), simulate(x, u, d, -FD_EPS_S)
+        psi_a = own_psi_bar(a[:, :2], a[:, 3], a[:, 2], np.zeros((n, 2)), zeros, zeros, 3.0, 1.0)
+        psi_b = own_psi_bar(b[:, :2], b[:, 3], b[:, 2], np.zeros((n, 2)), zeros, zeros, 3.0, 1.0)
+        worst = np.minimum(worst, (psi_a - psi_b) / (2 * FD_EPS_S) + PARAMS.k5 * psi)
+        worst_speed = np.minimum(worst_speed, (h_v(a) - h_v(b)) / (2 * FD_EPS_S) + PARAMS.k6 * h_v(x))
+    assert use.sum() > n // 2
+    assert np.min(worst[use]) >= -1e-6
+    assert np.min(worst_speed[~inf]) >= -1e-6
+
+
+def fly_observer(params: DobParams, d: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """The observer on the telemetry of a point-mass plant v' = a + d_a, theta' = omega + d_w under random
+    commands; returns the errors d - d_hat (T, 2) the rows of each tick faced and their bounds (T, 2)."""
+    n = d.shape[0]
+    st = DobState.start(1)
+    v, th = np.array([20.0]), np.array([3.0])
+    err, bound = np.zeros((n, 2)), np.zeros((n, 2))
+    for k in range(n):
+        st = observe(st, params, v, th, DT)
+        err[k], bound[k] = d[k] - st.d_hat[0], params.bound(st.n_measured, DT)[0]
+        u = rng.uniform(-1, 1, (1, 2))
+        st = remember(st, v, th, u)
+        v = v + DT * (u[:, 0] + d[k, 0])
+        th = np.angle(np.exp(1j * (th + DT * (u[:, 1] + d[k, 1]))))  # wrapped, as a plant reports it
+    return err, bound
+
+
+@pytest.mark.parametrize("tau_s", [0.0, 0.04, 0.2])
+def test_observer_error_stays_within_the_bound_derived_from_the_residual_rate(tau_s):
+    rng = np.random.default_rng(14)
+    rate = np.array([3.0, 1.0])
+    params = DobParams(tau_s, tau_s, float(rate[0]), float(rate[1]), initial_a_m_s2=0.8, initial_w_rad_s=0.3)
+    steps = rng.uniform(-1, 1, (3000, 2)) * rate * DT  # a residual whose change per tick is bounded by R dt ...
+    d = np.clip(np.cumsum(steps, axis=0), [-0.8, -0.3], [0.8, 0.3])  # ... and which starts inside ebar_0
+    err, bound = fly_observer(params, d, rng)
+    assert np.all(np.abs(err) <= bound + 1e-9)
+    assert np.max(np.abs(err[-1000:]) / bound[-1000:]) > 0.3  # the bound is not vacuous
+    np.testing.assert_allclose(bound[-1], rate * DT / params.gains(DT))
+
+
+def test_observer_error_exceeds_the_bound_when_the_residual_jumps():
+    rng = np.random.default_rng(15)
+    params = DobParams(0.0, 0.0, 3.0, 1.0, initial_a_m_s2=0.8, initial_w_rad_s=0.3)
+    d = np.zeros((200, 2))
+    d[100:] = [0.5, 0.0]  # a step: a change of 0.5 in one tick, far above R dt = 0.06
+    err, bound = fly_observer(params, d, rng)
+    assert np.abs(err[100, 0]) > bound[100, 0]
+    assert np.all(np.abs(err[101:]) <= bound[101:] + 1e-9)  # one tick later the estimate has it
+
+
+def test_input_model_box_is_speed_dependent_rate_limited_and_never_empty():
+    model = InputModel(1.0, 0.35, (15.0, 18.0, 28.0), (-0.6, -0.9, -1.0), a_rate_m_s3=2.5, omega_rate_rad_s2=1.0)
+    np.testing.assert_allclose(model.a_min(np.array([10.0, 15.0, 16.5, 23.0, 40.0])), [-0.6, -0.6, -0.75, -0.95, -1.0])
+    lo, hi = model.box(np.array([16.5, 20.0]), None, DT)
+    np.testing.assert_allclose(lo, [[-0.75, -0.35], [-0.92, -0.35]])
+    np.testing.assert_allclose(hi, [[1.0, 0.35], [1.0, 0.35]])
+    # around the last command, at most rate * dt away; a last command outside the reachable box is clipped first
+    lo, hi = model.box(np.array([20.0, 15.0, 20.0]), np.array([[0.2, 0.1], [-1.0, 0.35], [np.nan, np.nan]]), DT)
+    np.testing.assert_allclose(lo, [[0.15, 0.08], [-0.6, 0.33], [-0.92, -0.35]])
+    np.testing.assert_allclose(hi, [[0.25, 0.12], [-0.55, 0.35], [1.0, 0.35]])
+    assert np.all(lo <= hi)
+
+
+@pytest.mark.parametrize("field, value, fragment", [
+    ("a_min_m_s2", (-0.5, 0.1), "a_min_m_s2[1]"),
+    ("a_min_m_s2", (-0.5, -1.5), "a_min_m_s2[1]"),
+    ("a_min_speed_m_s", (20.0, 15.0), "increasing"),
+    ("a_min_m_s2", (-0.5,), "one value per"),
+    ("a_rate_m_s3", -1.0, "a_rate_m_s3"),
+])
+def test_input_model_refuses_a_model_that_does_not_fit(field, value, fragment):
+    good = InputModel(1.0, 0.35, (15.0, 28.0), (-0.6, -1.0))
+    with pytest.raises(DobConfigError, match=fragment.replace("[", r"\[").replace("]", r"\]")):
+        dataclasses.replace(good, **{field: value})
+
+
+def random_box_problems(rng: np.random.Generator, n: int, k: int, params: QpParams) -> tuple[np.ndarray, QpRows]:
+    lo = np.stack([rng.uniform(-params.a_max_m_s2, 0.5, n), rng.uniform(-params.omega_max_rad_s, 0.5, n)], axis=1)
+    hi = np.minimum(lo + rng.uniform(0.05, 4.0, (n, 2)), [params.a_max_m_s2, params.omega_max_rad_s])
+    rows = QpRows(rng.normal(size=(n, k, 2)), rng.normal(size=(n, k)) + 1.0,
+                  np.column_stack([rng.normal(size=n), np.zeros(n)]), rng.uniform(0.5, 3.0, n), box_lo=lo, box_hi=hi)
+    return rng.uniform(-2 * params.a_max_m_s2, 2 * params.a_max_m_s2, (n, 2)), rows
+
+
+def test_asymmetric_box_exact_solver_matches_osqp():
+    rng = np.random.default_rng(16)
+    params = QpParams(A_MAX, W_MAX)
+    u_nom, rows = random_box_problems(rng, 2000, 3, params)
+    lo, hi = rows.box_lo, rows.box_hi
+    exact, ref = ExactQp(params).solve(u_nom, rows), OsqpQp(params).solve(u_nom, rows)
+    assert np.all(exact.u >= lo - 1e-9) and np.all(exact.u <= hi + 1e-9)
+    assert np.all(ref.u >= lo - 1e-6) and np.all(ref.u <= hi + 1e-6)  # OSQP: to its tolerance
+    both = ~exact.infeasible & ~ref.infeasible
+    assert both.sum() > 500 and exact.infeasible.sum() > 50  # both kinds are in the sample
+    np.testing.assert_allclose(exact.u[both], ref.u[both], atol=1e-5)
+
+
+def test_asymmetric_box_exact_slack_matches_osqp_slack():
+    from controller.qp import SlackSolver, relax_exact, tighten_speed_row
+
+    rng = np.random.default_rng(17)
+    params = QpParams(A_MAX, W_MAX, slack_penalty=50.0)  # OSQP converges at this penalty
+    u_nom, rows = random_box_problems(rng, 300, 4, params)
+    speed_c, _ = tighten_speed_row(rows, params)
+    weight = np.ones(rows.collision_c.shape)
+    u, _ = relax_exact(u_nom, rows.collision_e, rows.collision_c, rows.speed_e, speed_c, weight, params,
+                       (rows.box_lo, rows.box_hi))
+    ref = SlackSolver(params)
+    for i in range(u.shape[0]):
+        u_ref, _ = ref.solve(u_nom[i], rows.collision_e[i], rows.collision_c[i], rows.speed_e[i], float(speed_c[i]),
+                             weight[i], rows.box_lo[i], rows.box_hi[i])
+        np.testing.assert_allclose(u[i], u_ref, atol=1e-4)
+    assert np.all(u >= rows.box_lo - 1e-12) and np.all(u <= rows.box_hi + 1e-12)
