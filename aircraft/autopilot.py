@@ -119,6 +119,9 @@ class AutopilotGains:
     roll_kd: float = 0.12
     roll_int_max: float = 0.3
     """Clamp of the roll integral's contribution [aileron command]."""
+    roll_rate_ff: float = 0.0
+    """Fraction of the bank reference's rate fed forward into the roll damping term: the D term acts on
+    (p - roll_rate_ff * bank_ref'), so a commanded roll-in is not damped as a disturbance (0 = off)."""
 
     # rudder: adverse-yaw cancellation [rudder per aileron], yaw-rate error [per rad/s], sideslip [per rad]
     yaw_k_aileron: float = 0.6
@@ -279,6 +282,7 @@ class _LoopState:
     throttle_int: float = 0.0
     ground_speed_ref_m_s: float = 0.0
     altitude_ref_m: float = 0.0
+    bank_ref_prev_rad: float = 0.0
 
 
 class Autopilot:
@@ -335,6 +339,7 @@ class Autopilot:
         self._s = _LoopState(
             ground_speed_ref_m_s=meas.ground_speed_m_s,
             altitude_ref_m=meas.altitude_m if altitude_ref_m is None else float(altitude_ref_m),
+            bank_ref_prev_rad=meas.roll_rad,
         )
         self.status = AutopilotStatus(
             ground_speed_ref_m_s=meas.ground_speed_m_s,
@@ -415,8 +420,10 @@ class Autopilot:
             )
         bank_ref = clip(bank_ff + s.course_int_rad, -g.bank_max_rad, g.bank_max_rad)
         e_roll = bank_ref - phi
+        p_ref = g.roll_rate_ff * (bank_ref - s.bank_ref_prev_rad) / dt
+        s.bank_ref_prev_rad = bank_ref
         ail_trim = self._trim_aileron.at(i_va, f_va)
-        ail_fb = sched * (g.roll_kp * e_roll - g.roll_kd * p_rad_s)
+        ail_fb = sched * (g.roll_kp * e_roll - g.roll_kd * (p_rad_s - p_ref))
         ail_int_gain = sched * g.roll_ki
         new_int = s.roll_int + e_roll * dt
         ail = ail_trim + ail_fb + ail_int_gain * new_int

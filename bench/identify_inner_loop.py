@@ -4,6 +4,7 @@ Run from the repository root:
 
     .venv/bin/python bench/identify_inner_loop.py scenarios/jsbsim_5uav.toml
     .venv/bin/python bench/identify_inner_loop.py scenarios/jsbsim_5uav_turbulence.toml --flights 5
+    .venv/bin/python bench/identify_inner_loop.py scenarios/jsbsim_5uav.toml --roll-rate-ff 1.0 --lags-only
 
 It flies single aircraft (the scenario's ``[jsbsim]`` conditions: wind, turbulence, physics step) at the
 scenario's control period and prints:
@@ -11,7 +12,8 @@ scenario's control period and prints:
 1. the reachable acceleration vs speed: a far-too-strong deceleration command (idle throttle) and a
    far-too-strong acceleration command swept through the speed bounds; ``a_min(v)`` is ``--margin`` times the
    idle deceleration (the ``[input_model]`` table of method ``dob_hocbf``);
-2. the lags of a and omega steps (dead time, first-order time constant) and the autopilot's own rate limits;
+2. the lags of a and omega steps (dead time, first-order time constant), optionally with the autopilot's
+   roll-rate feedforward (``AutopilotGains.roll_rate_ff``);
 3. the residual d = (v' - a_cmd, course' - omega_cmd) under random commands shaped as the method shapes them
    (held 0.5-4 s, inside the reachable box, through the scenario's command rate limits): its rate per tick and
    what the scenario's disturbance observer leaves of it (the error e = d - d_hat) against the bound derived from
@@ -35,7 +37,7 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 from aircraft.identification import binned_mean, per_tick_change, step_lag  # noqa: E402
-from aircraft.jsbsim_plant import JsbsimPlant  # noqa: E402
+from aircraft.jsbsim_plant import AUTOPILOT_GAINS, JsbsimPlant  # noqa: E402
 from controller.disturbance_observer import DobParams, DobState, InputModel, observe, remember  # noqa: E402
 from sitl.fleet import jsbsim_config, uav_seed  # noqa: E402
 from sitl.scenario import Scenario, load_scenario  # noqa: E402
@@ -56,10 +58,12 @@ RANDOM_SKIP_S = 1.0
 ROUND_STEP = 0.05
 
 
-def fly(s: Scenario, speed_m_s: float, duration_s: float, command, seed_offset: int = 0) -> dict[str, np.ndarray]:
+def fly(s: Scenario, speed_m_s: float, duration_s: float, command, seed_offset: int = 0,
+        roll_rate_ff: float = 0.0) -> dict[str, np.ndarray]:
     """One aircraft under ``command(k, v, u_prev) -> (a, omega)``; per tick: t, v, commands, residuals."""
+    gains = replace(AUTOPILOT_GAINS[s.jsbsim.aircraft], roll_rate_ff=roll_rate_ff) if roll_rate_ff else None
     cfg = replace(jsbsim_config(s, 1), north_m=(0.0,), east_m=(0.0,), course_rad=(0.0,), speed_m_s=(speed_m_s,),
-                  seed=uav_seed(s, 1) + seed_offset)
+                  seed=uav_seed(s, 1) + seed_offset, gains=gains)
     dt = s.control_dt_s
     n = round(duration_s / dt)
     rec = {name: np.zeros(n) for name in ("t", "v", "course", "a", "w", "da", "dw")}
@@ -96,13 +100,13 @@ def reachable(s: Scenario) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return speeds, out[0], out[1]
 
 
-def lags(s: Scenario) -> None:
+def lags(s: Scenario, roll_rate_ff: float) -> None:
     """Dead time and time constant of a and omega steps at cruise."""
     for name, step in (("a", (STEP_A_M_S2, 0.0)), ("omega", (0.0, STEP_W_RAD_S))):
         def cmd(k: int, v: float, u: tuple[float, float], step=step) -> tuple[float, float]:
             return step if k * s.control_dt_s >= STEP_AT_S else (0.0, 0.0)
 
-        rec = fly(s, STEP_SPEED_M_S, STEP_LEN_S, cmd)
+        rec = fly(s, STEP_SPEED_M_S, STEP_LEN_S, cmd, roll_rate_ff=roll_rate_ff)
         col = 0 if name == "a" else 1
         achieved = (rec["a"] + rec["da"]) if col == 0 else (rec["w"] + rec["dw"])
         lag = step_lag(rec["t"], achieved, STEP_AT_S, 0.0, step[col])
@@ -163,6 +167,8 @@ def main() -> None:
     parser.add_argument("scenario", help="scenario TOML file (its [jsbsim] conditions, bounds and observer)")
     parser.add_argument("--flights", type=int, default=3, help=f"random {RANDOM_LEN_S:.0f} s flights")
     parser.add_argument("--margin", type=float, default=0.9, help="a_min(v) = margin * idle deceleration")
+    parser.add_argument("--roll-rate-ff", type=float, default=0.0, help="the autopilot's roll_rate_ff for the lags")
+    parser.add_argument("--lags-only", action="store_true", help="only part 2")
     args = parser.parse_args()
     s = load_scenario(args.scenario)
     dt = s.control_dt_s
@@ -170,6 +176,10 @@ def main() -> None:
     print(f"== {s.name}: {j.aircraft}, turbulence {j.turbulence} (severity {j.turbulence_severity}), wind "
           f"({j.wind_north_m_s}, {j.wind_east_m_s}) m/s N/E, control period {dt} s ==")
 
+    if args.lags_only:
+        print(f"\n2. lags (roll_rate_ff {args.roll_rate_ff})")
+        lags(s, args.roll_rate_ff)
+        return
     print("\n1. reachable acceleration vs speed (level flight)")
     speeds, idle, full = reachable(s)
     for v, lo, hi in zip(speeds, idle, full, strict=True):
@@ -183,8 +193,8 @@ def main() -> None:
     print(f"  [input_model] a_min_speed_m_s = {[float(v) for v in speeds]}")
     print(f"  [input_model] a_min_m_s2 = {[round(float(a), 3) for a in a_min]}   (margin {args.margin})")
 
-    print("\n2. lags")
-    lags(s)
+    print(f"\n2. lags (roll_rate_ff {args.roll_rate_ff})")
+    lags(s, args.roll_rate_ff)
 
     print("\n3. residual under shaped random commands")
     m = s.input_model

@@ -141,28 +141,41 @@ def cmd_plot(args: argparse.Namespace) -> int:
 
 
 def cmd_compare(args: argparse.Namespace) -> int:
-    """Fly the four methods of Table 1 on one scenario and write DIR/table1.md and DIR/table1.json."""
+    """Fly the methods of Table 1 on one scenario and write DIR/table1.md and DIR/table1.json."""
     from dataclasses import replace
 
-    from sitl.compare import COMPARE_METHODS, compare_methods, write_table
+    from sitl.compare import (
+        COMPARE_METHODS,
+        EXTRA_METHODS,
+        compare_methods,
+        default_methods,
+        mavlink_runner,
+        write_table,
+    )
+    from sitl.scenario import MAVLINK_METHODS
 
-    scenario = load_scenario(args.scenario)
-    methods = tuple(args.methods.split(",")) if args.methods else COMPARE_METHODS
-    unknown = [m for m in methods if m not in COMPARE_METHODS]
+    scenario = mavlink_run.load_scenario_with(args.scenario, args.set or [])
+    known = MAVLINK_METHODS if scenario.plant == "jsbsim" else COMPARE_METHODS + EXTRA_METHODS
+    methods = tuple(args.methods.split(",")) if args.methods else default_methods(scenario)
+    unknown = [m for m in methods if m not in known]
     if unknown:
-        raise ScenarioError(f"--methods: {unknown[0]!r} is not one of {', '.join(COMPARE_METHODS)}")
+        raise ScenarioError(f"--methods: {unknown[0]!r} is not one of {', '.join(known)}")
+    sets: list[str] = list(args.set or [])
     if args.duration is not None:
         if not args.duration > 0:
             raise ScenarioError(f"--duration: must be > 0, got {args.duration}")
         scenario = replace(scenario, duration_s=args.duration)
+        sets.append(f"duration_s={args.duration!r}")
     model = args.disturbance or scenario.disturbance.model
     out = Path(args.out) if args.out else Path("runs") / scenario.name / f"compare-{model}"
+    runner = mavlink_runner(Path(args.scenario), sets, out / "runs") if scenario.plant == "jsbsim" else None
     command = " ".join(["sitl compare", args.scenario]
                        + ([f"--disturbance {args.disturbance}"] if args.disturbance else [])
                        + ([f"--methods {args.methods}"] if args.methods else [])
-                       + ([f"--duration {args.duration:g}"] if args.duration is not None else []))
+                       + ([f"--duration {args.duration:g}"] if args.duration is not None else [])
+                       + [f"--set {item}" for item in args.set or []])
     result = compare_methods(scenario, disturbance=args.disturbance, methods=methods,
-                             progress=lambda m: _Progress(f"{scenario.name} {m}", not args.quiet))
+                             progress=lambda m: _Progress(f"{scenario.name} {m}", not args.quiet), runner=runner)
     paths = write_table(result, out, command)
     sys.stdout.write((out / "table1.md").read_text(encoding="utf-8"))
     for path in paths:
@@ -188,12 +201,15 @@ def build_parser() -> argparse.ArgumentParser:
     plot.add_argument("--screenshot", action="store_true",
                       help="also a headless-viewer PNG of DIR/recording.rrd (needs a Vulkan driver, e.g. lavapipe)")
     plot.set_defaults(func=cmd_plot)
-    comp = sub.add_parser("compare", help="fly the four methods of the paper's Table 1, write DIR/table1.{md,json}")
+    comp = sub.add_parser("compare", help="fly the methods of the paper's Table 1 (and dob_hocbf where the scenario "
+                          "has its observer), write DIR/table1.{md,json}; JSBSim scenarios fly over MAVLink")
     comp.add_argument("scenario", help="scenario TOML file")
     comp.add_argument("--out", help="output folder (default runs/<scenario name>/compare-<disturbance>/)")
     comp.add_argument("--disturbance", choices=DISTURBANCES, help="override the scenario's disturbance model")
-    comp.add_argument("--methods", help="comma-separated subset of robust_hocbf,hocbf_nonrobust,potential_field,dmpc")
+    comp.add_argument("--methods", help="comma-separated subset of robust_hocbf,hocbf_nonrobust,potential_field,dmpc,"
+                      "dob_hocbf (a JSBSim scenario: robust_hocbf,hocbf_nonrobust,dob_hocbf)")
     comp.add_argument("--duration", type=float, help="fly only this many seconds (default: the scenario's)")
+    comp.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a scenario field (TOML value)")
     comp.add_argument("--quiet", action="store_true", help="no progress bars")
     comp.set_defaults(func=cmd_compare)
     sweep = sub.add_parser("sweep", help="run every combination of seeds and settings; DIR/results.csv, DIR/sweep.md")

@@ -1,7 +1,11 @@
 """The paper's Table 1, measured: every method flown on the same scenario, seed and disturbance.
 
 ``compare_methods`` flies each method of :data:`COMPARE_METHODS` with the kinematic plant and returns one row
-of measured figures per method; ``write_table`` writes ``table1.md`` and ``table1.json``.  Every figure is
+of measured figures per method; ``write_table`` writes ``table1.md`` and ``table1.json``.  Method ``dob_hocbf``
+(beyond the paper) joins them when the scenario has its ``[disturbance_observer]``; a ``plant = "jsbsim"``
+scenario flies the methods that run over MAVLink (:data:`~sitl.scenario.MAVLINK_METHODS`) on its JSBSim plants
+(``mavlink_runner``).  Each row also says whether the residual the method's rows assume bounded stayed within
+the bound (``sitl.metrics.residual_report``).  Every figure is
 computed from the run's log except the columns labelled as the paper's (:data:`PAPER_TABLE1`, typed from the
 paper's Table 1 and section 7 so that the two can be read side by side).
 
@@ -14,7 +18,7 @@ from __future__ import annotations
 import json
 import logging
 import os
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -25,13 +29,16 @@ from controller.hocbf import barrier_geometry, psi_1, speed_barrier
 from sitl.methods import build_controller
 from sitl.metrics import obstacle_clearance, pairwise_separation, summarize
 from sitl.run import RunLog, run_scenario
-from sitl.scenario import DISTURBANCES, Scenario
+from sitl.scenario import DISTURBANCES, DOB_METHOD, MAVLINK_METHODS, Scenario
 
 log = logging.getLogger(__name__)
 
 COMPARE_METHODS = ("robust_hocbf", "hocbf_nonrobust", "potential_field", "dmpc")
+#: Methods beyond the paper's Table 1 that a comparison may include.
+EXTRA_METHODS = (DOB_METHOD,)
 PROPOSED = "robust_hocbf"
 LABELS = {
+    DOB_METHOD: "Disturbance-observer HOCBF (beyond the paper)",
     "robust_hocbf": "Proposed robust HOCBF",
     "hocbf_nonrobust": "HOCBF without disturbance robustness",
     "potential_field": "Potential field",
@@ -131,16 +138,55 @@ def method_row(s: Scenario, run: RunLog, method: str) -> dict[str, Any]:
         "agent_ticks": summ["agent_ticks"],
         "final_formation_error_m": summ["final_formation_error_m"],
         "min_barrier": barrier_minima(s, run),
+        "residual": summ["residual"],
+        "residual_holds": summ["residual_holds"],
+        "residual_note": summ["residual_note"],
+        "residual_all": summ["residual_all"],
     }
+
+
+ProgressFn = Callable[[int, int], None] | None
+#: Flies one method of a scenario: (scenario with that method, method, progress) -> its log.
+Runner = Callable[[Scenario, str, ProgressFn], RunLog]
+
+
+def default_methods(s: Scenario) -> tuple[str, ...]:
+    """The methods a comparison of ``s`` flies: the paper's four (on JSBSim those that run over MAVLink), and
+    ``dob_hocbf`` when the scenario has its observer table."""
+    base = MAVLINK_METHODS if s.plant == "jsbsim" else COMPARE_METHODS + EXTRA_METHODS
+    return tuple(m for m in base if m != DOB_METHOD or s.disturbance_observer is not None)
+
+
+def _in_process(sm: Scenario, method: str, progress: ProgressFn) -> RunLog:
+    return run_scenario(sm, controller=build_controller(sm), progress=progress)
+
+
+def mavlink_runner(path: Path, sets: Sequence[str], out_dir: Path) -> Runner:
+    """A runner that flies each method with the JSBSim plants over MAVLink (the scenario file ``path`` with
+    ``sets`` and ``method=...``), its parts in ``out_dir/<method>/``."""
+    from sitl import mavlink_run
+
+    def fly(sm: Scenario, method: str, progress: ProgressFn) -> RunLog:
+        method_sets = [*sets, f"method={method}"]
+        s_m = mavlink_run.load_scenario_with(path, method_sets)
+        mavlink_run.check_ports_free(s_m)
+        return mavlink_run.run_mavlink(s_m, path, method_sets, out_dir / method, progress)
+
+    return fly
 
 
 def compare_methods(
     s: Scenario,
     disturbance: str | None = None,
-    methods: tuple[str, ...] = COMPARE_METHODS,
+    methods: tuple[str, ...] | None = None,
     progress: Callable[[str], Callable[[int, int], None] | None] | None = None,
+    runner: Runner | None = None,
 ) -> dict[str, Any]:
-    """Fly every method on ``s`` (its seed; ``disturbance`` overrides the scenario's model) and collect rows."""
+    """Fly every method on ``s`` (its seed; ``disturbance`` overrides the scenario's model) and collect rows.
+
+    ``methods`` defaults to :func:`default_methods`; ``runner`` to the in-process loop (kinematic plant)."""
+    methods = default_methods(s) if methods is None else methods
+    runner = _in_process if runner is None else runner
     if disturbance is not None:
         if disturbance not in DISTURBANCES:
             raise ValueError(f"disturbance must be one of {DISTURBANCES}, got {disturbance!r}")
@@ -149,7 +195,7 @@ def compare_methods(
     for method in methods:
         sm = replace(s, method=method)
         log.info("compare: flying %s on %s (%s disturbance)", method, s.name, s.disturbance.model)
-        run = run_scenario(sm, controller=build_controller(sm), progress=progress(method) if progress else None)
+        run = runner(sm, method, progress(method) if progress else None)
         rows[method] = method_row(sm, run, method)
     ref = rows.get(PROPOSED)
     for row in rows.values():
@@ -237,6 +283,23 @@ def render_markdown(result: dict[str, Any], command: str | None = None) -> str:
             f"| {_num(mb['psi1_pair'], '.3f')} | {_num(mb['psi1_obstacle'], '.3f')} | {_num(mb['h_speed'], '.3f')} "
             f"| {r['chatter_a_m_s2_per_step']:.4f} | {r['final_formation_error_m']:.3f} |"
         )
+    lines += [
+        "",
+        "The residual each method's rows assume bounded (the tracking residual d, or for the observer method its "
+        "estimation error e), over all UAVs: p99 / p99.9 / max against the bound:",
+        "",
+        "| method | residual | a [m/s^2] | omega [rad/s] | assumption |",
+        "|---|---|---|---|---|",
+    ]
+    for r in result["methods"].values():
+        cells = []
+        for name in ("a_m_s2", "omega_rad_s"):
+            st = r["residual_all"][name]
+            cells.append("—" if not st.get("samples") else
+                         f"{st['p99']:.3f} / {st['p99_9']:.3f} / {st['max']:.3f} vs {st['bound']:.3f} "
+                         f"({100 * st['fraction_over']:.2f} % over)")
+        verdict = "holds" if r["residual_holds"] else "EXCEEDED"
+        lines.append(f"| {r['label']} | {r['residual']} | {cells[0]} | {cells[1]} | {verdict} |")
     lines += [
         "",
         "Peaks are of the command each law asked for, before any actuator limit (the potential field's sent "

@@ -217,3 +217,32 @@ def test_asymmetric_box_exact_slack_matches_osqp_slack():
                              weight[i], rows.box_lo[i], rows.box_hi[i])
         np.testing.assert_allclose(u[i], u_ref, atol=1e-4)
     assert np.all(u >= rows.box_lo - 1e-12) and np.all(u <= rows.box_hi + 1e-12)
+
+
+def test_dob_hocbf_flies_the_paper_case_with_its_residual_inside_the_bound():
+    from pathlib import Path
+
+    from sitl.metrics import summarize
+    from sitl.run import run_scenario
+    from sitl.scenario import DisturbanceObserverSpec, InputModelSpec, load_scenario, validate
+
+    base = load_scenario(Path(__file__).resolve().parent.parent / "scenarios" / "paper_5uav.toml")
+    d = base.disturbance  # sinusoid: |d'| <= amplitude * rate; twice that covers the plant's start-of-tick log
+    s = dataclasses.replace(
+        base, method="dob_hocbf", duration_s=20.0,
+        disturbance_observer=DisturbanceObserverSpec(rate_a_m_s3=2 * d.a_amp_m_s2 * d.rate_rad_s,
+                                                     rate_w_rad_s2=2 * d.omega_amp_rad_s * d.rate_rad_s),
+        input_model=InputModelSpec((0.5, 3.0), (-4.0, -6.0), a_rate_m_s3=40.0, omega_rate_rad_s2=20.0))
+    validate(s)
+    log = run_scenario(s)
+    summary = summarize(s, log)
+    assert summary["method"] == "dob_hocbf" and summary["collisions"] == 0
+    assert summary["residual"].startswith("observer error")
+    assert summary["residual_holds"], summary["residual_note"]
+    bound = summary["residual_all"]["a_m_s2"]["bound"]
+    assert bound == pytest.approx(2 * d.a_amp_m_s2 * d.rate_rad_s * s.control_dt_s)
+    assert bound < s.disturbance_bounds.da_max_m_s2 / 5  # far tighter than the paper's bound
+    # the box: never below a_min(v), never a step larger than the rate limit
+    a = log.a_cmd[: log.ticks_done]
+    assert np.all(a >= np.interp(log.speed_m_s[: log.ticks_done], (0.5, 3.0), (-4.0, -6.0)) - 1e-9)
+    assert np.max(np.abs(np.diff(a, axis=0))) <= 40.0 * s.control_dt_s + 1e-9
