@@ -234,10 +234,11 @@ def _residual_channel(x: np.ndarray, bound: np.ndarray) -> dict[str, Any]:
     if ax.size == 0:
         return {"samples": 0}
     p99, p999 = (float(np.percentile(ax, q)) for q in RESIDUAL_PERCENTILES)
-    ratio = ax / np.maximum(b, BOUND_TOL)
+    ratio = ax / b if np.all(b > 0) else None  # a zero bound (non-robust rows) has no ratio
     return {"samples": int(ax.size), "p99": p99, "p99_9": p999, "max": float(ax.max()),
             "bound": float(b.min()), "bound_max": float(b.max()),
-            "fraction_over": float(np.mean(ratio > 1.0 + BOUND_TOL)), "max_over_bound": float(ratio.max())}
+            "fraction_over": float(np.mean(ax > b + BOUND_TOL)),
+            "max_over_bound": None if ratio is None else float(ratio.max())}
 
 
 def residual_report(s: Scenario, log: RunLog) -> dict[str, Any]:
@@ -253,9 +254,9 @@ def residual_report(s: Scenario, log: RunLog) -> dict[str, Any]:
     if observer:
         d = d - np.stack([log.d_hat_a[:k], log.d_hat_omega[:k]], axis=-1)
         bound = np.stack([log.e_bound_a[:k], log.e_bound_omega[:k]], axis=-1)
-    else:
-        db = s.disturbance_bounds
-        bound = np.broadcast_to(np.array([db.da_max_m_s2, db.dw_max_rad_s]), d.shape)
+    else:  # the non-robust rows assume no residual at all
+        hp = s.hocbf_params(robust=s.method != "hocbf_nonrobust")
+        bound = np.broadcast_to(np.array([hp.da_max_m_s2, hp.dw_max_rad_s]), d.shape)
     names = ("a_m_s2", "omega_rad_s")
     per_uav = [{"uav": i + 1, **{names[c]: _residual_channel(d[:, i, c], bound[:, i, c]) for c in (0, 1)}}
                for i in range(d.shape[1])]
@@ -264,10 +265,12 @@ def residual_report(s: Scenario, log: RunLog) -> dict[str, Any]:
     for row in per_uav:
         for c in names:
             st = row[c]
-            if st.get("samples", 0) and (st["fraction_over"] > RESIDUAL_OVER_FRACTION
-                                         or st["max_over_bound"] > RESIDUAL_OVER_FACTOR):
+            ratio = st.get("max_over_bound")
+            if st.get("samples", 0) and (st["fraction_over"] > RESIDUAL_OVER_FRACTION or ratio is None
+                                         or ratio > RESIDUAL_OVER_FACTOR):
+                times = "" if ratio is None else f" ({ratio:.2f}x)"
                 failed.append(f"uav {row['uav']} {c}: {100 * st['fraction_over']:.2f} % of samples over "
-                              f"{st['bound']:.3g}, max {st['max']:.3g} ({st['max_over_bound']:.2f}x)")
+                              f"{st['bound']:.3g}, max {st['max']:.3g}{times}")
     kind = "observer error e = d - d_hat" if observer else "tracking residual d = (v' - a_cmd, course' - omega_cmd)"
     note = ("EXCEEDED: " + "; ".join(failed) + " (the rows' guarantee does not cover these samples)" if failed
             else f"holds: <= {100 * RESIDUAL_OVER_FRACTION:g} % of samples over the bound, none over "

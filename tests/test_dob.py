@@ -246,3 +246,27 @@ def test_dob_hocbf_flies_the_paper_case_with_its_residual_inside_the_bound():
     a = log.a_cmd[: log.ticks_done]
     assert np.all(a >= np.interp(log.speed_m_s[: log.ticks_done], (0.5, 3.0), (-4.0, -6.0)) - 1e-9)
     assert np.max(np.abs(np.diff(a, axis=0))) <= 40.0 * s.control_dt_s + 1e-9
+
+
+def test_residual_report_says_exceeded_when_the_assumed_bound_fails():
+    from pathlib import Path
+
+    from sitl.cli import residual_rows
+    from sitl.metrics import residual_report
+    from sitl.run import run_scenario
+    from sitl.scenario import load_scenario
+
+    s = dataclasses.replace(load_scenario(Path(__file__).resolve().parent.parent / "scenarios" / "paper_5uav.toml"),
+                            duration_s=2.0)
+    log = run_scenario(s)
+    held = residual_report(s, log)  # the sinusoid's amplitude is the assumed bound: holds, just
+    assert held["residual_holds"] and held["residual_note"].startswith("holds")
+    assert held["residual_all"]["a_m_s2"]["max"] <= s.disturbance_bounds.da_max_m_s2 + 1e-12
+    log.disturbance_a[:, 2] *= 1.6  # UAV 3's residual 1.6 times over the bound
+    failed = residual_report(s, log)
+    assert not failed["residual_holds"]
+    assert failed["residual_note"].startswith("EXCEEDED: uav 3 a_m_s2")
+    assert failed["residual_per_uav"][2]["a_m_s2"]["max_over_bound"] == pytest.approx(1.6, rel=1e-3)
+    lines = dict(residual_rows(failed))
+    assert lines["residual assumption"].startswith("EXCEEDED")
+    assert "uav 3 p99 / p99.9 / max" in " ".join(k.strip() for k in lines)
