@@ -222,7 +222,8 @@ class FormationController:
             rows = self.rows(pos, spd, crs, sensed, obstacles)
         else:
             d_state = state.extra if isinstance(state.extra, DobState) else DobState.start(spd.shape[0])
-            d_state = observe(d_state, dob, np.where(own_ok, speed_m_s, np.nan), crs, dt_s)
+            d_state = observe(d_state, dob, np.where(own_ok, speed_m_s, np.nan), np.where(own_ok, course_rad, np.nan),
+                              dt_s)
             d_hat, e_bound = d_state.d_hat, dob.bound(d_state.n_measured, dt_s)
             rows = self._observer_rows(pos, spd, crs, sensed, obstacles, d_state, e_bound, dt_s)
             u_ref = u_nom - d_state.d_slow

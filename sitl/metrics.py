@@ -13,7 +13,7 @@ import numpy as np
 
 from controller.neighbours import sense_uavs
 from sitl.run import RunLog
-from sitl.scenario import Scenario
+from sitl.scenario import DOB_METHOD, Scenario
 
 #: Tolerance of the bound checks (numerical round-off, not a margin).
 BOUND_TOL = 1e-9
@@ -250,7 +250,7 @@ def residual_report(s: Scenario, log: RunLog) -> dict[str, Any]:
     samples is over the bound and none over RESIDUAL_OVER_FACTOR times it."""
     k = log.ticks_done
     d = np.stack([log.disturbance_a[:k], log.disturbance_omega[:k]], axis=-1)  # (T, N, 2)
-    observer = s.method == "dob_hocbf" and log.d_hat_a is not None and log.e_bound_a is not None
+    observer = s.method == DOB_METHOD and log.d_hat_a is not None and log.e_bound_a is not None
     if observer:
         d = d - np.stack([log.d_hat_a[:k], log.d_hat_omega[:k]], axis=-1)
         bound = np.stack([log.e_bound_a[:k], log.e_bound_omega[:k]], axis=-1)

@@ -270,3 +270,29 @@ def test_residual_report_says_exceeded_when_the_assumed_bound_fails():
     lines = dict(residual_rows(failed))
     assert lines["residual assumption"].startswith("EXCEEDED")
     assert "uav 3 p99 / p99.9 / max" in " ".join(k.strip() for k in lines)
+
+
+def test_a_non_finite_own_state_neither_reaches_the_command_nor_poisons_the_observer():
+    from pathlib import Path
+
+    from controller.neighbours import sense_uavs
+    from sitl.methods import build_controller
+    from sitl.scenario import DisturbanceObserverSpec, load_scenario
+
+    base = load_scenario(Path(__file__).resolve().parent.parent / "scenarios" / "paper_5uav.toml")
+    s = dataclasses.replace(base, method="dob_hocbf", disturbance_observer=DisturbanceObserverSpec(1.0, 0.2))
+    ctrl = build_controller(s)
+    x0 = s.initial_state()
+    pos, spd, crs = x0[:, :2].copy(), x0[:, 2].copy(), x0[:, 3].copy()
+    state = ctrl.initial_state(pos, spd, crs, 0.0)
+    for k in range(6):
+        spd_k = spd.copy()
+        if k == 3:
+            spd_k[1] = np.nan  # one bad fix of UAV 2
+        state, out = ctrl.act(state, pos, spd_k, crs, sense_uavs(pos, spd, crs, 50.0), s.obstacles(), s.control_dt_s)
+        assert np.all(np.isfinite(out.u)) and np.all(np.isfinite(out.d_hat)) and np.all(np.isfinite(out.e_bound))
+        spd = spd + s.control_dt_s * out.u[:, 0]  # a plant that follows the command exactly: no residual
+        pos = pos + s.control_dt_s * spd[:, None] * np.stack([np.cos(crs), np.sin(crs)], axis=1)
+        crs = crs + s.control_dt_s * out.u[:, 1]
+    assert out.nonfinite_input.sum() == 0
+    np.testing.assert_allclose(out.d_hat, 0.0, atol=1e-9)  # the bad fix left no estimate behind
