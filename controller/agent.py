@@ -159,10 +159,11 @@ class FormationController:
             safe = np.broadcast_to(safe, (n, k + m)).copy()
             safe[:, :k] += np.where(sensed_ok, sensed.margin_m, 0.0)
         share = np.concatenate([np.full(k, 0.5), np.ones(m)])
+        k4 = hp.k4 if hp.k4_obstacle is None else np.concatenate([np.full(k, hp.k4), np.full(m, hp.k4_obstacle)])
         weight = np.broadcast_to(np.concatenate([np.ones(k), np.full(m, OBSTACLE_SLACK_WEIGHT)]), (n, k + m))
         valid = np.concatenate([sensed_ok, obstacles.sensed(position_m, self.params.sensing_radius_m)], axis=1)
         geo = barrier_geometry(position_m, speed_m_s, course_rad, p_o, v_o, th_o, safe)
-        e, c = barrier_rows(geo, speed_m_s, v_o, hp, share)
+        e, c = barrier_rows(geo, speed_m_s, v_o, hp, share, k4)
         e_s, c_s = speed_row(speed_m_s, hp)
         return QpRows(
             collision_e=np.where(valid[..., None], e, 0.0),

@@ -67,8 +67,12 @@ class HocbfParams:
     v_max_m_s: float
     da_max_m_s2: float
     dw_max_rad_s: float
+    #: k4 of the obstacle rows (None: ``k4``); each row is its own barrier, so each may have its own gain.
+    k4_obstacle: float | None = None
 
     def __post_init__(self) -> None:
+        if self.k4_obstacle is not None and not (np.isfinite(self.k4_obstacle) and self.k4_obstacle > 0):
+            raise HocbfConfigError(f"k4_obstacle must be a finite number > 0, got {self.k4_obstacle}")
         for name in ("d_s_m", "k4", "k5", "k6", "v_min_m_s", "v_max_m_s"):
             value = getattr(self, name)
             if not (np.isfinite(value) and value > 0):
@@ -122,7 +126,7 @@ def barrier_geometry(
     return BarrierGeometry(h=r - safe_distance_m, d_i=d_i, d_o=d_o, phi_dot=phi_dot)
 
 
-def psi_bar_1(geo: BarrierGeometry, v_i: np.ndarray, v_o: np.ndarray, k4: float) -> np.ndarray:
+def psi_bar_1(geo: BarrierGeometry, v_i: np.ndarray, v_o: np.ndarray, k4: float | np.ndarray) -> np.ndarray:
     """The sufficient first-order barrier v_i (1 - |D_i|) + v_o (1 - |D_o|) + k4 h, shape (N, K)."""
     return v_i[:, None] * (1.0 - np.abs(geo.d_i)) + v_o * (1.0 - np.abs(geo.d_o)) + k4 * geo.h
 
@@ -138,9 +142,11 @@ def barrier_rows(
     v_o: np.ndarray,
     params: HocbfParams,
     k5_share: float | np.ndarray,
+    k4: float | np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Rows E (N, K, 2) and right-hand sides c (N, K) of E u_i <= c; ``k5_share`` is 1/2 (pairs) or 1,
-    a scalar or one value per body (K,)."""
+    a scalar or one value per body (K,); ``k4`` likewise (None: ``params.k4``)."""
+    k4 = params.k4 if k4 is None else k4
     vi = v_i[:, None]
     abs_d = np.abs(geo.d_i)
     sgn = np.sign(geo.d_i)
@@ -151,8 +157,8 @@ def barrier_rows(
         vi * sgn * geo.phi_dot
         - params.da_max_m_s2 * np.abs(1.0 - abs_d)
         - params.dw_max_rad_s * vi
-        + params.k4 * vi * np.cos(geo.d_i)
-        + k5_share * params.k5 * psi_bar_1(geo, v_i, v_o, params.k4)
+        + k4 * vi * np.cos(geo.d_i)
+        + k5_share * params.k5 * psi_bar_1(geo, v_i, v_o, k4)
     )
     return e, c
 
@@ -191,7 +197,7 @@ def obstacle_rows(
     p_o = np.broadcast_to(centres_m[None, :, :], (n, m, 2))
     zeros = np.zeros((n, m))
     geo = barrier_geometry(p_i, v_i, theta_i, p_o, zeros, zeros, safe_radius_m[None, :])
-    e, c = barrier_rows(geo, v_i, zeros, params, 1.0)
+    e, c = barrier_rows(geo, v_i, zeros, params, 1.0, params.k4 if params.k4_obstacle is None else params.k4_obstacle)
     return _mask(e, c, valid)
 
 

@@ -74,6 +74,8 @@ class HocbfSpec:
     k6: float
     slack_penalty: float = 1e4
     solver: str = "exact"
+    #: k4 of the obstacle rows (not given: k4).
+    k4_obstacle: float | None = None
 
 
 @dataclass(frozen=True)
@@ -405,6 +407,7 @@ class Scenario:
             v_max_m_s=self.bounds.v_max_m_s,
             da_max_m_s2=db.da_max_m_s2 if robust else 0.0,
             dw_max_rad_s=db.dw_max_rad_s if robust else 0.0,
+            k4_obstacle=self.hocbf.k4_obstacle,
         )
 
     def dob_params(self) -> DobParams | None:
@@ -507,6 +510,8 @@ def validate(s: Scenario) -> None:
     _positive(s.safety.sensing_radius_m, "safety.sensing_radius_m")
     for name in ("k4", "k5", "k6", "slack_penalty"):
         _positive(getattr(s.hocbf, name), f"hocbf.{name}")
+    if s.hocbf.k4_obstacle is not None:
+        _positive(s.hocbf.k4_obstacle, "hocbf.k4_obstacle")
     for name in ("da_max_m_s2", "dw_max_rad_s"):
         _positive(getattr(s.disturbance_bounds, name), f"disturbance_bounds.{name}", allow_zero=True)
     if s.disturbance_bounds.da_max_m_s2 >= s.bounds.a_max_m_s2:
@@ -746,7 +751,8 @@ def _check_initial_safety(s: Scenario) -> None:
             pos, spd, crs, np.broadcast_to(obst.centre_m, (len(spd), obst.m, 2)),
             np.zeros((len(spd), obst.m)), np.zeros((len(spd), obst.m)), obst.safe_radius_m[None, :],
         )
-        psi = psi_bar_1(geo, spd, np.zeros((len(spd), obst.m)), s.hocbf.k4)
+        k4 = s.hocbf.k4 if s.hocbf.k4_obstacle is None else s.hocbf.k4_obstacle
+        psi = psi_bar_1(geo, spd, np.zeros((len(spd), obst.m)), k4)
         for i, k in zip(*np.nonzero(psi <= 0), strict=True):
             log.warning(
                 "uav[%d] vs obstacle[%d]: psi_bar_1(0) = %.3f <= 0, outside the guaranteed set", i, k, psi[i, k]

@@ -296,3 +296,34 @@ def test_a_non_finite_own_state_neither_reaches_the_command_nor_poisons_the_obse
         crs = crs + s.control_dt_s * out.u[:, 1]
     assert out.nonfinite_input.sum() == 0
     np.testing.assert_allclose(out.d_hat, 0.0, atol=1e-9)  # the bad fix left no estimate behind
+
+
+def test_obstacle_rows_with_their_own_k4_keep_their_condition_and_leave_pair_rows_alone():
+    rng = np.random.default_rng(18)
+    n, k4_o = 4000, 0.4
+    params = dataclasses.replace(PARAMS, k4_obstacle=k4_o)
+    centre, radius = np.array([[0.0, 0.0]]), np.array([3.0])
+    p_i = rng.uniform(-12, 12, (n, 2))
+    v_i = rng.uniform(0.5, 3.0, n)
+    th_i = rng.uniform(-np.pi, np.pi, n)
+    e, c = obstacle_rows(p_i, v_i, th_i, centre, radius, np.ones((n, 1), bool), params)
+    _, c_1 = obstacle_rows(p_i, v_i, th_i, centre, radius, np.ones((n, 1), bool), PARAMS)
+    assert not np.allclose(c, c_1)  # the gain is used
+    u, inf = solve(QpRows(e, c, *speed_row(v_i, params)), rng)
+    geo = barrier_geometry(p_i, v_i, th_i, np.zeros((n, 1, 2)), np.zeros((n, 1)), np.zeros((n, 1)), 3.0)
+    use = (np.hypot(*p_i.T) > 3.1) & ~inf & away_from_kinks(geo.d_i[:, 0])
+    x, zeros = np.column_stack([p_i, v_i, th_i]), np.zeros(n)
+    psi = own_psi_bar(p_i, th_i, v_i, np.zeros((n, 2)), zeros, zeros, 3.0, k4_o)
+    worst = np.full(n, np.inf)
+    for corner in CORNERS:
+        d = np.broadcast_to(corner * EBAR, (n, 2))
+        a, b = simulate(x, u, d, FD_EPS_S), simulate(x, u, d, -FD_EPS_S)
+        deriv = (own_psi_bar(a[:, :2], a[:, 3], a[:, 2], np.zeros((n, 2)), zeros, zeros, 3.0, k4_o)
+                 - own_psi_bar(b[:, :2], b[:, 3], b[:, 2], np.zeros((n, 2)), zeros, zeros, 3.0, k4_o)) / (2 * FD_EPS_S)
+        worst = np.minimum(worst, deriv + params.k5 * psi)
+    assert use.sum() > n // 2 and np.min(worst[use]) >= -1e-6
+    p_j, v_j, th_j = p_i + rng.uniform(-8, 8, (n, 2)), rng.uniform(0.5, 3.0, n), rng.uniform(-np.pi, np.pi, n)
+    valid = np.ones((n, 1), bool)
+    for a_, b_ in zip(pair_rows(p_i, v_i, th_i, p_j[:, None], v_j[:, None], th_j[:, None], valid, params),
+                      pair_rows(p_i, v_i, th_i, p_j[:, None], v_j[:, None], th_j[:, None], valid, PARAMS), strict=True):
+        np.testing.assert_array_equal(a_, b_)
