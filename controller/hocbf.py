@@ -52,7 +52,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from controller.config import ConfigError, check_fields
+from controller.config import ConfigError, check_fields, check_finite
 from controller.geometry import wrap_angle
 
 #: Distances below this [m] are treated as this, so the bearing stays defined at contact.
@@ -82,10 +82,14 @@ class HocbfParams:
     da_max_m_s2: float
     dw_max_rad_s: float
     kink_band_rad: float = KINK_BAND_RAD
+    #: k4 of the obstacle rows (None: ``k4``); each row is its own barrier, so each may have its own gain.
+    k4_obstacle: float | None = None
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.kink_band_rad) and 0 <= self.kink_band_rad < 1):
             raise ConfigError(f"kink_band_rad must be in [0, 1), got {self.kink_band_rad}")
+        if self.k4_obstacle is not None:
+            check_finite("k4_obstacle", self.k4_obstacle)
         check_fields(self, ("d_s_m", "k4", "k5", "k6", "v_min_m_s", "v_max_m_s"))
         check_fields(self, ("da_max_m_s2", "dw_max_rad_s"), zero_ok=True)
         if self.v_min_m_s >= self.v_max_m_s:
@@ -144,7 +148,7 @@ def rounded_abs(d: np.ndarray, band_rad: float = KINK_BAND_RAD) -> tuple[np.ndar
     return value, slope
 
 
-def psi_bar_1(geo: BarrierGeometry, v_i: np.ndarray, v_o: np.ndarray, k4: float,
+def psi_bar_1(geo: BarrierGeometry, v_i: np.ndarray, v_o: np.ndarray, k4: float | np.ndarray,
               band_rad: float = KINK_BAND_RAD) -> np.ndarray:
     """The sufficient first-order barrier v_i (1 - H(D_i)) + v_o (1 - H(D_o)) + k4 h, shape (N, K)."""
     h_i, _ = rounded_abs(geo.d_i, band_rad)
@@ -163,9 +167,11 @@ def barrier_rows(
     v_o: np.ndarray,
     params: HocbfParams,
     k5_share: float | np.ndarray,
+    k4: float | np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Rows E (N, K, 2) and right-hand sides c (N, K) of E u_i <= c; ``k5_share`` is 1/2 (pairs) or 1,
-    a scalar or one value per body (K,)."""
+    a scalar or one value per body (K,); ``k4`` likewise (None: ``params.k4``)."""
+    k4 = params.k4 if k4 is None else k4
     vi = v_i[:, None]
     abs_d, slope = rounded_abs(geo.d_i, params.kink_band_rad)
     e = np.empty((*geo.d_i.shape, 2))
@@ -175,8 +181,8 @@ def barrier_rows(
         vi * slope * geo.phi_dot
         - params.da_max_m_s2 * np.abs(1.0 - abs_d)
         - params.dw_max_rad_s * vi * np.abs(slope)
-        + params.k4 * vi * np.cos(geo.d_i)
-        + k5_share * params.k5 * psi_bar_1(geo, v_i, v_o, params.k4, params.kink_band_rad)
+        + k4 * vi * np.cos(geo.d_i)
+        + k5_share * params.k5 * psi_bar_1(geo, v_i, v_o, k4, params.kink_band_rad)
     )
     return e, c
 
@@ -215,7 +221,7 @@ def obstacle_rows(
     p_o = np.broadcast_to(centres_m[None, :, :], (n, m, 2))
     zeros = np.zeros((n, m))
     geo = barrier_geometry(p_i, v_i, theta_i, p_o, zeros, zeros, safe_radius_m[None, :])
-    e, c = barrier_rows(geo, v_i, zeros, params, 1.0)
+    e, c = barrier_rows(geo, v_i, zeros, params, 1.0, params.k4 if params.k4_obstacle is None else params.k4_obstacle)
     return _mask(e, c, valid)
 
 

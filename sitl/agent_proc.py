@@ -71,7 +71,7 @@ class AgentProcessOptions:
 def build_group_controller(s: Scenario, idx: np.ndarray) -> FormationController:
     """The scenario's controller for the followers ``idx`` (0-based)."""
     ctrl = FormationController(s.controller_params(), s.offsets_d_m()[idx])
-    return ctrl if s.method == "robust_hocbf" else ctrl.with_rows(s.hocbf_params(robust=False))
+    return ctrl.with_rows(s.hocbf_params(robust=False)) if s.method == "hocbf_nonrobust" else ctrl
 
 
 def _newest_common_tick(links: list[AgentLink]) -> int:

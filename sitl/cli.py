@@ -77,10 +77,26 @@ def _table(summary: dict[str, Any]) -> str:
     if "process_died" in s:
         died = s["process_died"]
         rows.append(("process died", f"{died['name']} ({died['how']}) after {died['flown_until_s']:.2f} s of sim"))
-    if "disturbance_note" in s:
-        rows.append(("disturbance vs assumed bounds", s["disturbance_note"]))
+    rows += residual_rows(summary)
     width = max(len(k) for k, _ in rows)
     return "\n".join(f"  {k.ljust(width)}  {v}" for k, v in rows)
+
+
+def residual_rows(summary: dict[str, Any]) -> list[tuple[str, str]]:
+    """The residual the rows assume, per UAV: p99 / p99.9 / max against the bound, then holds or EXCEEDED."""
+    if "residual_per_uav" not in summary:
+        return []
+    rows = [("residual (rows assume)", summary["residual"])]
+    for row in summary["residual_per_uav"]:
+        cells = []
+        for name, unit in (("a_m_s2", "m/s^2"), ("omega_rad_s", "rad/s")):
+            st = row[name]
+            if st.get("samples", 0):
+                cells.append(f"{name.split('_')[0]} {st['p99']:.3f} / {st['p99_9']:.3f} / {st['max']:.3f} vs "
+                             f"{st['bound']:.3f} {unit} ({100 * st['fraction_over']:.2f} % over)")
+        rows.append((f"  uav {row['uav']} p99 / p99.9 / max", "; ".join(cells)))
+    rows.append(("residual assumption", summary["residual_note"]))
+    return rows
 
 
 def cmd_run(args: argparse.Namespace) -> int:
@@ -143,28 +159,41 @@ def cmd_plot(args: argparse.Namespace) -> int:
 
 
 def cmd_compare(args: argparse.Namespace) -> int:
-    """Fly the four methods of Table 1 on one scenario and write DIR/table1.md and DIR/table1.json."""
+    """Fly the methods of Table 1 on one scenario and write DIR/table1.md and DIR/table1.json."""
     from dataclasses import replace
 
-    from sitl.compare import COMPARE_METHODS, compare_methods, write_table
+    from sitl.compare import (
+        COMPARE_METHODS,
+        EXTRA_METHODS,
+        compare_methods,
+        default_methods,
+        mavlink_runner,
+        write_table,
+    )
+    from sitl.scenario import MAVLINK_METHODS
 
-    scenario = load_scenario(args.scenario)
-    methods = tuple(args.methods.split(",")) if args.methods else COMPARE_METHODS
-    unknown = [m for m in methods if m not in COMPARE_METHODS]
+    scenario = load_scenario(args.scenario, args.set or [])
+    known = MAVLINK_METHODS if scenario.plant == "jsbsim" else COMPARE_METHODS + EXTRA_METHODS
+    methods = tuple(args.methods.split(",")) if args.methods else default_methods(scenario)
+    unknown = [m for m in methods if m not in known]
     if unknown:
-        raise ScenarioError(f"--methods: {unknown[0]!r} is not one of {', '.join(COMPARE_METHODS)}")
+        raise ScenarioError(f"--methods: {unknown[0]!r} is not one of {', '.join(known)}")
+    sets: list[str] = list(args.set or [])
     if args.duration is not None:
         if not args.duration > 0:
             raise ScenarioError(f"--duration: must be > 0, got {args.duration}")
         scenario = replace(scenario, duration_s=args.duration)
+        sets.append(f"duration_s={args.duration!r}")
     model = args.disturbance or scenario.disturbance.model
     out = check_out_dir(Path(args.out) if args.out else Path("runs") / scenario.name / f"compare-{model}")
+    runner = mavlink_runner(Path(args.scenario), sets, out / "runs") if scenario.plant == "jsbsim" else None
     command = " ".join(["sitl compare", args.scenario]
                        + ([f"--disturbance {args.disturbance}"] if args.disturbance else [])
                        + ([f"--methods {args.methods}"] if args.methods else [])
-                       + ([f"--duration {args.duration:g}"] if args.duration is not None else []))
+                       + ([f"--duration {args.duration:g}"] if args.duration is not None else [])
+                       + [f"--set {item}" for item in args.set or []])
     result = compare_methods(scenario, disturbance=args.disturbance, methods=methods,
-                             progress=lambda m: _Progress(f"{scenario.name} {m}", not args.quiet))
+                             progress=lambda m: _Progress(f"{scenario.name} {m}", not args.quiet), runner=runner)
     paths = write_table(result, out, command)
     sys.stdout.write((out / "table1.md").read_text(encoding="utf-8"))
     for path in paths:
@@ -190,12 +219,15 @@ def build_parser() -> argparse.ArgumentParser:
     plot.add_argument("--screenshot", action="store_true",
                       help="also a headless-viewer PNG of DIR/recording.rrd (needs a Vulkan driver, e.g. lavapipe)")
     plot.set_defaults(func=cmd_plot)
-    comp = sub.add_parser("compare", help="fly the four methods of the paper's Table 1, write DIR/table1.{md,json}")
+    comp = sub.add_parser("compare", help="fly the methods of the paper's Table 1 (and dob_hocbf where the scenario "
+                          "has its observer), write DIR/table1.{md,json}; JSBSim scenarios fly over MAVLink")
     comp.add_argument("scenario", help="scenario TOML file")
     comp.add_argument("--out", help="output folder (default runs/<scenario name>/compare-<disturbance>/)")
     comp.add_argument("--disturbance", choices=DISTURBANCES, help="override the scenario's disturbance model")
-    comp.add_argument("--methods", help="comma-separated subset of robust_hocbf,hocbf_nonrobust,potential_field,dmpc")
+    comp.add_argument("--methods", help="comma-separated subset of robust_hocbf,hocbf_nonrobust,potential_field,dmpc,"
+                      "dob_hocbf (a JSBSim scenario: robust_hocbf,hocbf_nonrobust,dob_hocbf)")
     comp.add_argument("--duration", type=float, help="fly only this many seconds (default: the scenario's)")
+    comp.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a scenario field (TOML value)")
     comp.add_argument("--quiet", action="store_true", help="no progress bars")
     comp.set_defaults(func=cmd_compare)
     sweep = sub.add_parser("sweep", help="run every combination of seeds and settings; DIR/results.csv, DIR/sweep.md")

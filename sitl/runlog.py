@@ -21,7 +21,8 @@ Event = tuple[float, str, str]
 
 #: Per-tick (T, N) float arrays of the controller side.
 TICK_FLOAT_FIELDS = ("a_cmd", "omega_cmd", "a_nom", "omega_nom", "slack", "disturbance_a", "disturbance_omega",
-                     "obs_err_pos_m", "obs_err_speed_m_s", "obs_err_course_rad", "a_raw", "omega_raw")
+                     "obs_err_pos_m", "obs_err_speed_m_s", "obs_err_course_rad", "a_raw", "omega_raw", "d_hat_a",
+                     "d_hat_omega", "e_bound_a", "e_bound_omega")
 #: Per-tick (T,) arrays of the whole batch (summed when agent processes are merged).
 BATCH_FIELDS = ("qp_time_s", "step_time_s")
 
@@ -39,6 +40,8 @@ class _StepOutput(Protocol):  # controller.agent.StepOutput, by shape
     qp: _Qp
     qp_time_s: float
     nonfinite_input: np.ndarray
+    d_hat: np.ndarray | None
+    e_bound: np.ndarray | None
 
 
 class _Estimate(Protocol):  # controller.observer.LeaderEstimate, by shape
@@ -56,7 +59,9 @@ class RunLog:
     ``a_cmd`` / ``omega_cmd`` (sent), ``a_nom`` / ``omega_nom``, ``a_raw`` / ``omega_raw`` (what the method
     commanded before any actuator limit), ``infeasible``, ``active_rows``, ``slack``, ``disturbance_a`` /
     ``disturbance_omega`` (applied or measured; NaN where not measured), ``obs_err_pos_m``,
-    ``obs_err_speed_m_s``, ``obs_err_course_rad``, ``nonfinite_input``; per tick (T,): ``qp_time_s`` and
+    ``obs_err_speed_m_s``, ``obs_err_course_rad``, ``nonfinite_input``, ``d_hat_a`` / ``d_hat_omega`` and
+    ``e_bound_a`` / ``e_bound_omega`` (a disturbance observer's estimate and the error bound its rows assumed;
+    zero for a method without one); per tick (T,): ``qp_time_s`` and
     ``step_time_s`` (wall time of the batched QP and of the whole controller step of all agents).
 
     ``extras``: plant arrays beyond these, by name, each (T+1, N) or (T, N) (JSBSim: ``altitude_m``,
@@ -85,6 +90,10 @@ class RunLog:
     obs_err_speed_m_s: np.ndarray
     obs_err_course_rad: np.ndarray
     nonfinite_input: np.ndarray
+    d_hat_a: np.ndarray
+    d_hat_omega: np.ndarray
+    e_bound_a: np.ndarray
+    e_bound_omega: np.ndarray
     qp_time_s: np.ndarray
     step_time_s: np.ndarray
     wall_time_s: float = 0.0
@@ -150,6 +159,9 @@ class RunLog:
         self.slack[k] = out.qp.slack_max
         self.qp_time_s[k] = out.qp_time_s
         self.nonfinite_input[k] = out.nonfinite_input
+        if out.d_hat is not None and out.e_bound is not None:
+            self.d_hat_a[k], self.d_hat_omega[k] = out.d_hat[:, 0], out.d_hat[:, 1]
+            self.e_bound_a[k], self.e_bound_omega[k] = out.e_bound[:, 0], out.e_bound[:, 1]
         self.step_time_s[k] = step_time_s
 
     def truncated(self) -> RunLog:

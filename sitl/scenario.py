@@ -26,6 +26,7 @@ from aircraft.disturbance import (
 )
 from bridge.guard import SigningError, load_key
 from controller.agent import ControllerParams
+from controller.disturbance_observer import DobParams, InputModel
 from controller.graph import CommGraph, GraphError
 from controller.hocbf import HocbfParams, barrier_geometry, psi_bar_1
 from controller.neighbours import Obstacles
@@ -39,7 +40,13 @@ log = logging.getLogger(__name__)
 T = TypeVar("T")
 
 PLANTS = ("kinematic", "jsbsim")
-METHODS = ("robust_hocbf", "hocbf_nonrobust", "potential_field", "dmpc")
+METHODS = ("robust_hocbf", "hocbf_nonrobust", "potential_field", "dmpc", "dob_hocbf")
+#: Methods that fly over MAVLink (``plant = "jsbsim"``).
+MAVLINK_METHODS = ("robust_hocbf", "hocbf_nonrobust", "dob_hocbf")
+#: Method with a disturbance observer (needs ``[disturbance_observer]``).
+DOB_METHOD = "dob_hocbf"
+#: Where the bounds of ``[disturbance_observer]`` and ``[input_model]`` are measured.
+IDENTIFY_COMMAND = "bench/identify_inner_loop.py"
 DISTURBANCES = ("none", "sinusoid", "random", "adversarial")
 #: The distributed MPC baseline must look at least this far ahead, in seconds and in steps (issue 3).
 DMPC_MIN_HORIZON_S = 2.0
@@ -67,6 +74,8 @@ class HocbfSpec:
     k6: float
     slack_penalty: float = 1e4
     solver: str = "exact"
+    #: k4 of the obstacle rows (not given: k4).
+    k4_obstacle: float | None = None
 
 
 @dataclass(frozen=True)
@@ -75,6 +84,32 @@ class DisturbanceBoundSpec:
 
     da_max_m_s2: float
     dw_max_rad_s: float
+
+
+@dataclass(frozen=True)
+class InputModelSpec:
+    """What the inner loop can really do, as method ``dob_hocbf`` sees it (``controller.disturbance_observer``):
+    the identified a_min(v) table (``a_min_m_s2`` < 0 at the speeds ``a_min_speed_m_s``, covering the speed
+    bounds) and the command rate limits [m/s^3, rad/s^2] (0 = none)."""
+
+    a_min_speed_m_s: tuple[float, ...]
+    a_min_m_s2: tuple[float, ...]
+    a_rate_m_s3: float = 0.0
+    omega_rate_rad_s2: float = 0.0
+
+
+@dataclass(frozen=True)
+class DisturbanceObserverSpec:
+    """Method ``dob_hocbf``'s observer: time constants [s] (<= control_dt_s: the last measured residual), the
+    measured bounds of the residual's rate [m/s^3, rad/s^2] its error bound is derived from, and the time
+    constant [s] of the slow estimate the nominal command compensates (0 = none).  The residual bound before the
+    first measurement is ``[disturbance_bounds]``."""
+
+    rate_a_m_s3: float
+    rate_w_rad_s2: float
+    tau_a_s: float = 0.0
+    tau_w_s: float = 0.0
+    nominal_tau_s: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -341,6 +376,8 @@ class Scenario:
     potential_field: PotentialFieldSpec = field(default_factory=PotentialFieldSpec)
     dmpc: DmpcSpec = field(default_factory=DmpcSpec)
     adversary: AdversarySpec = field(default_factory=AdversarySpec)
+    input_model: InputModelSpec | None = None
+    disturbance_observer: DisturbanceObserverSpec | None = None
 
     # ---- derived objects -------------------------------------------------------------------------
     @property
@@ -383,9 +420,40 @@ class Scenario:
             v_max_m_s=self.bounds.v_max_m_s,
             da_max_m_s2=db.da_max_m_s2 if robust else 0.0,
             dw_max_rad_s=db.dw_max_rad_s if robust else 0.0,
+            k4_obstacle=self.hocbf.k4_obstacle,
         )
 
+    def dob_params(self) -> DobParams | None:
+        """The observer of method ``dob_hocbf`` (None for the other methods or without the table)."""
+        o, db = self.disturbance_observer, self.disturbance_bounds
+        if self.method != DOB_METHOD or o is None:
+            return None
+        return DobParams(tau_a_s=o.tau_a_s, tau_w_s=o.tau_w_s, rate_a_m_s3=o.rate_a_m_s3,
+                         rate_w_rad_s2=o.rate_w_rad_s2, initial_a_m_s2=db.da_max_m_s2,
+                         initial_w_rad_s=db.dw_max_rad_s, nominal_tau_s=o.nominal_tau_s)
+
+    def input_model_params(self) -> InputModel | None:
+        """The reachable-input box of method ``dob_hocbf`` (None: the symmetric box)."""
+        m, b = self.input_model, self.bounds
+        if self.method != DOB_METHOD or m is None:
+            return None
+        return InputModel(a_max_m_s2=b.a_max_m_s2, omega_max_rad_s=b.omega_max_rad_s,
+                          a_min_speed_m_s=m.a_min_speed_m_s, a_min_m_s2=m.a_min_m_s2, a_rate_m_s3=m.a_rate_m_s3,
+                          omega_rate_rad_s2=m.omega_rate_rad_s2)
+
+    def assumed_bounds(self) -> tuple[float, float]:
+        """(a, omega) bounds the method's rows assume once started: the observer's steady error bound for
+        ``dob_hocbf``, else ``[disturbance_bounds]`` [m/s^2, rad/s]."""
+        dob = self.dob_params()
+        if dob is None:
+            return self.disturbance_bounds.da_max_m_s2, self.disturbance_bounds.dw_max_rad_s
+        ea, ew = dob.steady_bound(self.control_dt_s)
+        return float(ea), float(ew)
+
     def controller_params(self) -> ControllerParams:
+        """Every method's nominal law sees ``[disturbance_bounds]`` (its sign terms' gains, the same for the
+        paper's method and ``dob_hocbf``); the rows see :meth:`hocbf_params` (``dob_hocbf``: the observer's
+        error bound, per tick)."""
         db = self.disturbance_bounds
         return ControllerParams(
             observer=params_from_spec(ObserverParams, self.observer, max_age_s=self.swarm_link.max_age_s),
@@ -399,6 +467,8 @@ class Scenario:
             ),
             sensing_radius_m=self.safety.sensing_radius_m,
             solver=self.hocbf.solver,
+            dob=self.dob_params(),
+            input_model=self.input_model_params(),
         )
 
     def disturbance_model(self) -> Disturbance:
@@ -453,10 +523,15 @@ def validate(s: Scenario) -> None:
     _positive(s.safety.sensing_radius_m, "safety.sensing_radius_m")
     for name in ("k4", "k5", "k6", "slack_penalty"):
         _positive(getattr(s.hocbf, name), f"hocbf.{name}")
+    if s.hocbf.k4_obstacle is not None:
+        _positive(s.hocbf.k4_obstacle, "hocbf.k4_obstacle")
     for name in ("da_max_m_s2", "dw_max_rad_s"):
         _positive(getattr(s.disturbance_bounds, name), f"disturbance_bounds.{name}", allow_zero=True)
     if s.disturbance_bounds.da_max_m_s2 >= s.bounds.a_max_m_s2:
         raise ScenarioError("disturbance_bounds.da_max_m_s2: must be below bounds.a_max_m_s2, or no input is left")
+    if s.disturbance_bounds.dw_max_rad_s >= s.bounds.omega_max_rad_s:
+        raise ScenarioError("disturbance_bounds.dw_max_rad_s: must be below bounds.omega_max_rad_s, or no input "
+                            "is left")
     for name in ("alpha1_m_s", "k3"):
         _positive(getattr(s.nominal, name), f"nominal.{name}")
     for name in ("eps_a_m_s2", "eps_w_rad_s", "layer_s_m_s", "layer_theta"):
@@ -479,6 +554,7 @@ def validate(s: Scenario) -> None:
     _validate_baselines(s)
     _validate_uavs(s)
     _validate_leader(s)
+    _validate_input_model(s)
     for k, o in enumerate(s.obstacle):
         _positive(o.radius_m, f"obstacle[{k}].radius_m")
         _positive(o.margin_m, f"obstacle[{k}].margin_m", allow_zero=True)
@@ -508,6 +584,58 @@ def _check_sensing_radius(s: Scenario) -> None:
             f"safety.sensing_radius_m: {s.safety.sensing_radius_m} m is too small for the guarantee; a pair row must "
             f"switch on beyond d_s_m + 2 v_max_m_s (pi - 1) / k4 = {need:.2f} m"
         )
+
+
+def _validate_input_model(s: Scenario) -> None:
+    """[input_model] and [disturbance_observer]: an identified model that fits the scenario, and error bounds
+    the inputs can cover."""
+    m, o, b = s.input_model, s.disturbance_observer, s.bounds
+    if m is not None:
+        if len(m.a_min_speed_m_s) != len(m.a_min_m_s2) or not m.a_min_m_s2:
+            raise ScenarioError(f"input_model.a_min_m_s2: needs one value per input_model.a_min_speed_m_s entry "
+                                f"({len(m.a_min_speed_m_s)}), got {len(m.a_min_m_s2)}")
+        speeds = m.a_min_speed_m_s
+        if np.any(np.diff(speeds) <= 0):
+            raise ScenarioError(f"input_model.a_min_speed_m_s: must be increasing, got {list(speeds)}")
+        if speeds[0] > b.v_min_m_s or speeds[-1] < b.v_max_m_s:
+            raise ScenarioError(f"input_model.a_min_speed_m_s: the identified model covers {speeds[0]} .. "
+                                f"{speeds[-1]} m/s, not the speed bounds {b.v_min_m_s} .. {b.v_max_m_s} m/s "
+                                f"(measure it with {IDENTIFY_COMMAND})")
+        for k, a in enumerate(m.a_min_m_s2):
+            if not -b.a_max_m_s2 <= a < 0.0:
+                raise ScenarioError(f"input_model.a_min_m_s2[{k}]: must be in [-bounds.a_max_m_s2, 0) = "
+                                    f"[{-b.a_max_m_s2}, 0), got {a}")
+        _positive(m.a_rate_m_s3, "input_model.a_rate_m_s3", allow_zero=True)
+        _positive(m.omega_rate_rad_s2, "input_model.omega_rate_rad_s2", allow_zero=True)
+    if s.method == DOB_METHOD and o is None:
+        raise ScenarioError(f"disturbance_observer: method {DOB_METHOD} needs this table (residual-rate bounds "
+                            f"measured with {IDENTIFY_COMMAND})")
+    if o is None:
+        return
+    for name in ("rate_a_m_s3", "rate_w_rad_s2", "tau_a_s", "tau_w_s", "nominal_tau_s"):
+        _positive(getattr(o, name), f"disturbance_observer.{name}", allow_zero=True)
+    if s.method != DOB_METHOD:
+        return
+    ea, ew = s.assumed_bounds()
+    # the deceleration the aircraft has mid-range (near v_min the speed row asks for acceleration anyway)
+    v_c = 0.5 * (b.v_min_m_s + b.v_max_m_s)
+    brake = -float(np.interp(v_c, m.a_min_speed_m_s, m.a_min_m_s2)) if m is not None else b.a_max_m_s2
+    authority = min(brake, b.a_max_m_s2)
+    if ea >= authority:
+        source = "bounds.a_max_m_s2" + (f", -input_model.a_min_m_s2 at {v_c:g} m/s" if m is not None else "")
+        raise ScenarioError(f"disturbance_observer.rate_a_m_s3: gives an error bound of {ea:.3f} m/s^2, not below "
+                            f"the input authority {authority:.3f} m/s^2 ({source})")
+    if ew >= b.omega_max_rad_s:
+        raise ScenarioError(f"disturbance_observer.rate_w_rad_s2: gives an error bound of {ew:.3f} rad/s, not "
+                            f"below bounds.omega_max_rad_s {b.omega_max_rad_s}")
+    if m is not None:
+        v = s.leader.speed_m_s
+        for k, seg in enumerate(s.leader.segments):
+            reach = float(np.interp(v, m.a_min_speed_m_s, m.a_min_m_s2))
+            if seg.a_m_s2 < reach:
+                raise ScenarioError(f"leader.segments[{k}].a_m_s2: {seg.a_m_s2} is below what the aircraft can "
+                                    f"reach at {v:.1f} m/s (input_model.a_min_m_s2 gives {reach:.3f})")
+            v += seg.a_m_s2 * seg.duration_s
 
 
 def _validate_baselines(s: Scenario) -> None:
@@ -592,8 +720,9 @@ def _validate_jsbsim_mavlink(s: Scenario) -> None:
     ms = s.control_dt_s * 1000.0
     if s.plant == "jsbsim" and abs(ms - round(ms)) > 1e-9:
         raise ScenarioError(f"control_dt_s: {s.control_dt_s} must be a whole number of milliseconds (time_boot_ms)")
-    if s.plant == "jsbsim" and s.method not in ("robust_hocbf", "hocbf_nonrobust"):
-        raise ScenarioError(f"method: {s.method!r} does not run over MAVLink yet; use robust_hocbf or hocbf_nonrobust")
+    if s.plant == "jsbsim" and s.method not in MAVLINK_METHODS:
+        raise ScenarioError(f"method: {s.method!r} does not run over MAVLink yet; use one of "
+                            f"{', '.join(MAVLINK_METHODS)}")
 
 
 def _check_aircraft(name: str) -> None:
@@ -661,7 +790,8 @@ def _check_initial_safety(s: Scenario) -> None:
             pos, spd, crs, np.broadcast_to(obst.centre_m, (len(spd), obst.m, 2)),
             np.zeros((len(spd), obst.m)), np.zeros((len(spd), obst.m)), obst.safe_radius_m[None, :],
         )
-        psi = psi_bar_1(geo, spd, np.zeros((len(spd), obst.m)), s.hocbf.k4)
+        k4 = s.hocbf.k4 if s.hocbf.k4_obstacle is None else s.hocbf.k4_obstacle
+        psi = psi_bar_1(geo, spd, np.zeros((len(spd), obst.m)), k4)
         for i, k in zip(*np.nonzero(psi <= 0), strict=True):
             log.warning(
                 "uav[%d] vs obstacle[%d]: psi_bar_1(0) = %.3f <= 0, outside the guaranteed set", i, k, psi[i, k]
