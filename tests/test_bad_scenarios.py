@@ -32,11 +32,36 @@ WORKERS = 4
 MIN_CORPUS = 30
 #: A JSBSim variant flies one second if it wrongly starts at all.
 SHORT = {"duration_s": 1.0}
+#: The disturbance-observer method on the paper scenario, with an observer table that loads (each case breaks one part).
+DOB = {"method": "dob_hocbf", "disturbance_observer.rate_a_m_s3": 2.0, "disturbance_observer.rate_w_rad_s2": 1.0}
 #: Name of the generated case whose first plant port the test binds before running it.
 PORT_IN_USE = "port_in_use"
 
 # (name, base scenario, overrides, fragment of the one error line)
 GENERATED: list[tuple[str, str, dict[str, Any], str]] = [
+    ("a_min_above_zero", "paper_5uav", {**DOB, "input_model.a_min_speed_m_s": [0.5, 3.0],
+                                          "input_model.a_min_m_s2": [-1.0, 0.2]},
+     "input_model.a_min_m_s2[1]: must be in [-bounds.a_max_m_s2, 0)"),
+    ("disturbance_bound_above_omega_max", "paper_5uav", {"disturbance_bounds.dw_max_rad_s": 3.5},
+     "disturbance_bounds.dw_max_rad_s: must be below bounds.omega_max_rad_s"),
+    ("dob_error_bound_above_authority", "paper_5uav", {**DOB, "disturbance_observer.rate_a_m_s3": 200.0},
+     "disturbance_observer.rate_a_m_s3: gives an error bound of 10.000 m/s^2"),
+    ("dob_error_bound_above_braking", "paper_5uav", {**DOB, "input_model.a_min_speed_m_s": [0.5, 3.0],
+                                                     "input_model.a_min_m_s2": [-0.8, -0.8],
+                                                     "disturbance_observer.rate_a_m_s3": 20.0},
+     "disturbance_observer.rate_a_m_s3: gives an error bound of 1.000 m/s^2, not below the input authority 0.800"),
+    ("dob_omega_error_bound_above_authority", "paper_5uav", {**DOB, "disturbance_observer.rate_w_rad_s2": 100.0},
+     "disturbance_observer.rate_w_rad_s2: gives an error bound"),
+    ("dob_without_observer_table", "paper_5uav", {"method": "dob_hocbf"},
+     "disturbance_observer: method dob_hocbf needs this table"),
+    ("input_model_does_not_cover_speeds", "paper_5uav", {**DOB, "input_model.a_min_speed_m_s": [1.0, 2.0],
+                                                         "input_model.a_min_m_s2": [-1.0, -1.0]},
+     "input_model.a_min_speed_m_s: the identified model covers 1.0 .. 2.0 m/s"),
+    ("input_model_length_mismatch", "paper_5uav", {**DOB, "input_model.a_min_speed_m_s": [0.5, 2.0, 3.0],
+                                                   "input_model.a_min_m_s2": [-1.0, -1.0]},
+     "input_model.a_min_m_s2: needs one value per"),
+    ("sensing_radius_too_small", "paper_5uav", {"safety.sensing_radius_m": 10.0},
+     "safety.sensing_radius_m: 10.0 m is too small for the guarantee"),
     ("aircraft_path_traversal", "jsbsim_5uav", {**SHORT, "jsbsim.aircraft": "../fw110"},
      "jsbsim.aircraft: '../fw110' is not a model name"),
     ("busy_wait_longer_than_resend", "jsbsim_5uav", {**SHORT, "mavlink.busy_wait_s": 0.5, "mavlink.resend_s": 0.5},

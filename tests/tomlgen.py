@@ -13,6 +13,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
+from sitl.overrides import assign
 from sitl.tomlio import dumps as toml_dumps
 
 __all__ = ["DELETE", "SCENARIOS", "set_path", "toml_dumps", "variant"]
@@ -23,16 +24,16 @@ DELETE = object()
 
 
 def set_path(d: dict[str, Any], path: str, v: Any) -> dict[str, Any]:
-    """Set (or, with ``DELETE``, remove) the dotted ``path`` of ``d`` in place; returns ``d``."""
+    """Set (with the stack's own ``--set`` setter: missing tables are made) or, with ``DELETE``, remove the dotted
+    ``path`` of ``d`` in place; returns ``d``."""
+    if v is not DELETE:
+        assign(d, path, v)
+        return d
     keys = re.findall(r"[^.\[\]]+", path)
     cur: Any = d
     for k in keys[:-1]:
         cur = cur[int(k)] if k.isdigit() else cur[k]
-    last: int | str = int(keys[-1]) if keys[-1].isdigit() else keys[-1]
-    if v is DELETE:
-        del cur[last]
-    else:
-        cur[last] = v
+    del cur[int(keys[-1]) if keys[-1].isdigit() else keys[-1]]
     return d
 
 
