@@ -79,8 +79,9 @@ class Navigator:
             self.target = Target(pose.north_m, pose.east_m)
         elif mode == RTL:
             self.target = Target(0.0, 0.0)
-        elif mode == AUTO:
-            self.mission.current = max(self.mission.current, 1)
+        elif mode == AUTO:  # resume at the current item; a mission flown to its end starts again
+            if not 1 <= self.mission.current < len(self.mission.items):
+                self.mission.current = 1
             self.target = None
         elif mode == FBWA:
             self.target = None

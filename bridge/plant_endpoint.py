@@ -659,7 +659,7 @@ class PlantEndpoint:
             nav.reached.clear()
         if nav.mode_request is not None:
             request, nav.mode_request = nav.mode_request, None
-            self._text(M.MAV_SEVERITY_INFO, "Mission complete, changing mode to RTL" if request == RTL else "")
+            self._text(M.MAV_SEVERITY_INFO, f"Mission complete, changing mode to {mode_name(request)}")
             self.modes.set_mode(request, now_s, "mission")
             nav.enter(self.modes.mode, self._pose)
         return u

@@ -279,6 +279,8 @@ def test_mission_upload_download_auto_and_clear(sim: Sim) -> None:
         assert seq == got.seq
     assert reached == [1, 2, 3, 4] and max(closest) <= 30.0 + 20.0 * DT
     assert sim.mode_seen(RTL)  # the end of the mission: home, as ArduPlane
+    assert sim.set_mode(AUTO) == M.MAV_RESULT_ACCEPTED  # a mission flown to its end starts again
+    assert sim.take("MISSION_ITEM_REACHED", ticks=round(120 / DT)).seq == 1
     sim.gcs.mav.mission_clear_all_send(1, 1, M.MAV_MISSION_TYPE_MISSION)
     assert sim.take("MISSION_ACK").type == M.MAV_MISSION_ACCEPTED
     sim.gcs.mav.mission_request_list_send(1, 1, M.MAV_MISSION_TYPE_MISSION)
