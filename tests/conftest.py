@@ -27,7 +27,8 @@ UNIT_MODULES = frozenset({
 INTEGRATION_MODULES = frozenset({
     "test_bad_scenarios", "test_cli", "test_cli_messages", "test_closed_loop", "test_compare", "test_digests",
     "test_docs_commands", "test_ground_station", "test_ground_station_docs", "test_ground_station_hostile",
-    "test_ground_station_mavproxy", "test_ground_station_mavsdk", "test_honest_runs", "test_mavlink_sequence",
+    "test_ground_station_mavproxy", "test_ground_station_mavsdk", "test_ground_station_takeover", "test_honest_runs",
+    "test_mavlink_sequence",
     "test_jsbsim_plant", "test_lockstep_waits", "test_mavlink_hygiene", "test_mavlink_link_loss",
     "test_mavlink_lockstep", "test_mavlink_mavproxy", "test_mavlink_security", "test_monte_carlo",
     "test_recorder", "test_sweep",
