@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import math
 import queue
 import re
@@ -18,7 +19,9 @@ from aircraft.geodesy import LocalTangent
 HOME_LAT, HOME_LON, HOME_ALT_M = 47.397742, 8.545594, 0.0
 """jsbsim_5uav's home point (the scenario's defaults)."""
 TANGENT = LocalTangent(HOME_LAT, HOME_LON)
-MAVPROXY_MODULES = "cmdlong,mode,arm,param,wp,link"
+MAVPROXY_MODULES = "cmdlong,mode,arm,param,wp,link,signing"
+#: The operator's passphrase of the tests: MAVProxy's ``signing key`` turns it into the key (SHA-256 of it).
+OPERATOR_PASSPHRASE = "formation-sitl-operator"
 
 
 def mavproxy_path() -> Path:
@@ -26,6 +29,15 @@ def mavproxy_path() -> Path:
     if not path.is_file():
         pytest.skip("mavproxy.py is not installed in this environment")
     return path
+
+
+def operator_key_file(folder: Path, passphrase: str = OPERATOR_PASSPHRASE) -> tuple[Path, bytes]:
+    """A run's operator key as ``mavlink.signing_key_file`` wants it (64 hex digits), from a MAVProxy passphrase;
+    the file and the 32-byte key."""
+    key = hashlib.sha256(passphrase.encode("ascii")).digest()
+    path = folder / "operator.key"
+    path.write_text(key.hex() + "\n", encoding="ascii")
+    return path, key
 
 
 def write_mission(path: Path, points_ned: list[tuple[float, float]], radius_m: float, alt_m: float) -> Path:

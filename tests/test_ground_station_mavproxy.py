@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from _gcs_session import TANGENT, MavproxySession, write_mission
+from _gcs_session import OPERATOR_PASSPHRASE, TANGENT, MavproxySession, operator_key_file, write_mission
 from _mavlink_util import ROOT, SCENARIO, free_bases, load_parts, port_sets, sitl_argv, wait_for
 
 pytest.importorskip("MAVProxy")
@@ -111,9 +111,11 @@ def test_mavproxy_takes_uav_4_of_a_lockstep_jsbsim_5uav_run(tmp_path: Path) -> N
     plant_base, swarm_base = free_bases()
     run = subprocess.Popen(
         sitl_argv("run", str(SCENARIO), "--out", str(tmp_path / "run"), "--quiet", "--no-record",
-                  "--set", f"duration_s={RUN_S}", *port_sets(plant_base, swarm_base)),
+                  "--set", f"duration_s={RUN_S}", *port_sets(plant_base, swarm_base),
+                  "--set", f'mavlink.signing_key_file="{operator_key_file(tmp_path)[0]}"'),
         cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     gcs = MavproxySession(plant_base + 4, tmp_path)
+    gcs.send(f"signing key {OPERATOR_PASSPHRASE}")  # a sitl run's plants take commands signed with its key only
     try:
         plan = _script(gcs, tmp_path)
     finally:

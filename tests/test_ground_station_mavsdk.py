@@ -51,8 +51,10 @@ def plant_port(request: pytest.FixtureRequest, tmp_path: Path) -> Iterator[int]:
                          *port_sets(plant_base, swarm_base))
         port = plant_base + 1
     else:
+        # MAVSDK-Python 4.1 does not sign: its lockstep run leaves the command links unsigned
         argv = sitl_argv("run", str(SCENARIO), "--out", str(tmp_path / "run"), "--quiet", "--no-record",
-                         "--set", f"duration_s={RUN_S}", *port_sets(plant_base, swarm_base))
+                         "--set", f"duration_s={RUN_S}", *port_sets(plant_base, swarm_base),
+                         "--set", 'mavlink.signing="off"')
         port = plant_base + 4
     proc = subprocess.Popen(argv, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from _gcs_session import TANGENT
+from _gcs_session import TANGENT, operator_key_file
 from _mavlink_util import ROOT, SCENARIO, free_bases, load_parts, port_sets, sitl_argv
 
 os.environ.setdefault("MAVLINK20", "1")
@@ -40,9 +40,11 @@ FORMATION_MODE = 15
 RUN_TIMEOUT_S = 900.0
 
 
-def _operator(port: int, run: subprocess.Popen[str]) -> None:
-    """The ground-station script: goto at T_TAKE_S, mode GUIDED at T_BACK_S (sim time of the telemetry)."""
+def _operator(port: int, run: subprocess.Popen[str], key: bytes) -> None:
+    """The ground-station script: goto at T_TAKE_S, mode GUIDED at T_BACK_S (sim time of the telemetry), its
+    commands signed with the run's operator ``key``."""
     gcs = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=255, source_component=190)
+    gcs.setup_signing(key, sign_outgoing=True)
     stage = 0
     try:
         while run.poll() is None and stage < 2:
@@ -73,12 +75,14 @@ def _operator(port: int, run: subprocess.Popen[str]) -> None:
 def test_an_operator_takes_uav_3_out_of_the_formation_and_gives_it_back(tmp_path: Path) -> None:
     plant_base, swarm_base = free_bases()
     out = tmp_path / "run"
+    key_file, key = operator_key_file(tmp_path)
     run = subprocess.Popen(
         sitl_argv("run", str(SCENARIO), "--out", str(out), "--quiet", "--no-record",
-                  "--set", f"duration_s={DURATION_S}", *port_sets(plant_base, swarm_base)),
+                  "--set", f"duration_s={DURATION_S}", *port_sets(plant_base, swarm_base),
+                  "--set", f'mavlink.signing_key_file="{key_file}"'),
         cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     try:
-        _operator(plant_base + UAV, run)
+        _operator(plant_base + UAV, run, key)
         _, err = run.communicate(timeout=RUN_TIMEOUT_S)
     finally:
         if run.poll() is None:
