@@ -2,7 +2,8 @@
 
 Per agent i, at time t, from its own state, its inbox (graph neighbours' estimate messages) and what it senses:
 
-1. nominal command u_nom from the observer's current estimates (``controller.nominal``);
+1. nominal command u_nom from the observer's current estimates (``controller.nominal``, the paper's law, or
+   ``controller.formation_law``, chosen by ``ControllerParams.law``);
 2. rows: UAV-pair halves against the sensed UAVs, obstacle rows, the speed row (``controller.hocbf``);
 3. u = argmin |u - u_nom|^2 over those rows and the input box (``controller.qp``);
 4. the observer and the nominal filter advance to t + dt with the inbox.
@@ -20,6 +21,7 @@ from typing import Protocol
 
 import numpy as np
 
+from controller.formation_law import LAWS, LookaheadParams, lookahead_step
 from controller.hocbf import INACTIVE_RHS, HocbfParams, barrier_geometry, barrier_rows, speed_row
 from controller.neighbours import Obstacles, SensedUavs
 from controller.nominal import NominalParams, nominal_step
@@ -38,7 +40,10 @@ class ControllerConfigError(ValueError):
 
 @dataclass(frozen=True)
 class ControllerParams:
-    """Everything one agent's controller needs; ``sensing_radius_m`` bounds the rows it builds."""
+    """Everything one agent's controller needs; ``sensing_radius_m`` bounds the rows it builds.
+
+    ``law`` picks the nominal formation law: "paper" (``controller.nominal``, with ``nominal``) or "lookahead"
+    (``controller.formation_law``, with ``lookahead``)."""
 
     observer: ObserverParams
     nominal: NominalParams
@@ -46,12 +51,18 @@ class ControllerParams:
     qp: QpParams
     sensing_radius_m: float
     solver: str = "exact"
+    law: str = "paper"
+    lookahead: LookaheadParams | None = None
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.sensing_radius_m) and self.sensing_radius_m > 0):
             raise ControllerConfigError(f"sensing_radius_m must be a finite number > 0, got {self.sensing_radius_m}")
         if self.solver not in SOLVERS:
             raise ControllerConfigError(f"solver must be one of {SOLVERS}, got {self.solver!r}")
+        if self.law not in LAWS:
+            raise ControllerConfigError(f"law must be one of {LAWS}, got {self.law!r}")
+        if self.law == "lookahead" and self.lookahead is None:
+            raise ControllerConfigError("lookahead: the lookahead law needs its parameters")
 
 
 @dataclass(frozen=True)
@@ -197,7 +208,11 @@ class FormationController:
             pos = np.where(own_ok[:, None], position_m, 0.0)
             spd = np.where(own_ok, speed_m_s, self.params.hocbf.v_centre_m_s)
             crs = np.where(own_ok, course_rad, 0.0)
-        nom = nominal_step(pos, spd, crs, self.offset_d_m, state.estimate, state.phi, dt_s, self.params.nominal)
+        if self.params.law == "lookahead":
+            nom = lookahead_step(pos, spd, crs, self.offset_d_m, state.estimate, state.phi, self.params.lookahead)
+        else:
+            nom = nominal_step(pos, spd, crs, self.offset_d_m, state.estimate, state.phi, dt_s,
+                               self.params.nominal)
         nom_ok = own_ok & np.isfinite(nom.u_nom[:, 0] + nom.u_nom[:, 1])
         u_nom = nom.u_nom if nom_ok.all() else np.where(nom_ok[:, None], nom.u_nom, 0.0)
         rows = self.rows(pos, spd, crs, sensed, obstacles)

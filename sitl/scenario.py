@@ -26,6 +26,7 @@ from aircraft.disturbance import (
 )
 from bridge.guard import SigningError, load_key
 from controller.agent import ControllerParams
+from controller.formation_law import LAWS, FormationLawConfigError, LookaheadParams
 from controller.geometry import wrap_angle
 from controller.graph import CommGraph, GraphError
 from controller.hocbf import HocbfParams, barrier_geometry, psi_bar_1
@@ -79,12 +80,31 @@ class DisturbanceBoundSpec:
 
 @dataclass(frozen=True)
 class NominalSpec:
+    """The paper's nominal law gains; ``law`` picks the law the agents fly: "paper" (these gains) or
+    "lookahead" (``[lookahead]``, ``controller.formation_law``)."""
+
     alpha1_m_s: float
     k3: float
     eps_a_m_s2: float
     eps_w_rad_s: float
     layer_s_m_s: float = 0.05
     layer_theta: float = 0.05
+    law: str = "paper"
+
+
+@dataclass(frozen=True)
+class LookaheadSpec:
+    """Gains of the lookahead formation law (``controller.formation_law.LookaheadParams``, same names)."""
+
+    lookahead_s: float = 3.0
+    min_lookahead_m: float = 20.0
+    k_course_1_s: float = 0.8
+    k_speed_1_s: float = 1.0
+    k_along_1_s: float = 0.2
+    approach_deg: float = 60.0
+    speed_margin_m_s: float = 2.0
+    cos_floor: float = 0.5
+    pass_m: float = 40.0
 
 
 @dataclass(frozen=True)
@@ -318,6 +338,7 @@ class Scenario:
     plant: str = "kinematic"
     method: str = "robust_hocbf"
     observer: ObserverSpec = field(default_factory=ObserverSpec)
+    lookahead: LookaheadSpec = field(default_factory=LookaheadSpec)
     disturbance: DisturbanceSpec = field(default_factory=DisturbanceSpec)
     obstacle: tuple[ObstacleSpec, ...] = ()
     swarm_link: SwarmLinkSpec = field(default_factory=SwarmLinkSpec)
@@ -386,7 +407,13 @@ class Scenario:
             ),
             sensing_radius_m=self.safety.sensing_radius_m,
             solver=self.hocbf.solver,
+            law=self.nominal.law,
+            lookahead=self.lookahead_params() if self.nominal.law == "lookahead" else None,
         )
+
+    def lookahead_params(self) -> LookaheadParams:
+        return params_from_spec(LookaheadParams, self.lookahead, v_min_m_s=self.bounds.v_min_m_s,
+                                v_max_m_s=self.bounds.v_max_m_s)
 
     def disturbance_model(self) -> Disturbance:
         d = self.disturbance
@@ -448,6 +475,12 @@ def validate(s: Scenario) -> None:
         _positive(getattr(s.nominal, name), f"nominal.{name}")
     for name in ("eps_a_m_s2", "eps_w_rad_s", "layer_s_m_s", "layer_theta"):
         _positive(getattr(s.nominal, name), f"nominal.{name}", allow_zero=True)
+    _one_of(s.nominal.law, LAWS, "nominal.law")
+    if s.nominal.law == "lookahead":
+        try:
+            s.lookahead_params()
+        except FormationLawConfigError as exc:
+            raise ScenarioError(f"lookahead.{exc}") from None
     for name in ("alpha_m_s", "b_v1", "b_v2", "b_theta1", "b_theta2", "substep_s", "converged_tol", "gain_age_s"):
         _positive(getattr(s.observer, name), f"observer.{name}")
     for name in ("layer_pos_m", "layer_v_m_s", "layer_theta_rad"):
@@ -585,13 +618,16 @@ def _validate_uavs(s: Scenario) -> None:
 
 
 def _validate_leader(s: Scenario) -> None:
-    lo = s.bounds.v_min_m_s + s.nominal.alpha1_m_s
-    hi = s.bounds.v_max_m_s - s.nominal.alpha1_m_s
+    """The leader's speed leaves the law its catch-up room: alpha1 (paper) or the speed margin (lookahead)."""
+    room, room_key = ((s.nominal.alpha1_m_s, "nominal.alpha1_m_s") if s.nominal.law == "paper"
+                      else (s.lookahead.speed_margin_m_s, "lookahead.speed_margin_m_s"))
+    lo = s.bounds.v_min_m_s + room
+    hi = s.bounds.v_max_m_s - room
     if not s.leader.segments:
         raise ScenarioError("leader.segments: at least one segment is needed")
     v = s.leader.speed_m_s
     if not lo <= v <= hi:
-        raise ScenarioError(f"leader.speed_m_s: {v} is outside [{lo}, {hi}] (speed bounds less nominal.alpha1_m_s)")
+        raise ScenarioError(f"leader.speed_m_s: {v} is outside [{lo}, {hi}] (speed bounds less {room_key})")
     for k, seg in enumerate(s.leader.segments):
         path = f"leader.segments[{k}]"
         _positive(seg.duration_s, f"{path}.duration_s")

@@ -1,0 +1,263 @@
+"""Lookahead formation law: a damped, continuous nominal law for aircraft-scale formations (beside the paper's).
+
+The paper's law (``controller.nominal``) normalises its errors by sqrt(1 + x_e^2 + y_e^2) with x_e, y_e in
+metres: at aircraft scale (errors of tens of metres) it is a saturated law whose linear zone is one metre wide,
+and its loops about the slot are under-damped (``docs/formation-law.md``).  This law keeps the paper's inputs
+(the observer's estimates of the leader, the own state, the offsets d_i) and replaces the law itself.
+
+Errors in the frame of the estimated leader course th0 (t = [cos, sin](th0) ahead, n = [-sin, cos](th0) to the
+right; e = hat X - p - d, the vector from the UAV to its slot):
+
+    e_al = e . t,   e_ct = e . n,   psi = wrap(theta - th0)    [m, m, rad]
+
+Their rates with the slot moving at hat v0 t (world-frame offsets):
+
+    e_al' = v0 - v cos(psi) + w0 e_ct,   e_ct' = -v sin(psi) - w0 e_al
+
+Lateral (course): a lookahead of L = max(L_min, T_L v0) [m], scheduled on the estimated leader speed,
+
+    psi_d  = chi_inf (2/pi) atan(e_ct / L'),   L' = L chi_inf (2/pi)   (slope 1/L at 0, |psi_d| < chi_inf)
+    omega  = w0 + (d psi_d / d e_ct) e_ct' + k_course wrap(psi_d - psi)
+
+Passing rule: a UAV that has to cross to the right aims ahead of its slot, one crossing to the left behind it,
+
+    e_p = e_al + pass_m psi_d / chi_inf        (|shift| < pass_m; 0 at the slot)
+
+so two UAVs that swap sides pass one in front of the other instead of meeting abreast, where the pair rows would
+hold both (a deadlock seen with mirrored starts and after obstacles).
+
+Longitudinal (speed): a closing speed g(e_p) = dv tanh(k_along e_p / dv), dv = v_max - margin - v0 ahead of
+the slot's side and v0 - v_min - margin behind it (catch-up up to the speed bounds), then
+
+    v_d = clip((v0 + w0 e_ct + g(e_p)) / max(cos psi, cos_floor), v_min + margin, v_max - margin)
+    a   = a0 + g'(e_p) e_p' [only while v_d is not clipped] + k_speed (v_d - v)
+
+Linearised about the slot (leader straight, psi small, inner loops ideal) the feedforward terms make both loops
+first-order cascades with real poles: lateral -k_course and -1/T_L, longitudinal -k_speed and -k_along (the
+passing shift couples the lateral error into the speed loop one way only, so it moves no pole); the
+inner-loop lag and the control tick add poles that ``linear_model`` includes (the analysis and the gains are in
+``docs/formation-law.md``).  Every term is continuous: no sign function, so commands do not chatter.
+
+Units: positions [m], speeds [m/s], angles [rad], rates [1/s]; arrays have N rows (one per follower).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from controller.geometry import wrap_angle
+from controller.nominal import NominalOutput
+from controller.observer import LeaderEstimate
+
+#: Names of the formation laws an agent can fly: the paper's (``controller.nominal``) and this module's.
+LAWS = ("paper", "lookahead")
+
+
+class FormationLawConfigError(ValueError):
+    """Lookahead-law parameters are out of range; the message names the field."""
+
+
+@dataclass(frozen=True)
+class LookaheadParams:
+    """Gains of the lookahead law.
+
+    ``lookahead_s`` T_L [s] and ``min_lookahead_m`` L_min [m]; ``k_course_1_s``, ``k_speed_1_s``,
+    ``k_along_1_s`` [1/s]; ``approach_deg`` chi_inf, the largest course offset from the leader's [deg];
+    ``speed_margin_m_s`` kept from both speed bounds [m/s]; ``cos_floor`` caps the 1/cos(psi) compensation;
+    ``pass_m`` the largest along-track shift of the passing rule [m] (0: no passing rule);
+    ``v_min_m_s`` / ``v_max_m_s`` the speed bounds (from the scenario's ``[bounds]``).
+    """
+
+    v_min_m_s: float
+    v_max_m_s: float
+    lookahead_s: float = 3.0
+    min_lookahead_m: float = 20.0
+    k_course_1_s: float = 0.8
+    k_speed_1_s: float = 1.0
+    k_along_1_s: float = 0.2
+    approach_deg: float = 60.0
+    speed_margin_m_s: float = 2.0
+    cos_floor: float = 0.5
+    pass_m: float = 40.0
+
+    def __post_init__(self) -> None:
+        for name in ("v_min_m_s", "v_max_m_s", "lookahead_s", "min_lookahead_m", "k_course_1_s", "k_speed_1_s",
+                     "k_along_1_s", "approach_deg", "cos_floor"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise FormationLawConfigError(f"{name} must be a finite number > 0, got {value}")
+        for name in ("speed_margin_m_s", "pass_m"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0):
+                raise FormationLawConfigError(f"{name} must be a finite number >= 0, got {value}")
+        if self.approach_deg >= 90.0:
+            raise FormationLawConfigError(f"approach_deg must be below 90, got {self.approach_deg}")
+        if self.cos_floor > 1.0:
+            raise FormationLawConfigError(f"cos_floor must be at most 1, got {self.cos_floor}")
+        if self.v_min_m_s + self.speed_margin_m_s >= self.v_max_m_s - self.speed_margin_m_s:
+            raise FormationLawConfigError("speed_margin_m_s leaves no speed between v_min_m_s and v_max_m_s")
+
+    @property
+    def v_low_m_s(self) -> float:
+        return self.v_min_m_s + self.speed_margin_m_s
+
+    @property
+    def v_high_m_s(self) -> float:
+        return self.v_max_m_s - self.speed_margin_m_s
+
+
+def _closing_speed(e_al: np.ndarray, v0: np.ndarray, p: LookaheadParams) -> tuple[np.ndarray, np.ndarray]:
+    """g(e_al) [m/s] and its slope g'(e_al) [1/s]: tanh with the room to each speed bound as its ceiling."""
+    room = np.where(e_al >= 0, p.v_high_m_s - v0, v0 - p.v_low_m_s)
+    room = np.maximum(room, 1e-3)  # an estimate outside the bounds leaves (almost) no room, never a negative one
+    th = np.tanh(p.k_along_1_s * e_al / room)
+    return room * th, p.k_along_1_s * (1.0 - th * th)
+
+
+def lookahead_step(
+    position_m: np.ndarray,
+    speed_m_s: np.ndarray,
+    course_rad: np.ndarray,
+    offset_d_m: np.ndarray,
+    est: LeaderEstimate,
+    phi: np.ndarray,
+    params: LookaheadParams,
+) -> NominalOutput:
+    """Nominal commands of N followers: position (N, 2), speed (N,), course (N,), offsets d (N, 2).
+
+    ``phi`` (the paper's filter state) is passed through unchanged; ``body_error`` is the paper's (x_e, y_e,
+    theta_e) in the UAV's own frame, so logs compare across laws."""
+    p = params
+    e = est.position_m - position_m - offset_d_m
+    c0, s0 = np.cos(est.course_rad), np.sin(est.course_rad)
+    e_al = c0 * e[:, 0] + s0 * e[:, 1]
+    e_ct = -s0 * e[:, 0] + c0 * e[:, 1]
+    psi = wrap_angle(course_rad - est.course_rad)
+    v0, w0 = est.speed_m_s, est.course_rate_rad_s
+    cpsi, spsi = np.cos(psi), np.sin(psi)
+    e_al_dot = v0 - speed_m_s * cpsi + w0 * e_ct
+    e_ct_dot = -speed_m_s * spsi - w0 * e_al
+    # lateral: lookahead guidance with the desired offset's rate fed forward
+    look = np.maximum(p.min_lookahead_m, p.lookahead_s * np.abs(v0))
+    chi = math.radians(p.approach_deg)
+    scale = chi * 2.0 / math.pi
+    look_s = look * scale
+    ratio = e_ct / look_s
+    psi_d = scale * np.arctan(ratio)
+    dpsi_d = scale / (look_s * (1.0 + ratio * ratio))
+    omega = w0 + dpsi_d * e_ct_dot + p.k_course_1_s * wrap_angle(psi_d - psi)
+    # longitudinal: closing speed on the along-track error shifted by the passing rule, speed up to the bounds
+    e_p = e_al + (p.pass_m / chi) * psi_d
+    e_p_dot = e_al_dot + (p.pass_m / chi) * dpsi_d * e_ct_dot
+    g, dg = _closing_speed(e_p, v0, p)
+    want = (v0 + w0 * e_ct + g) / np.maximum(cpsi, p.cos_floor)
+    v_d = np.clip(want, p.v_low_m_s, p.v_high_m_s)
+    free = want == v_d
+    accel = est.accel_m_s2 + np.where(free, dg * e_p_dot, 0.0) + p.k_speed_1_s * (v_d - speed_m_s)
+    c, s = np.cos(course_rad), np.sin(course_rad)
+    body = np.stack([c * e[:, 0] + s * e[:, 1], -s * e[:, 0] + c * e[:, 1], -psi], axis=1)
+    return NominalOutput(u_nom=np.stack([accel, omega], axis=1), phi_next=phi, body_error=body)
+
+
+# ---- linearised loops about the slot (analysis; ``docs/formation-law.md``) ------------------------------------
+
+
+@dataclass(frozen=True)
+class InnerLoop:
+    """The inner loop as the outer loop sees it: first-order lags [s] of the course rate and of the
+    acceleration, a pure delay [s] (modelled by a first-order Pade term), and the control tick [s]
+    (a zero-order hold adds half a tick of delay)."""
+
+    tau_omega_s: float = 0.35
+    tau_a_s: float = 0.15
+    delay_s: float = 0.06
+    tick_s: float = 0.02
+
+    def total_delay_s(self) -> float:
+        return self.delay_s + 0.5 * self.tick_s
+
+
+def _lag_delay(tau: float, delay: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """State-space (A, B, C, D) of 1 / (1 + tau s) times the Pade delay (1 - s d/2) / (1 + s d/2)."""
+    if delay <= 0:
+        return np.array([[-1.0 / tau]]), np.array([[1.0 / tau]]), np.array([[1.0]]), np.array([[0.0]])
+    # Pade stage: z' = -(2/d) z + u, y1 = -u + (4/d) z; lag stage: w' = (y1 - w) / tau, y = w
+    k = 2.0 / delay
+    a = np.array([[-k, 0.0], [2.0 * k / tau, -1.0 / tau]])
+    b = np.array([[1.0], [-1.0 / tau]])
+    c = np.array([[0.0, 1.0]])
+    return a, b, c, np.array([[0.0]])
+
+
+def lateral_loop(law: str, gains: dict[str, float], v0_m_s: float, inner: InnerLoop) -> np.ndarray:
+    """Closed-loop matrix A of the lateral loop about the slot (leader straight at ``v0_m_s``).
+
+    States: cross-track error y [m], course offset psi = theta - th0 [rad], then the inner-loop states.
+    ``law`` "paper": omega = k3 v0 y + K_theta (-psi), K_theta = (dw_max + eps_w) / (2 layer_theta) (the linear
+    zone of the paper's law; gains ``k3``, ``k_theta``); "lookahead": omega = (1/L)(-v0 psi) + k_course (y/L - psi)
+    (gains ``lookahead_s``, ``k_course``; L = T_L v0).  The commanded omega passes the inner loop (lag and delay)
+    before it turns the course: y' = -v0 psi, psi' = omega_applied.
+    """
+    ai, bi, ci, _ = _lag_delay(inner.tau_omega_s, inner.total_delay_s())
+    m = ai.shape[0]
+    if law == "paper":
+        k_y, k_psi = gains["k3"] * v0_m_s, -gains["k_theta"]
+    elif law == "lookahead":
+        look = gains["lookahead_s"] * v0_m_s
+        k_y, k_psi = gains["k_course"] / look, -v0_m_s / look - gains["k_course"]
+    else:
+        raise FormationLawConfigError(f"law must be one of {LAWS}, got {law!r}")
+    a = np.zeros((2 + m, 2 + m))
+    a[0, 1] = -v0_m_s
+    a[1, 2:] = ci[0]
+    a[2:, 2:] = ai
+    a[2:, 0] = bi[:, 0] * k_y
+    a[2:, 1] = bi[:, 0] * k_psi
+    return a
+
+
+def longitudinal_loop(law: str, gains: dict[str, float], inner: InnerLoop) -> np.ndarray:
+    """Closed-loop matrix A of the along-track loop about the slot.
+
+    States: along-track error x [m], speed error e_v = v - v0 [m/s], the paper's filter phi (paper only), then
+    the inner-loop states.  "paper" (inside the boundary layer of sgn(s), K_s = (da_max + eps_a) / layer_s):
+    a = -phi + alpha1 x - K_s (e_v - phi), phi' = -phi + alpha1 x (gains ``alpha1``, ``k_s``); "lookahead":
+    a = k_along (-e_v) + k_speed (k_along x - e_v) (gains ``k_along``, ``k_speed``).  x' = -e_v, e_v' = a_applied.
+    """
+    ai, bi, ci, _ = _lag_delay(inner.tau_a_s, inner.total_delay_s())
+    m = ai.shape[0]
+    if law == "paper":
+        al, ks = gains["alpha1"], gains["k_s"]
+        a = np.zeros((3 + m, 3 + m))
+        a[0, 1] = -1.0
+        a[1, 3:] = ci[0]
+        a[2, 0], a[2, 2] = al, -1.0
+        a[3:, 3:] = ai
+        # commanded a = alpha1 x - phi - k_s e_v + k_s phi
+        a[3:, 0] = bi[:, 0] * al
+        a[3:, 1] = bi[:, 0] * -ks
+        a[3:, 2] = bi[:, 0] * (ks - 1.0)
+        return a
+    if law == "lookahead":
+        kx, kv = gains["k_along"], gains["k_speed"]
+        a = np.zeros((2 + m, 2 + m))
+        a[0, 1] = -1.0
+        a[1, 2:] = ci[0]
+        a[2:, 2:] = ai
+        a[2:, 0] = bi[:, 0] * kv * kx
+        a[2:, 1] = bi[:, 0] * -(kx + kv)
+        return a
+    raise FormationLawConfigError(f"law must be one of {LAWS}, got {law!r}")
+
+
+def damping(a: np.ndarray) -> tuple[float, float]:
+    """(smallest damping ratio, its natural frequency [rad/s]) over the eigenvalues of a closed-loop matrix;
+    a damping ratio below 0 means the loop is unstable."""
+    eig = np.linalg.eigvals(a)
+    wn = np.abs(eig)
+    zeta = np.where(wn > 0, -eig.real / np.where(wn > 0, wn, 1.0), 1.0)
+    k = int(np.argmin(zeta))
+    return float(zeta[k]), float(wn[k])
