@@ -16,8 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from sitl.scenario import Scenario, validate
-from sitl.schema import load_table
+from sitl.scenario import Scenario, scenario_from_table
 
 
 def grid_formation(
@@ -86,6 +85,4 @@ def grid_formation(
 
 def scenario_from_dict(data: dict[str, Any]) -> Scenario:
     """Type-check and validate a scenario held in memory."""
-    s = load_table(Scenario, data)
-    validate(s)
-    return s
+    return scenario_from_table(data)

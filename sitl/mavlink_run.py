@@ -30,8 +30,8 @@ from sitl.leader import LeaderTrajectory
 from sitl.parts import read_part, read_progress
 from sitl.plant_proc import PlantProcessOptions, run_plant_process
 from sitl.run import RunLog
-from sitl.scenario import Scenario, validate
-from sitl.schema import ScenarioError, load_table
+from sitl.scenario import Scenario, scenario_from_table
+from sitl.schema import ScenarioError
 from sitl.supervisor import ChildFailedError, ChildSpec, ProcessGroup, exit_on_sigterm
 
 log = logging.getLogger(__name__)
@@ -76,8 +76,7 @@ def load_scenario_with(path: str | Path, sets: Sequence[str] = ()) -> Scenario:
             if not isinstance(node, dict):
                 raise ScenarioError(f"--set {'.'.join(keys)}: {k} is not a table")
         node[keys[-1]] = value
-    scenario = load_table(Scenario, table)
-    validate(scenario)
+    scenario = scenario_from_table(table)
     return scenario
 
 

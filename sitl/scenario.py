@@ -34,6 +34,7 @@ from controller.neighbours import Obstacles
 from controller.nominal import NominalParams
 from controller.observer import ObserverParams
 from controller.qp import QpParams
+from sitl.dispersion import DispersionSpec, apply_dispersion
 from sitl.schema import ScenarioError, load_table
 
 log = logging.getLogger(__name__)
@@ -349,6 +350,7 @@ class Scenario:
     potential_field: PotentialFieldSpec = field(default_factory=PotentialFieldSpec)
     dmpc: DmpcSpec = field(default_factory=DmpcSpec)
     adversary: AdversarySpec = field(default_factory=AdversarySpec)
+    dispersion: DispersionSpec = field(default_factory=DispersionSpec)
 
     # ---- derived objects -------------------------------------------------------------------------
     @property
@@ -691,7 +693,13 @@ def load_scenario(path: str | Path) -> Scenario:
         table = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"{p}: not valid TOML ({exc})") from exc
-    scenario = load_table(Scenario, table)
+    return scenario_from_table(table)
+
+
+def scenario_from_table(table: dict) -> Scenario:
+    """A scenario from its parsed TOML table: type-checked, its ``[dispersion]`` drawn from the seed
+    (``sitl.dispersion``), then validated; raises ScenarioError naming the field."""
+    scenario = apply_dispersion(load_table(Scenario, table))
     validate(scenario)
     return scenario
 
