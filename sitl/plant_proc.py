@@ -96,6 +96,7 @@ def run_plant_process(s: Scenario, opts: PlantProcessOptions) -> int:
         "altitude_m": np.zeros((n_ticks + 1, g)), "disturbance_a": np.full((n_ticks, g), np.nan),
         "disturbance_omega": np.full((n_ticks, g), np.nan), "a_applied": np.zeros((n_ticks, g)),
         "omega_applied": np.zeros((n_ticks, g)), "failsafe": np.zeros((n_ticks, g), dtype=bool),
+        "roll_rad": np.full((n_ticks + 1, g), np.nan),  # at the aux rate (NaN between aux samples)
     }
     done = 0
     recorded = -1  # the last tick whose state row was written
@@ -121,6 +122,8 @@ def run_plant_process(s: Scenario, opts: PlantProcessOptions) -> int:
             rec["speed_m_s"][k, c] = speed
             rec["course_rad"][k, c] = course
             rec["altitude_m"][k, c] = -sample.down_m  # the altitude above home, exactly
+            if aux is not None:
+                rec["roll_rad"][k, c] = aux.roll_rad
             endpoints[c].publish(k, sample, speed, aux, k % hb_every == 0)
 
         def fly_tick(c: int, k: int) -> None:  # step UAV c over tick k under its endpoint's command

@@ -149,3 +149,30 @@ def test_paper_law_is_the_default_and_selects_the_paper_nominal() -> None:
     assert s.nominal.law == "paper"
     assert s.controller_params().law == "paper" and s.controller_params().lookahead is None
     assert load_scenario(ROOT / "scenarios" / "paper_5uav.toml").controller_params().law == "paper"
+
+
+def test_settling_report_measures_rocking_and_recovery() -> None:
+    """A synthetic run: UAV 0 rocks (omega 0.02 sin), UAV 1 does not; the error is 10 m until t = 50 s, then 1 m;
+    the UAVs pass the obstacle at t = 40 s."""
+    from sitl.run import RunLog
+    from sitl.settling import settling_report
+
+    s = load_scenario(JSBSIM)
+    n_ticks, dt = 5000, 0.02
+    log = RunLog.allocate(n_ticks, 2)
+    log.ticks_done = n_ticks
+    log.time_s[:] = np.arange(n_ticks + 1) * dt
+    t = log.time_s
+    log.omega_cmd[:, 0] = 0.02 * np.sin(t[:-1])
+    centre = s.obstacles().centre_m[-1]
+    log.position_m[:] = centre + np.stack([(t - 40.0) * 20.0, np.zeros_like(t)], axis=1)[:, None, :]
+    log.slot_m[:] = log.position_m + np.where(t < 50.0, 10.0, 1.0)[:, None, None] * np.array([0.0, 1.0])
+    roll = np.full((n_ticks + 1, 2), np.nan)
+    roll[::10, 0] = np.radians(3.0) * np.sin(t[::10])
+    roll[::10, 1] = 0.0
+    rep = settling_report(s, log, roll, at_s=(45.0, 60.0))
+    assert rep["omega_cmd_p2p_rad_s"][0] == pytest.approx(0.04, rel=0.01) and rep["omega_cmd_p2p_rad_s"][1] == 0
+    assert rep["roll_p2p_deg"][0] == pytest.approx(6.0, rel=0.01) and rep["roll_p2p_deg"][1] == 0
+    assert rep["last_obstacle_passed_s"] == pytest.approx(40.0, abs=dt)
+    assert rep["recovered_s"] == pytest.approx(50.0, abs=dt)
+    assert rep["formation_error_at_m"] == {"45": pytest.approx(10.0), "60": pytest.approx(1.0)}
