@@ -30,7 +30,10 @@ Longitudinal (speed): a closing speed g(e_p) = dv tanh(k_along e_p / dv), dv = v
 the slot's side and v0 - v_min - margin behind it (catch-up up to the speed bounds), then
 
     v_d = clip((v0 + w0 e_ct + g(e_p)) / max(cos psi, cos_floor), v_min + margin, v_max - margin)
-    a   = a0 + g'(e_p) e_p' [only while v_d is not clipped] + k_speed (v_d - v)
+    a   = a0 + g'(e_p) e_al' [only while v_d is not clipped] + k_speed (v_d - v)
+
+(the feedforward leaves out the shift's own rate: it is the cross-track rate times a large gain, and noisy in
+turbulence; the speed loop follows the shift as a reference instead).
 
 Linearised about the slot (leader straight, psi small, inner loops ideal) the feedforward terms make both loops
 first-order cascades with real poles: lateral -k_course and -1/T_L, longitudinal -k_speed and -k_along (the
@@ -151,12 +154,11 @@ def lookahead_step(
     omega = w0 + dpsi_d * e_ct_dot + p.k_course_1_s * wrap_angle(psi_d - psi)
     # longitudinal: closing speed on the along-track error shifted by the passing rule, speed up to the bounds
     e_p = e_al + (p.pass_m / chi) * psi_d
-    e_p_dot = e_al_dot + (p.pass_m / chi) * dpsi_d * e_ct_dot
     g, dg = _closing_speed(e_p, v0, p)
     want = (v0 + w0 * e_ct + g) / np.maximum(cpsi, p.cos_floor)
     v_d = np.clip(want, p.v_low_m_s, p.v_high_m_s)
     free = want == v_d
-    accel = est.accel_m_s2 + np.where(free, dg * e_p_dot, 0.0) + p.k_speed_1_s * (v_d - speed_m_s)
+    accel = est.accel_m_s2 + np.where(free, dg * e_al_dot, 0.0) + p.k_speed_1_s * (v_d - speed_m_s)
     c, s = np.cos(course_rad), np.sin(course_rad)
     body = np.stack([c * e[:, 0] + s * e[:, 1], -s * e[:, 0] + c * e[:, 1], -psi], axis=1)
     return NominalOutput(u_nom=np.stack([accel, omega], axis=1), phi_next=phi, body_error=body)
