@@ -101,7 +101,7 @@ class LookaheadSpec:
     min_lookahead_m: float = 20.0
     k_course_1_s: float = 0.8
     k_speed_1_s: float = 1.0
-    k_along_1_s: float = 0.2
+    k_along_1_s: float = 0.3
     approach_deg: float = 60.0
     speed_margin_m_s: float = 2.0
     cos_floor: float = 0.5
