@@ -38,8 +38,9 @@ turbulence; the speed loop follows the shift as a reference instead).
 Linearised about the slot (leader straight, psi small, inner loops ideal) the feedforward terms make both loops
 first-order cascades with real poles: lateral -k_course and -1/T_L, longitudinal -k_speed and -k_along (the
 passing shift couples the lateral error into the speed loop one way only, so it moves no pole); the
-inner-loop lag and the control tick add poles that ``linear_model`` includes (the analysis and the gains are in
-``docs/formation-law.md``).  Every term is continuous: no sign function, so commands do not chatter.
+inner-loop lag and the control tick add poles that ``lateral_loop`` and ``longitudinal_loop`` include (the
+analysis and the gains are in ``docs/formation-law.md``).  Every term is continuous: no sign function, so
+commands do not chatter.
 
 Units: positions [m], speeds [m/s], angles [rad], rates [1/s]; arrays have N rows (one per follower).
 """
@@ -57,6 +58,8 @@ from controller.observer import LeaderEstimate
 
 #: Names of the formation laws an agent can fly: the paper's (``controller.nominal``) and this module's.
 LAWS = ("paper", "lookahead")
+#: The least catch-up room [m/s] a speed estimate outside the bounds leaves (keeps g's tanh finite).
+MIN_ROOM_M_S = 1e-3
 
 
 class FormationLawConfigError(ValueError):
@@ -115,7 +118,7 @@ class LookaheadParams:
 def _closing_speed(e_al: np.ndarray, v0: np.ndarray, p: LookaheadParams) -> tuple[np.ndarray, np.ndarray]:
     """g(e_al) [m/s] and its slope g'(e_al) [1/s]: tanh with the room to each speed bound as its ceiling."""
     room = np.where(e_al >= 0, p.v_high_m_s - v0, v0 - p.v_low_m_s)
-    room = np.maximum(room, 1e-3)  # an estimate outside the bounds leaves (almost) no room, never a negative one
+    room = np.maximum(room, MIN_ROOM_M_S)  # an estimate outside the bounds leaves no room, never a negative one
     th = np.tanh(p.k_along_1_s * e_al / room)
     return room * th, p.k_along_1_s * (1.0 - th * th)
 
