@@ -209,7 +209,8 @@ class FormationController:
             spd = np.where(own_ok, speed_m_s, self.params.hocbf.v_centre_m_s)
             crs = np.where(own_ok, course_rad, 0.0)
         if self.params.law == "lookahead":
-            nom = lookahead_step(pos, spd, crs, self.offset_d_m, state.estimate, state.phi, self.params.lookahead)
+            nom = lookahead_step(pos, spd, crs, self.offset_d_m, state.estimate, state.phi, self.params.lookahead,
+                                 obstacles)
         else:
             nom = nominal_step(pos, spd, crs, self.offset_d_m, state.estimate, state.phi, dt_s,
                                self.params.nominal)

@@ -35,6 +35,13 @@ the slot's side and v0 - v_min - margin behind it (catch-up up to the speed boun
 (the feedforward leaves out the shift's own rate: it is the cross-track rate times a large gain, and noisy in
 turbulence; the speed loop follows the shift as a reference instead).
 
+Obstacle bypass: the slot of a follower may lie on an obstacle (the scenarios put obstacles on the followers'
+tracks).  Flying at it head-on is the worst case of the obstacle row (psi_bar = v (1 - pi) + k4 h, zero at
+h = 2.14 v / k4, where omega_max cannot turn away in time), so the law steers round it itself.  For the nearest
+obstacle within ``bypass_range_m`` of clearance whose cone, of half-angle asin((D_sO + bypass_margin_m) / r) seen
+from the UAV at distance r, holds the desired course theta0 + psi_d, the desired course becomes the cone's edge on
+the side it already leans to (dead ahead: the right), and the psi_d-rate feedforward is left out meanwhile.
+
 Linearised about the slot (leader straight, psi small, inner loops ideal) the feedforward terms make both loops
 first-order cascades with real poles: lateral -k_course and -1/T_L, longitudinal -k_speed and -k_along (the
 passing shift couples the lateral error into the speed loop one way only, so it moves no pole); the
@@ -53,6 +60,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from controller.geometry import wrap_angle
+from controller.neighbours import Obstacles
 from controller.nominal import NominalOutput
 from controller.observer import LeaderEstimate
 
@@ -74,6 +82,8 @@ class LookaheadParams:
     ``k_along_1_s`` [1/s]; ``approach_deg`` chi_inf, the largest course offset from the leader's [deg];
     ``speed_margin_m_s`` kept from both speed bounds [m/s]; ``cos_floor`` caps the 1/cos(psi) compensation;
     ``pass_m`` the largest along-track shift of the passing rule [m] (0: no passing rule);
+    ``bypass_range_m`` the clearance [m] within which obstacles are bypassed (0: no bypass) and
+    ``bypass_margin_m`` [m] how far outside an obstacle's safety circle the bypass aims;
     ``v_min_m_s`` / ``v_max_m_s`` the speed bounds (from the scenario's ``[bounds]``).
     """
 
@@ -88,6 +98,8 @@ class LookaheadParams:
     speed_margin_m_s: float = 2.0
     cos_floor: float = 0.5
     pass_m: float = 40.0
+    bypass_range_m: float = 150.0
+    bypass_margin_m: float = 20.0
 
     def __post_init__(self) -> None:
         for name in ("v_min_m_s", "v_max_m_s", "lookahead_s", "min_lookahead_m", "k_course_1_s", "k_speed_1_s",
@@ -95,7 +107,7 @@ class LookaheadParams:
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise FormationLawConfigError(f"{name} must be a finite number > 0, got {value}")
-        for name in ("speed_margin_m_s", "pass_m"):
+        for name in ("speed_margin_m_s", "pass_m", "bypass_range_m", "bypass_margin_m"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
                 raise FormationLawConfigError(f"{name} must be a finite number >= 0, got {value}")
@@ -123,6 +135,27 @@ def _closing_speed(e_al: np.ndarray, v0: np.ndarray, p: LookaheadParams) -> tupl
     return room * th, p.k_along_1_s * (1.0 - th * th)
 
 
+def _bypass(position_m: np.ndarray, course_d: np.ndarray, obstacles: Obstacles,
+            p: LookaheadParams) -> tuple[np.ndarray, np.ndarray]:
+    """The desired course (N,) [rad] turned to the edge of the nearest obstacle cone it points into, and the
+    (N,) flags of the UAVs that bypass."""
+    n = course_d.shape[0]
+    if obstacles.m == 0 or p.bypass_range_m <= 0:
+        return course_d, np.zeros(n, dtype=bool)
+    rel = obstacles.centre_m[None] - position_m[:, None]
+    dist = np.hypot(rel[..., 0], rel[..., 1])
+    bearing = np.arctan2(rel[..., 1], rel[..., 0])
+    off = wrap_angle(bearing - course_d[:, None])
+    keep = obstacles.safe_radius_m[None] + p.bypass_margin_m
+    half = np.arcsin(keep / np.maximum(dist, keep))  # pi/2 inside the kept circle
+    blocking = (np.abs(off) < half) & (dist - obstacles.safe_radius_m[None] < p.bypass_range_m)
+    # obstacle right of the desired course (off > 0): pass it on the left; left of it or dead ahead: on the right
+    edge = np.where(off > 0, bearing - half, bearing + half)
+    nearest = np.argmin(np.where(blocking, dist, np.inf), axis=1)
+    avoid = blocking.any(axis=1)
+    return np.where(avoid, edge[np.arange(n), nearest], course_d), avoid
+
+
 def lookahead_step(
     position_m: np.ndarray,
     speed_m_s: np.ndarray,
@@ -131,8 +164,10 @@ def lookahead_step(
     est: LeaderEstimate,
     phi: np.ndarray,
     params: LookaheadParams,
+    obstacles: Obstacles | None = None,
 ) -> NominalOutput:
-    """Nominal commands of N followers: position (N, 2), speed (N,), course (N,), offsets d (N, 2).
+    """Nominal commands of N followers: position (N, 2), speed (N,), course (N,), offsets d (N, 2); the static
+    ``obstacles`` are bypassed (None: none).
 
     ``phi`` (the paper's filter state) is passed through unchanged; ``body_error`` is the paper's (x_e, y_e,
     theta_e) in the UAV's own frame, so logs compare across laws."""
@@ -154,7 +189,13 @@ def lookahead_step(
     ratio = e_ct / look_s
     psi_d = scale * np.arctan(ratio)
     dpsi_d = scale / (look_s * (1.0 + ratio * ratio))
-    omega = w0 + dpsi_d * e_ct_dot + p.k_course_1_s * wrap_angle(psi_d - psi)
+    course_d = est.course_rad + psi_d
+    if obstacles is not None:
+        course_d, avoid = _bypass(position_m, course_d, obstacles, p)
+    else:
+        avoid = np.zeros(course_d.shape[0], dtype=bool)
+    ff = np.where(avoid, 0.0, dpsi_d * e_ct_dot)
+    omega = w0 + ff + p.k_course_1_s * wrap_angle(course_d - course_rad)
     # longitudinal: closing speed on the along-track error shifted by the passing rule, speed up to the bounds
     e_p = e_al + (p.pass_m / chi) * psi_d
     g, dg = _closing_speed(e_p, v0, p)

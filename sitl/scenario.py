@@ -106,6 +106,8 @@ class LookaheadSpec:
     speed_margin_m_s: float = 2.0
     cos_floor: float = 0.5
     pass_m: float = 40.0
+    bypass_range_m: float = 150.0
+    bypass_margin_m: float = 20.0
 
 
 @dataclass(frozen=True)

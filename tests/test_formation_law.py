@@ -176,3 +176,26 @@ def test_settling_report_measures_rocking_and_recovery() -> None:
     assert rep["last_obstacle_passed_s"] == pytest.approx(40.0, abs=dt)
     assert rep["recovered_s"] == pytest.approx(50.0, abs=dt)
     assert rep["formation_error_at_m"] == {"45": pytest.approx(10.0), "60": pytest.approx(1.0)}
+
+
+def test_obstacle_on_the_slot_track_is_bypassed_on_one_side() -> None:
+    """Flying at an obstacle dead ahead the law turns right (deterministic side) to the edge of its cone; an
+    obstacle off to the left is passed on its right; none in range changes nothing."""
+    from controller.neighbours import Obstacles
+
+    d = np.zeros((1, 2))
+    est = leader(1, course=0.0)
+    est = dataclasses.replace(est, position_m=np.array([[1000.0, 0.0]]))
+    pos, v, crs = np.array([[1000.0, 0.0]]), np.array([V0]), np.zeros(1)
+    ahead = Obstacles(np.array([[1100.0, 0.0]]), np.array([35.0]))
+    out = lookahead_step(pos, v, crs, d, est, np.zeros(1), PARAMS, ahead)
+    half = math.asin((35.0 + PARAMS.bypass_margin_m) / 100.0)
+    assert out.u_nom[0, 1] == pytest.approx(PARAMS.k_course_1_s * half)
+    left = Obstacles(np.array([[1100.0, -10.0]]), np.array([35.0]))
+    assert lookahead_step(pos, v, crs, d, est, np.zeros(1), PARAMS, left).u_nom[0, 1] > 0
+    right = Obstacles(np.array([[1100.0, 10.0]]), np.array([35.0]))
+    assert lookahead_step(pos, v, crs, d, est, np.zeros(1), PARAMS, right).u_nom[0, 1] < 0
+    far = Obstacles(np.array([[1400.0, 0.0]]), np.array([35.0]))
+    free = lookahead_step(pos, v, crs, d, est, np.zeros(1), PARAMS, None).u_nom
+    assert np.array_equal(lookahead_step(pos, v, crs, d, est, np.zeros(1), PARAMS, far).u_nom, free)
+    assert np.array_equal(free, np.zeros((1, 2)))
