@@ -39,8 +39,9 @@ Obstacle bypass: the slot of a follower may lie on an obstacle (the scenarios pu
 tracks).  Flying at it head-on is the worst case of the obstacle row (psi_bar = v (1 - pi) + k4 h, zero at
 h = 2.14 v / k4, where omega_max cannot turn away in time), so the law steers round it itself.  For the nearest
 obstacle within ``bypass_range_m`` of clearance whose cone, of half-angle asin((D_sO + bypass_margin_m) / r) seen
-from the UAV at distance r, holds the desired course theta0 + psi_d, the desired course becomes the cone's edge on
-the side it already leans to (dead ahead: the right), and the psi_d-rate feedforward is left out meanwhile.
+from the UAV at distance r, holds the desired course theta0 + psi_d or the own course, the desired course becomes
+the cone's edge on the side the own course leans to (the side the obstacle row turns to as well; dead ahead: the
+right), and the psi_d-rate feedforward is left out meanwhile.
 
 Linearised about the slot (leader straight, psi small, inner loops ideal) the feedforward terms make both loops
 first-order cascades with real poles: lateral -k_course and -1/T_L, longitudinal -k_speed and -k_along (the
@@ -135,21 +136,24 @@ def _closing_speed(e_al: np.ndarray, v0: np.ndarray, p: LookaheadParams) -> tupl
     return room * th, p.k_along_1_s * (1.0 - th * th)
 
 
-def _bypass(position_m: np.ndarray, course_d: np.ndarray, obstacles: Obstacles,
+def _bypass(position_m: np.ndarray, course_rad: np.ndarray, course_d: np.ndarray, obstacles: Obstacles,
             p: LookaheadParams) -> tuple[np.ndarray, np.ndarray]:
-    """The desired course (N,) [rad] turned to the edge of the nearest obstacle cone it points into, and the
-    (N,) flags of the UAVs that bypass."""
+    """The desired course (N,) [rad] turned to the edge of the nearest obstacle cone that it or the own course
+    points into, on the side the own course leans to, and the (N,) flags of the UAVs that bypass."""
     n = course_d.shape[0]
     if obstacles.m == 0 or p.bypass_range_m <= 0:
         return course_d, np.zeros(n, dtype=bool)
     rel = obstacles.centre_m[None] - position_m[:, None]
     dist = np.hypot(rel[..., 0], rel[..., 1])
     bearing = np.arctan2(rel[..., 1], rel[..., 0])
-    off = wrap_angle(bearing - course_d[:, None])
+    off_d = wrap_angle(bearing - course_d[:, None])
+    off = wrap_angle(bearing - course_rad[:, None])
     keep = obstacles.safe_radius_m[None] + p.bypass_margin_m
     half = np.arcsin(keep / np.maximum(dist, keep))  # pi/2 inside the kept circle
-    blocking = (np.abs(off) < half) & (dist - obstacles.safe_radius_m[None] < p.bypass_range_m)
-    # obstacle right of the desired course (off > 0): pass it on the left; left of it or dead ahead: on the right
+    near = dist - obstacles.safe_radius_m[None] < p.bypass_range_m
+    blocking = near & ((np.abs(off_d) < half) | (np.abs(off) < half))
+    # the side the obstacle row turns to as well: obstacle right of the own course (off > 0) -> pass it on the
+    # left; left of it or dead ahead -> on the right
     edge = np.where(off > 0, bearing - half, bearing + half)
     nearest = np.argmin(np.where(blocking, dist, np.inf), axis=1)
     avoid = blocking.any(axis=1)
@@ -191,7 +195,7 @@ def lookahead_step(
     dpsi_d = scale / (look_s * (1.0 + ratio * ratio))
     course_d = est.course_rad + psi_d
     if obstacles is not None:
-        course_d, avoid = _bypass(position_m, course_d, obstacles, p)
+        course_d, avoid = _bypass(position_m, course_rad, course_d, obstacles, p)
     else:
         avoid = np.zeros(course_d.shape[0], dtype=bool)
     ff = np.where(avoid, 0.0, dpsi_d * e_ct_dot)
