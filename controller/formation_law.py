@@ -47,8 +47,8 @@ Linearised about the slot (leader straight, psi small, inner loops ideal) the fe
 first-order cascades with real poles: lateral -k_course and -1/T_L, longitudinal -k_speed and -k_along (the
 passing shift couples the lateral error into the speed loop one way only, so it moves no pole); the
 inner-loop lag and the control tick add poles that ``lateral_loop`` and ``longitudinal_loop`` include (the
-analysis and the gains are in ``docs/formation-law.md``).  Every term is continuous: no sign function, so
-commands do not chatter.
+analysis and the gains are in ``docs/formation-law.md``).  Every term is continuous (no sign function, so
+commands do not chatter) but the bypass's choice of side, which acts only with an obstacle in the cone.
 
 Units: positions [m], speeds [m/s], angles [rad], rates [1/s]; arrays have N rows (one per follower).
 """
