@@ -49,18 +49,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from controller.config import ConfigError, check_fields, check_finite
 from controller.geometry import wrap_angle
 from controller.hocbf import INACTIVE_RHS
 from controller.qp import QpRows
-
-
-class DobConfigError(ValueError):
-    """Observer or input-model parameters are out of range; the message names the field."""
-
-
-def _check(value: float, name: str, allow_zero: bool = False) -> None:
-    if not np.isfinite(value) or value < 0 or (value == 0 and not allow_zero):
-        raise DobConfigError(f"{name} must be a finite number {'>= 0' if allow_zero else '> 0'}, got {value}")
 
 
 @dataclass(frozen=True)
@@ -78,9 +70,8 @@ class DobParams:
     nominal_tau_s: float = 0.0
 
     def __post_init__(self) -> None:
-        for name in ("tau_a_s", "tau_w_s", "rate_a_m_s3", "rate_w_rad_s2", "initial_a_m_s2", "initial_w_rad_s",
-                     "nominal_tau_s"):
-            _check(getattr(self, name), name, allow_zero=True)
+        check_fields(self, ("tau_a_s", "tau_w_s", "rate_a_m_s3", "rate_w_rad_s2", "initial_a_m_s2",
+                            "initial_w_rad_s", "nominal_tau_s"), zero_ok=True)
 
     def gains(self, dt_s: float) -> np.ndarray:
         """lam (2,) of the fast estimate for a control period ``dt_s`` [s]."""
@@ -110,18 +101,18 @@ class InputModel:
     omega_rate_rad_s2: float = 0.0
 
     def __post_init__(self) -> None:
-        _check(self.a_max_m_s2, "a_max_m_s2")
-        _check(self.omega_max_rad_s, "omega_max_rad_s")
-        _check(self.a_rate_m_s3, "a_rate_m_s3", allow_zero=True)
-        _check(self.omega_rate_rad_s2, "omega_rate_rad_s2", allow_zero=True)
+        check_finite("a_max_m_s2", self.a_max_m_s2)
+        check_finite("omega_max_rad_s", self.omega_max_rad_s)
+        check_finite("a_rate_m_s3", self.a_rate_m_s3, zero_ok=True)
+        check_finite("omega_rate_rad_s2", self.omega_rate_rad_s2, zero_ok=True)
         if len(self.a_min_speed_m_s) != len(self.a_min_m_s2) or not self.a_min_m_s2:
-            raise DobConfigError(f"a_min_m_s2 needs one value per a_min_speed_m_s entry "
+            raise ConfigError(f"a_min_m_s2 needs one value per a_min_speed_m_s entry "
                                  f"({len(self.a_min_speed_m_s)}), got {len(self.a_min_m_s2)}")
         if np.any(np.diff(self.a_min_speed_m_s) <= 0):
-            raise DobConfigError(f"a_min_speed_m_s must be increasing, got {list(self.a_min_speed_m_s)}")
+            raise ConfigError(f"a_min_speed_m_s must be increasing, got {list(self.a_min_speed_m_s)}")
         for k, a in enumerate(self.a_min_m_s2):
             if not (np.isfinite(a) and -self.a_max_m_s2 <= a < 0.0):
-                raise DobConfigError(f"a_min_m_s2[{k}] must be in [-a_max_m_s2, 0) = [{-self.a_max_m_s2}, 0), "
+                raise ConfigError(f"a_min_m_s2[{k}] must be in [-a_max_m_s2, 0) = [{-self.a_max_m_s2}, 0), "
                                      f"got {a}")
 
     def a_min(self, speed_m_s: np.ndarray) -> np.ndarray:

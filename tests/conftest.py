@@ -19,19 +19,18 @@ ROOT = Path(__file__).resolve().parent.parent
 SCENARIOS = ROOT / "scenarios"
 
 UNIT_MODULES = frozenset({
-    "test_baselines", "test_bridge_mapping", "test_dob", "test_graph_observer", "test_ground_station_guidance",
-    "test_head_on", "test_hocbf",
-    "test_mavlink_signing", "test_metrics", "test_nominal", "test_outputs", "test_overrides", "test_qp",
-    "test_sampled_data", "test_scale", "test_scenario", "test_speed_paths", "test_swarm_faults",
+    "test_baselines", "test_bridge_mapping", "test_dispersion", "test_dob", "test_formation_law",
+    "test_graph_observer", "test_ground_station_guidance", "test_head_on", "test_hocbf", "test_mavlink_signing",
+    "test_metrics", "test_nominal", "test_outputs", "test_overrides", "test_qp", "test_sampled_data", "test_scale",
+    "test_scenario", "test_speed_paths", "test_swarm_faults",
 })
 INTEGRATION_MODULES = frozenset({
     "test_bad_scenarios", "test_cli", "test_cli_messages", "test_closed_loop", "test_compare", "test_digests",
-    "test_docs_commands", "test_ground_station", "test_ground_station_docs", "test_ground_station_hostile",
-    "test_ground_station_mavproxy", "test_ground_station_mavsdk", "test_ground_station_takeover", "test_honest_runs",
-    "test_mavlink_sequence",
-    "test_jsbsim_plant", "test_lockstep_waits", "test_mavlink_hygiene", "test_mavlink_link_loss",
-    "test_mavlink_lockstep", "test_mavlink_mavproxy", "test_mavlink_security", "test_monte_carlo",
-    "test_recorder", "test_sweep",
+    "test_docs_commands", "test_formation_law_jsbsim", "test_ground_station", "test_ground_station_docs",
+    "test_ground_station_hostile", "test_ground_station_mavproxy", "test_ground_station_mavsdk",
+    "test_ground_station_takeover", "test_honest_runs", "test_jsbsim_plant", "test_lockstep_waits",
+    "test_mavlink_hygiene", "test_mavlink_link_loss", "test_mavlink_lockstep", "test_mavlink_mavproxy",
+    "test_mavlink_security", "test_mavlink_sequence", "test_monte_carlo", "test_recorder", "test_sweep",
 })
 #: Fixtures that fly a whole scenario: a unit-module test that uses one is an integration test.
 INTEGRATION_FIXTURES = frozenset({"paper_run", "mpc_crossing"})

@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 from test_hocbf import CORNERS, FD_EPS_S, own_psi_bar, random_pairs, simulate
 
+from controller.config import ConfigError
 from controller.disturbance_observer import (
-    DobConfigError,
     DobParams,
     DobState,
     InputModel,
@@ -183,7 +183,7 @@ def test_input_model_box_is_speed_dependent_rate_limited_and_never_empty():
 ])
 def test_input_model_refuses_a_model_that_does_not_fit(field, value, fragment):
     good = InputModel(1.0, 0.35, (15.0, 28.0), (-0.6, -1.0))
-    with pytest.raises(DobConfigError, match=fragment.replace("[", r"\[").replace("]", r"\]")):
+    with pytest.raises(ConfigError, match=fragment.replace("[", r"\[").replace("]", r"\]")):
         dataclasses.replace(good, **{field: value})
 
 
