@@ -26,9 +26,10 @@ import numpy as np
 
 from controller.hocbf import barrier_geometry, psi_1, speed_barrier
 from sitl.methods import build_controller
-from sitl.metrics import obstacle_clearance, pairwise_separation, summarize
+from sitl.metrics import summarize
 from sitl.outputs import write_text_atomic
 from sitl.run import RunLog, run_scenario
+from sitl.safety import obstacle_clearance, pairwise_separation
 from sitl.scenario import DISTURBANCES, DOB_METHOD, MAVLINK_METHODS, Scenario, load_scenario
 
 log = logging.getLogger(__name__)

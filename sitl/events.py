@@ -5,9 +5,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from sitl.metrics import safety_trace
 from sitl.runfile import RunContext
 from sitl.runlog import Event, RunLog
+from sitl.safety import safety_trace
 
 
 def flag_episodes(flags: np.ndarray) -> list[tuple[int, int]]:

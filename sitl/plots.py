@@ -15,10 +15,10 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from sitl.entities import UAV_COLOURS
-from sitl.metrics import safety_trace
 from sitl.outputs import write_atomic
 from sitl.run import RunLog
 from sitl.runfile import RUNLOG_NAME, RunContext, load_run_npz
+from sitl.safety import safety_trace
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes

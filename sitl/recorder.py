@@ -60,9 +60,9 @@ from sitl.entities import (
     WORLD,
 )
 from sitl.events import run_events
-from sitl.metrics import safety_trace
 from sitl.run import RunLog
 from sitl.runfile import BULK_MIN_UAVS, RunContext
+from sitl.safety import safety_trace
 from sitl.scenario import Scenario
 
 logger = logging.getLogger(__name__)

@@ -10,8 +10,9 @@ import pytest
 
 from controller.neighbours import sense_uavs
 from sitl.methods import build_controller
-from sitl.metrics import obstacle_clearance, pairwise_separation, summarize
+from sitl.metrics import summarize
 from sitl.run import run_scenario
+from sitl.safety import obstacle_clearance, pairwise_separation
 
 OBSERVER_DEADLINE_S = 5.0
 FORMATION_TOL_M = 0.1

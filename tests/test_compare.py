@@ -17,8 +17,8 @@ from aircraft.disturbance import ADVERSARY_CANDIDATES, AdversarialDisturbance
 from sitl.cli import main
 from sitl.compare import COMPARE_METHODS, PAPER_TABLE1, barrier_minima, compare_methods, render_markdown, write_table
 from sitl.methods import build_controller
-from sitl.metrics import pairwise_separation
 from sitl.run import run_scenario
+from sitl.safety import pairwise_separation
 from sitl.scenario import Scenario, load_scenario
 
 SCENARIOS = Path(__file__).resolve().parent.parent / "scenarios"

@@ -19,7 +19,7 @@ import pytest
 from _mavlink_util import ROOT, SCENARIO, free_bases, port_free, port_sets, processes_with, sitl_argv, wait_for
 from test_recorder import _event_texts, _store, _verify
 
-from sitl.metrics import pairwise_separation
+from sitl.safety import pairwise_separation
 
 pytestmark = [pytest.mark.jsbsim, pytest.mark.slow]
 

@@ -12,8 +12,9 @@ import numpy as np
 import pytest
 from conftest import SCENARIOS
 
-from sitl.metrics import obstacle_clearance, pairwise_separation, separation_events, separation_stats, summarize
+from sitl.metrics import summarize
 from sitl.run import RunLog, run_scenario
+from sitl.safety import obstacle_clearance, pairwise_separation, separation_events, separation_stats
 from sitl.scenario import load_scenario
 
 N_UAV = 5

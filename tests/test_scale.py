@@ -7,15 +7,9 @@ import pytest
 from conftest import SCENARIOS
 
 import controller.neighbours as nb
-from sitl.metrics import (
-    obstacle_clearance,
-    obstacle_trace,
-    pairwise_separation,
-    separation_events,
-    separation_stats,
-    summarize,
-)
+from sitl.metrics import summarize
 from sitl.run import run_scenario
+from sitl.safety import obstacle_clearance, obstacle_trace, pairwise_separation, separation_events, separation_stats
 from sitl.scenario import load_scenario
 
 
