@@ -3,6 +3,8 @@ timeline, and the colours of the UAVs, the leader and the bounds (shared by the 
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 #: Rerun application id of every recording of this stack.
 APPLICATION_ID = "formation-sitl"
 #: The timeline (duration, seconds).
@@ -11,6 +13,8 @@ TIMELINE = "sim_time"
 WORLD = "/world"
 OBSTACLES = "/world/obstacles"
 LEADER = "/world/leader"
+#: Above this many UAVs a run is recorded in bulk (:class:`RecorderOptions`, ``sitl.runfile.save_run_npz``).
+BULK_MIN_UAVS = 32
 #: A swarm too large for an entity per UAV, as one point cloud (``sitl.recorder.RecorderOptions.per_uav_max``).
 SWARM = "/world/swarm"
 EVENTS = "/events"
@@ -66,3 +70,33 @@ NOMINAL_COLOUR = (150, 150, 150)
 OBSTACLE_COLOUR = (110, 110, 110)
 MARGIN_COLOUR = (200, 60, 60)
 US_PER_S = 1e6
+
+
+@dataclass(frozen=True)
+class RecorderOptions:
+    """How a run is recorded.
+
+    ``enabled`` False writes nothing.  Trail: vertices every ``trail_step_s`` [s] of flight, the strip updated every
+    ``trail_update_s`` [s].  Arrows are ``heading_arrow_s`` [s] of flight at the current speed long.
+    Marker sizes ``*_ui`` are screen points (visible at any zoom); the safety circles are in metres.
+    ``eye_height_factor`` puts the initial camera that many flown-area extents above its centre, looking down.
+
+    A swarm of more than ``per_uav_max`` UAVs is recorded in bulk, so that the viewer stays readable and the file
+    small: the world shows it as one point cloud ``/world/swarm`` (with ``heading`` arrows and ``slots``), and
+    per-UAV entities (labels, trail, safety circle) only for the UAVs an event names (a collision, an infeasible QP,
+    a speed or input fault); each per-UAV plot holds the min, mean and max over the swarm instead of N series.
+    """
+
+    enabled: bool = True
+    trail_step_s: float = 0.25
+    trail_update_s: float = 0.5
+    heading_arrow_s: float = 3.0
+    circle_segments: int = 72
+    uav_size_ui: float = 5.0
+    slot_size_ui: float = 3.0
+    leader_size_ui: float = 6.0
+    line_size_ui: float = 1.5
+    circle_line_size_ui: float = 1.0
+    obstacle_height_m: float = 0.2
+    eye_height_factor: float = 1.2
+    per_uav_max: int = BULK_MIN_UAVS

@@ -46,3 +46,17 @@ def run_events(ctx: RunContext, log: RunLog, t: np.ndarray, pos: np.ndarray) -> 
     end = "run completed" if k == total else f"run interrupted after {k} of {total} ticks"
     out.append((float(t[-1]), "INFO", f"{end} (sim time {float(t[-1]):.2f} s)"))
     return out
+
+
+def flagged_uavs(ctx: RunContext, log: RunLog) -> list[int]:
+    """0-based UAVs an event names: in a pair closer than D_s or inside a safe radius, with an infeasible QP, a
+    non-finite input, or a speed outside its bounds after the transient."""
+    k = log.ticks_done
+    safety = safety_trace(log, ctx.d_s_m, ctx.obstacle_centre_m, ctx.obstacle_safe_radius_m)
+    out = {i for ep in safety.pair_episodes for i in (ep.i, ep.j)} | {ob.i for ob in safety.obstacle_episodes}
+    speed = log.speed_m_s[: k + 1]
+    late = log.time_s[: k + 1] >= ctx.transient_s
+    bad_speed = ((speed < ctx.v_min_m_s) | (speed > ctx.v_max_m_s)) & late[:, None]
+    out |= set(np.flatnonzero(log.infeasible[:k].any(axis=0) | log.nonfinite_input[:k].any(axis=0)
+                              | bad_speed.any(axis=0)).tolist())
+    return sorted(out)

@@ -30,7 +30,6 @@ import os
 import uuid
 import warnings
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -58,44 +57,15 @@ from sitl.entities import (
     UAV_COLOURS,
     US_PER_S,
     WORLD,
+    RecorderOptions,
 )
-from sitl.events import run_events
+from sitl.events import flagged_uavs, run_events
 from sitl.run import RunLog
-from sitl.runfile import BULK_MIN_UAVS, RunContext
+from sitl.runfile import RunContext
 from sitl.safety import safety_trace
 from sitl.scenario import Scenario
 
 logger = logging.getLogger(__name__)
-
-@dataclass(frozen=True)
-class RecorderOptions:
-    """How a run is recorded.
-
-    ``enabled`` False writes nothing.  Trail: vertices every ``trail_step_s`` [s] of flight, the strip updated every
-    ``trail_update_s`` [s].  Arrows are ``heading_arrow_s`` [s] of flight at the current speed long.
-    Marker sizes ``*_ui`` are screen points (visible at any zoom); the safety circles are in metres.
-    ``eye_height_factor`` puts the initial camera that many flown-area extents above its centre, looking down.
-
-    A swarm of more than ``per_uav_max`` UAVs is recorded in bulk, so that the viewer stays readable and the file
-    small: the world shows it as one point cloud ``/world/swarm`` (with ``heading`` arrows and ``slots``), and
-    per-UAV entities (labels, trail, safety circle) only for the UAVs an event names (a collision, an infeasible QP,
-    a speed or input fault); each per-UAV plot holds the min, mean and max over the swarm instead of N series.
-    """
-
-    enabled: bool = True
-    trail_step_s: float = 0.25
-    trail_update_s: float = 0.5
-    heading_arrow_s: float = 3.0
-    circle_segments: int = 72
-    uav_size_ui: float = 5.0
-    slot_size_ui: float = 3.0
-    leader_size_ui: float = 6.0
-    line_size_ui: float = 1.5
-    circle_line_size_ui: float = 1.0
-    obstacle_height_m: float = 0.2
-    eye_height_factor: float = 1.2
-    per_uav_max: int = BULK_MIN_UAVS
-
 
 # ---- the recording --------------------------------------------------------------------------------------------------
 def _ui(size: float) -> float:
@@ -390,20 +360,6 @@ class RunRecorder:
         rows.sort(key=lambda r: r[0])
         self._cols(EVENTS, np.array([r[0] for r in rows]), rr.TextLog.columns(
             text=[r[2] for r in rows], level=[r[1] for r in rows]))
-
-
-def flagged_uavs(ctx: RunContext, log: RunLog) -> list[int]:
-    """0-based UAVs an event names: in a pair closer than D_s or inside a safe radius, with an infeasible QP, a
-    non-finite input, or a speed outside its bounds after the transient."""
-    k = log.ticks_done
-    safety = safety_trace(log, ctx.d_s_m, ctx.obstacle_centre_m, ctx.obstacle_safe_radius_m)
-    out = {i for ep in safety.pair_episodes for i in (ep.i, ep.j)} | {ob.i for ob in safety.obstacle_episodes}
-    speed = log.speed_m_s[: k + 1]
-    late = log.time_s[: k + 1] >= ctx.transient_s
-    bad_speed = ((speed < ctx.v_min_m_s) | (speed > ctx.v_max_m_s)) & late[:, None]
-    out |= set(np.flatnonzero(log.infeasible[:k].any(axis=0) | log.nonfinite_input[:k].any(axis=0)
-                              | bad_speed.any(axis=0)).tolist())
-    return sorted(out)
 
 
 def record_run(

@@ -12,6 +12,7 @@ from typing import IO, Any
 
 import numpy as np
 
+from sitl.entities import BULK_MIN_UAVS
 from sitl.outputs import write_atomic
 from sitl.runlog import RunLog
 from sitl.scenario import Scenario
@@ -24,8 +25,7 @@ _EXTRA_KEY = "extra__"
 _EVENT_KEYS = ("events_t_s", "events_level", "events_text")
 #: RunLog scalars kept in the npz.
 _SCALARS = ("wall_time_s", "ticks_done", "states_missing")
-#: Above this many UAVs a run's npz is written in bulk (see :func:`save_run_npz`); its exact arrays.
-BULK_MIN_UAVS = 32
+#: The arrays a bulk npz (more than BULK_MIN_UAVS UAVs, see :func:`save_run_npz`) keeps exact.
 EXACT = frozenset({"time_s", "position_m"})
 #: zlib level of a bulk npz: the fastest (most of what it saves is runs of zeros).
 BULK_DEFLATE_LEVEL = 1
