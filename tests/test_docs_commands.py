@@ -5,7 +5,8 @@ inline code that starts with ``.venv/bin/`` or ``make ``.  Each runs in a scratc
 checkout after ``make`` (``.venv`` is the interpreter's environment, ``scenarios/`` a copy, ``bench/`` and
 ``tests/`` links), in a shortened form where the full one is long (``SHORTENED``):
 
-- ``sitl run`` and ``sitl compare`` fly 2 s (``--set duration_s=2`` / ``--duration 2``), JSBSim ones on free ports;
+- ``sitl run`` and ``sitl compare`` fly 2 s (``--set duration_s=2`` / ``--duration 2``), JSBSim ones on free port
+  blocks (base ports 0);
 - benchmarks, the Rerun viewer and synopses (a command with ``[options]``, ``a | b`` or a placeholder such as
   ``SCENARIO`` or ``DIR``) run as ``--help``, and every ``--option`` the page names must be in that help;
 - ``python -m pytest FILE`` only collects (the file is run by the suite itself); ``make TARGET`` is a dry run.
@@ -26,10 +27,11 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
-from _mavlink_util import free_bases
 
 ROOT = Path(__file__).resolve().parent.parent
-PAGES = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
+#: Pages whose commands a test of their own runs (a ground station beside a running plant needs a script).
+OWN_TEST = {"ground-station.md": "tests/test_ground_station_docs.py"}
+PAGES = [p for p in [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))] if p.name not in OWN_TEST]
 SHELL_LANGS = frozenset({"sh", "bash", "shell", "console"})
 PYTHON_LANG = "python"
 VENV_PREFIX = ".venv/bin/"
@@ -137,8 +139,7 @@ class Plan:
 def _jsbsim_ports(scenario: Path) -> list[str]:
     if not scenario.is_file() or tomllib.loads(scenario.read_text()).get("plant") != "jsbsim":
         return []
-    plant, swarm = free_bases()
-    return ["--set", f"mavlink.plant_base_port={plant}", "--set", f"mavlink.swarm_base_port={swarm}"]
+    return ["--set", "mavlink.plant_base_port=0", "--set", "mavlink.swarm_base_port=0"]  # free blocks, any size
 
 
 def _helps(prog: list[str], subs: list[str], options: tuple[str, ...]) -> list[Plan]:
