@@ -102,7 +102,7 @@ def test_an_operator_takes_uav_3_out_of_the_formation_and_gives_it_back(tmp_path
     k = int(plant["ticks_done"])
     col = list(plant["uav_ids"]).index(UAV)
     # while the operator flies, the plant does not fly the agent's commands; before and after, it does
-    applied, sent = plant["a_applied"][:k, col], agent["a_cmd"][:k, list(agent["uav_ids"]).index(UAV)]
+    applied, sent = plant["extra__a_applied"][:k, col], agent["a_cmd"][:k, list(agent["uav_ids"]).index(UAV)]
     take, back = round(T_TAKE_S / dt), round(t_back / dt)
     assert not np.allclose(applied[take + 1:back], sent[take + 1:back], atol=1e-3)
     np.testing.assert_allclose(applied[:take], sent[:take], atol=2e-5)
