@@ -44,7 +44,8 @@ MODE_SETTLE_S = 1.5
 
 #: Known defect (open): in a lockstep run the plant flies the mission (its link events show every waypoint
 #: reached) but MAVSDK's position stream stops following it, so the session waits on a stale position and fails.
-LOCKSTEP_POSITION_STALE = pytest.mark.xfail(reason="MAVSDK's position stream goes stale in a lockstep run", strict=False)
+LOCKSTEP_POSITION_STALE = pytest.mark.xfail(reason="MAVSDK's position stream goes stale in a lockstep run",
+                                            strict=False)
 
 
 @pytest.fixture(params=["wall", pytest.param("lockstep", marks=LOCKSTEP_POSITION_STALE)])
