@@ -104,7 +104,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     out = check_out_dir(Path(args.out) if args.out else Path("runs") / scenario.name)
     progress = _Progress(scenario.name, not args.quiet)
     if scenario.plant == "jsbsim":  # plants and agents as separate processes over MAVLink
-        flight = mavlink_run.fly(scenario, args, out, progress)
+        flight = mavlink_run.fly(args, out, progress)
     else:
         try:
             flight = mavlink_run.Flight(run_scenario(scenario, progress=progress))

@@ -161,8 +161,9 @@ def _sigterm_as_interrupt(signum: int, frame: object) -> None:
     raise KeyboardInterrupt
 
 
-def fly(s: Scenario, args: argparse.Namespace, out_dir: Path, progress: Any) -> Flight:
-    """The ``plant = "jsbsim"`` branch of ``sitl run``."""
+def fly(args: argparse.Namespace, out_dir: Path, progress: Any) -> Flight:
+    """The ``plant = "jsbsim"`` branch of ``sitl run``: the scenario with the run's ``--set`` items and the
+    per-process grouping options."""
     sets = list(getattr(args, "set", None) or [])
     if getattr(args, "plants_per_process", None):
         sets.append(f"mavlink.plants_per_process={args.plants_per_process}")

@@ -128,21 +128,14 @@ class NominalSpec:
     law: str = "paper"
 
 
-@dataclass(frozen=True)
-class LookaheadSpec:
-    """Gains of the lookahead formation law (``controller.formation_law.LookaheadParams``, same names)."""
-
-    lookahead_s: float = 3.0
-    min_lookahead_m: float = 20.0
-    k_course_1_s: float = 0.8
-    k_speed_1_s: float = 1.0
-    k_along_1_s: float = 0.3
-    approach_deg: float = 60.0
-    speed_margin_m_s: float = 2.0
-    cos_floor: float = 0.5
-    pass_m: float = 40.0
-    bypass_range_m: float = 150.0
-    bypass_margin_m: float = 20.0
+#: The ``[lookahead]`` table: the gains of the lookahead formation law, made from
+#: ``controller.formation_law.LookaheadParams`` (same names and defaults; the speed bounds come from ``[bounds]``).
+LookaheadSpec = dataclasses.make_dataclass(
+    "LookaheadSpec",
+    [(f.name, float, dataclasses.field(default=f.default)) for f in dataclasses.fields(LookaheadParams)
+     if f.name not in ("v_min_m_s", "v_max_m_s")],
+    frozen=True,
+)
 
 
 @dataclass(frozen=True)
