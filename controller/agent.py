@@ -105,25 +105,41 @@ class StepOutput:
     e_bound: np.ndarray | None = None
 
 
+@dataclass(frozen=True)
+class Measurement:
+    """What N agents measure at one tick: own position (N, 2) [m], speed (N,) [m/s] and course (N,) [rad],
+    the UAVs each one senses and the static obstacles."""
+
+    position_m: np.ndarray
+    speed_m_s: np.ndarray
+    course_rad: np.ndarray
+    sensed: SensedUavs
+    obstacles: Obstacles
+
+    @property
+    def own_finite(self) -> np.ndarray:
+        """(N,) True where the agent's own state is finite."""
+        p, v, c = self.position_m, self.speed_m_s, self.course_rad
+        return np.isfinite(p[:, 0] + p[:, 1] + v + c)
+
+    def own_filled(self, speed_fill_m_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(own_finite, position, speed, course) with a non-finite own state replaced by the origin, course 0
+        and ``speed_fill_m_s``, so that nothing non-finite reaches a law or a QP."""
+        ok = self.own_finite
+        if ok.all():
+            return ok, self.position_m, self.speed_m_s, self.course_rad
+        return (ok, np.where(ok[:, None], self.position_m, 0.0), np.where(ok, self.speed_m_s, speed_fill_m_s),
+                np.where(ok, self.course_rad, 0.0))
+
+
 class AgentController(Protocol):
     """What the run loop needs of any method (the paper's, or a baseline): memory in, commands out."""
 
     def initial_state(self, position_m: np.ndarray, speed_m_s: np.ndarray, course_rad: np.ndarray,
                       t_s: float) -> AgentState: ...
 
-    def step(
-        self,
-        state: AgentState,
-        position_m: np.ndarray,
-        speed_m_s: np.ndarray,
-        course_rad: np.ndarray,
-        inbox: Inbox,
-        sensed: SensedUavs,
-        obstacles: Obstacles,
-        t_s: float,
-        dt_s: float,
-        clock: Callable[[], float] | None = None,
-    ) -> tuple[AgentState, StepOutput]: ...
+    def step(self, state: AgentState, meas: Measurement, inbox: Inbox, t_s: float, dt_s: float,
+             clock: Callable[[], float] | None = None) -> tuple[AgentState, StepOutput]: ...
 
 
 class FormationController:
@@ -183,46 +199,22 @@ class FormationController:
             collision_weight=weight,
         )
 
-    def step(
-        self,
-        state: AgentState,
-        position_m: np.ndarray,
-        speed_m_s: np.ndarray,
-        course_rad: np.ndarray,
-        inbox: Inbox,
-        sensed: SensedUavs,
-        obstacles: Obstacles,
-        t_s: float,
-        dt_s: float,
-        clock: Callable[[], float] | None = None,
-    ) -> tuple[AgentState, StepOutput]:
-        """One step of N agents: own position (N, 2), speed (N,), course (N,); returns the next memory and
-        the commands to hold over [t_s, t_s + dt_s].  The same as :meth:`act` then :meth:`advance`."""
-        state, out = self.act(state, position_m, speed_m_s, course_rad, sensed, obstacles, dt_s, clock)
+    def step(self, state: AgentState, meas: Measurement, inbox: Inbox, t_s: float, dt_s: float,
+             clock: Callable[[], float] | None = None) -> tuple[AgentState, StepOutput]:
+        """One step of N agents from what they measure at ``t_s``; returns the next memory and the commands to
+        hold over [t_s, t_s + dt_s].  The same as :meth:`act` then :meth:`advance`."""
+        state, out = self.act(state, meas, dt_s, clock)
         return self.advance(state, inbox, t_s, dt_s), out
 
-    def act(
-        self,
-        state: AgentState,
-        position_m: np.ndarray,
-        speed_m_s: np.ndarray,
-        course_rad: np.ndarray,
-        sensed: SensedUavs,
-        obstacles: Obstacles,
-        dt_s: float,
-        clock: Callable[[], float] | None = None,
-    ) -> tuple[AgentState, StepOutput]:
+    def act(self, state: AgentState, meas: Measurement, dt_s: float,
+            clock: Callable[[], float] | None = None) -> tuple[AgentState, StepOutput]:
         """Steps 1-3 for N agents: the commands to hold over the next ``dt_s`` [s], and the memory with the
         nominal filter advanced (the leader estimates still those of now: :meth:`advance` moves them on).
 
         The estimates a command uses are those of now, so a process that has sent the command can run
         :meth:`advance` while its plant flies the tick."""
-        own_ok = np.isfinite(position_m[:, 0] + position_m[:, 1] + speed_m_s + course_rad)
-        pos, spd, crs = position_m, speed_m_s, course_rad
-        if not own_ok.all():
-            pos = np.where(own_ok[:, None], position_m, 0.0)
-            spd = np.where(own_ok, speed_m_s, self.params.hocbf.v_centre_m_s)
-            crs = np.where(own_ok, course_rad, 0.0)
+        own_ok, pos, spd, crs = meas.own_filled(self.params.hocbf.v_centre_m_s)
+        sensed, obstacles = meas.sensed, meas.obstacles
         if self.params.law == "lookahead":
             nom = lookahead_step(pos, spd, crs, self.offset_d_m, state.estimate, state.phi, self.params.lookahead,
                                  obstacles)
@@ -238,8 +230,8 @@ class FormationController:
             rows = self.rows(pos, spd, crs, sensed, obstacles)
         else:
             d_state = state.extra if isinstance(state.extra, DobState) else DobState.start(spd.shape[0])
-            d_state = observe(d_state, dob, np.where(own_ok, speed_m_s, np.nan), np.where(own_ok, course_rad, np.nan),
-                              dt_s)
+            d_state = observe(d_state, dob, np.where(own_ok, meas.speed_m_s, np.nan),
+                              np.where(own_ok, meas.course_rad, np.nan), dt_s)
             d_hat, e_bound = d_state.d_hat, dob.bound(d_state.n_measured, dt_s)
             rows = self._observer_rows(pos, spd, crs, sensed, obstacles, d_state, e_bound, dt_s)
             u_ref = u_nom - d_state.d_slow
@@ -259,7 +251,7 @@ class FormationController:
             e_bound=e_bound,
         )
         if d_state is not None:
-            return replace(state, phi=phi_next, extra=remember(d_state, speed_m_s, course_rad, u)), out
+            return replace(state, phi=phi_next, extra=remember(d_state, meas.speed_m_s, meas.course_rad, u)), out
         return replace(state, phi=phi_next), out
 
     def _observer_rows(self, pos: np.ndarray, spd: np.ndarray, crs: np.ndarray, sensed: SensedUavs,

@@ -45,7 +45,7 @@ import numpy as np
 import osqp
 from scipy import sparse
 
-from controller.agent import AgentState, StepOutput
+from controller.agent import AgentState, Measurement, StepOutput
 from controller.config import ConfigError, check_fields
 from controller.geometry import wrap_angle
 from controller.hocbf import MIN_RANGE_M
@@ -305,27 +305,15 @@ class DmpcController:
                          u_prev=np.zeros((n, NU)))
         return AgentState(estimate=est, phi=np.zeros(n), extra=mem)
 
-    def step(
-        self,
-        state: AgentState,
-        position_m: np.ndarray,
-        speed_m_s: np.ndarray,
-        course_rad: np.ndarray,
-        inbox: Inbox,
-        sensed: SensedUavs,
-        obstacles: Obstacles,
-        t_s: float,
-        dt_s: float,
-        clock: Callable[[], float] | None = None,
-    ) -> tuple[AgentState, StepOutput]:
+    def step(self, state: AgentState, meas: Measurement, inbox: Inbox, t_s: float, dt_s: float,
+             clock: Callable[[], float] | None = None) -> tuple[AgentState, StepOutput]:
         """One control step of N UAVs (shapes as in :class:`~controller.agent.FormationController`)."""
         p = self.params
         mem: DmpcMemory = state.extra
-        n, h_steps, hs = speed_m_s.shape[0], p.horizon_steps, p.step_s
-        own_ok = np.all(np.isfinite(position_m), axis=1) & np.isfinite(speed_m_s) & np.isfinite(course_rad)
-        z0 = np.column_stack([np.where(own_ok[:, None], position_m, 0.0),
-                              np.where(own_ok, speed_m_s, 0.5 * (p.v_min_m_s + p.v_max_m_s)),
-                              np.where(own_ok, course_rad, 0.0)])
+        n, h_steps, hs = meas.speed_m_s.shape[0], p.horizon_steps, p.step_s
+        own_ok, pos, spd, crs = meas.own_filled(0.5 * (p.v_min_m_s + p.v_max_m_s))
+        sensed, obstacles = meas.sensed, meas.obstacles
+        z0 = np.column_stack([pos, spd, crs])
         times = t_s + hs * np.arange(1, h_steps + 1)
         u_bar = shift_inputs(mem.u_plan, (t_s - mem.t_plan_s) / hs)
         ref_pos, ref_v, ref_th = self._reference(state.estimate, t_s, times)

@@ -26,11 +26,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from controller.agent import AgentState, StepOutput
+from controller.agent import AgentState, Measurement, StepOutput
 from controller.config import ConfigError, check_fields
 from controller.geometry import wrap_angle
 from controller.hocbf import MIN_RANGE_M
-from controller.neighbours import Obstacles, SensedUavs
 from controller.observer import Inbox, ObserverParams, initial_estimate, observer_step
 from controller.qp import QpParams, QpSolution
 
@@ -116,26 +115,13 @@ class PotentialFieldController:
         est = initial_estimate(position_m, speed_m_s, course_rad, self.offset_d_m, t_s)
         return AgentState(estimate=est, phi=np.zeros(speed_m_s.shape[0]))
 
-    def step(
-        self,
-        state: AgentState,
-        position_m: np.ndarray,
-        speed_m_s: np.ndarray,
-        course_rad: np.ndarray,
-        inbox: Inbox,
-        sensed: SensedUavs,
-        obstacles: Obstacles,
-        t_s: float,
-        dt_s: float,
-        clock: Callable[[], float] | None = None,
-    ) -> tuple[AgentState, StepOutput]:
+    def step(self, state: AgentState, meas: Measurement, inbox: Inbox, t_s: float, dt_s: float,
+             clock: Callable[[], float] | None = None) -> tuple[AgentState, StepOutput]:
         """One step of N agents (shapes as in :class:`~controller.agent.FormationController`)."""
         p = self.params
-        n = speed_m_s.shape[0]
-        own_ok = np.all(np.isfinite(position_m), axis=1) & np.isfinite(speed_m_s) & np.isfinite(course_rad)
-        pos = np.where(own_ok[:, None], position_m, 0.0)
-        spd = np.where(own_ok, speed_m_s, 0.5 * (p.v_min_m_s + p.v_max_m_s))
-        crs = np.where(own_ok, course_rad, 0.0)
+        n = meas.speed_m_s.shape[0]
+        own_ok, pos, spd, crs = meas.own_filled(0.5 * (p.v_min_m_s + p.v_max_m_s))
+        sensed, obstacles = meas.sensed, meas.obstacles
         t0 = clock() if clock is not None else 0.0
         est = state.estimate
         slot = est.position_m - self.offset_d_m

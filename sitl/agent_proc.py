@@ -36,7 +36,7 @@ from bridge.lockstep import TickClock
 from bridge.mapping import MotionCommand, PlanarFix, SwarmPacket
 from bridge.swarm import NetworkModel, SwarmHub
 from bridge.wire import Address, mavlink
-from controller.agent import AgentState, FormationController, StepOutput
+from controller.agent import AgentState, FormationController, Measurement, StepOutput
 from controller.neighbours import GRID_MIN_UAVS, SensedUavs
 from controller.observer import Inbox, InboxRouter, LeaderEstimate
 from controller.staleness import predict_states, sense_stale, sense_stale_batch, stack_sensed
@@ -264,9 +264,9 @@ class AgentProcess:
         """The commands of tick k, sent at once; returns them and the wall time they took [s]."""
         assert self.state is not None
         t0 = time.perf_counter()
-        self.state, out = self.ctrl.act(self.state, tick.position_m, tick.speed_m_s, tick.course_rad,
-                                        self.ears.sensed_from(heard, tick.fixes), self.obstacles,
-                                        self.s.control_dt_s, time.perf_counter)
+        self.state, out = self.ctrl.act(self.state, Measurement(
+            tick.position_m, tick.speed_m_s, tick.course_rad, self.ears.sensed_from(heard, tick.fixes), self.obstacles),
+            self.s.control_dt_s, time.perf_counter)
         act_s = time.perf_counter() - t0
         for r, link in enumerate(self.links):
             link.send(MotionCommand(tick.fixes[r].time_ms, float(out.u[r, 0]), float(out.u[r, 1])),

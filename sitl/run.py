@@ -16,7 +16,7 @@ import numpy as np
 
 from aircraft.base import Plant
 from aircraft.kinematic import UnicyclePlant
-from controller.agent import AgentController
+from controller.agent import AgentController, Measurement
 from controller.neighbours import sense_uavs
 from controller.observer import InboxRouter, LeaderEstimate
 from sitl.inproc_link import InProcessLink
@@ -93,7 +93,8 @@ def run_scenario(
                 link.publish(k, est, leader_message(lead, t), pos, st.speed_m_s, st.course_rad)
                 inbox, sensed = link.inbox(k), link.sensed(k)
             t_step = clock()
-            state, out = ctrl.step(state, pos, st.speed_m_s, st.course_rad, inbox, sensed, obstacles, t, dt, clock)
+            meas = Measurement(pos, st.speed_m_s, st.course_rad, sensed, obstacles)
+            state, out = ctrl.step(state, meas, inbox, t, dt, clock)
             step_s = clock() - t_step
             plant.step(out.u[:, 0], out.u[:, 1], dt)
             tel = plant.telemetry()

@@ -282,6 +282,7 @@ def test_residual_report_says_exceeded_when_the_assumed_bound_fails():
 def test_a_non_finite_own_state_neither_reaches_the_command_nor_poisons_the_observer():
     from pathlib import Path
 
+    from controller.agent import Measurement
     from controller.neighbours import sense_uavs
     from sitl.methods import build_controller
     from sitl.scenario import DisturbanceObserverSpec, load_scenario
@@ -296,7 +297,8 @@ def test_a_non_finite_own_state_neither_reaches_the_command_nor_poisons_the_obse
         spd_k = spd.copy()
         if k == 3:
             spd_k[1] = np.nan  # one bad fix of UAV 2
-        state, out = ctrl.act(state, pos, spd_k, crs, sense_uavs(pos, spd, crs, 50.0), s.obstacles(), s.control_dt_s)
+        meas = Measurement(pos, spd_k, crs, sense_uavs(pos, spd, crs, 50.0), s.obstacles())
+        state, out = ctrl.act(state, meas, s.control_dt_s)
         assert np.all(np.isfinite(out.u)) and np.all(np.isfinite(out.d_hat)) and np.all(np.isfinite(out.e_bound))
         spd = spd + s.control_dt_s * out.u[:, 0]  # a plant that follows the command exactly: no residual
         pos = pos + s.control_dt_s * spd[:, None] * np.stack([np.cos(crs), np.sin(crs)], axis=1)

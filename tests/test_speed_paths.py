@@ -22,7 +22,7 @@ from bridge.lockstep import TickClock
 from bridge.mapping import PlanarFix, SwarmPacket, encode_swarm, swarm_packet
 from bridge.swarm import as_received
 from bridge.wire import COMP_AGENT, decode, new_codec
-from controller.agent import FormationController
+from controller.agent import FormationController, Measurement
 from controller.neighbours import SensedUavs, sense_uavs
 from controller.observer import Inbox, InboxRouter, LeaderEstimate
 from controller.staleness import StalenessParams, sense_stale
@@ -164,8 +164,9 @@ def test_act_then_advance_is_step() -> None:
                               rng.uniform(-1, 1, (n, kk)), rng.normal(0, 0.1, (n, kk)), np.full((n, kk), t))
         inbox = Inbox(router.weight, msgs)
         sensed = sense_uavs(pos, spd, crs, s.safety.sensing_radius_m)
-        want_state, want = ctrl.step(state, pos, spd, crs, inbox, sensed, obstacles, t, s.control_dt_s)
-        mid, got = ctrl.act(state, pos, spd, crs, sensed, obstacles, s.control_dt_s)
+        want_state, want = ctrl.step(state, Measurement(pos, spd, crs, sensed, obstacles), inbox, t,
+                                     s.control_dt_s)
+        mid, got = ctrl.act(state, Measurement(pos, spd, crs, sensed, obstacles), s.control_dt_s)
         assert np.array_equal(got.u, want.u) and np.array_equal(got.u_nom, want.u_nom)
         assert mid.estimate is state.estimate  # the command used the estimate of now
         got_state = ctrl.advance(mid, inbox, t, s.control_dt_s)
