@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from controller.agent import FormationController
+from sitl.builders import controller_params
 from sitl.generate import grid_formation, scenario_from_dict
 from sitl.run import run_scenario
 from sitl.scenario import Scenario, load_scenario
@@ -31,7 +32,7 @@ GRID_SPACING_M = 6.0
 
 def timed_run(s: Scenario, solver: str) -> tuple[float, float, float]:
     """(controller step per UAV [us], QP per UAV [us], wall time of the run [s])."""
-    params = dataclasses.replace(s.controller_params(), solver=solver)
+    params = dataclasses.replace(controller_params(s), solver=solver)
     ctrl = TimedController(FormationController(params, s.offsets_d_m()))
     log = run_scenario(s, controller=ctrl)
     per = ctrl.calls * s.n_uav

@@ -27,6 +27,7 @@ import numpy as np
 
 from aircraft.kinematic import UnicyclePlant
 from controller.hocbf import barrier_geometry, intersample_dip_bound_m, psi_bar_1
+from sitl.builders import disturbance_model, hocbf_params
 from sitl.run import run_scenario
 from sitl.scenario import Scenario
 
@@ -80,7 +81,7 @@ def _dip(h: np.ndarray) -> float:
 
 def intersample_stats(s: Scenario, pieces: int = DEFAULT_PIECES) -> IntersampleStats:
     """Fly ``s`` (kinematic plant) with fine samples and measure the barriers between ticks."""
-    plant = SubsampledPlant(s.initial_state(), s.disturbance_model(), pieces, s.kinematic.substeps)
+    plant = SubsampledPlant(s.initial_state(), disturbance_model(s), pieces, s.kinematic.substeps)
     run_scenario(s, plant=plant)
     track = np.stack(plant.track)  # (T, P + 1, N, 4)
     pos = track[..., :2]
@@ -91,7 +92,7 @@ def intersample_stats(s: Scenario, pieces: int = DEFAULT_PIECES) -> IntersampleS
     obst = s.obstacles()
     dc = pos[:, :, :, None, :] - obst.centre_m[None, None, None]
     h_obst = np.hypot(dc[..., 0], dc[..., 1]) - obst.safe_radius_m  # (T, P + 1, N, M)
-    hp = s.hocbf_params()
+    hp = hocbf_params(s)
     b = s.bounds
     flat = track.reshape(-1, n, 4)
     p_o = np.repeat(flat[:, None, :, :2], n, axis=1).reshape(-1, n, 2)

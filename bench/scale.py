@@ -19,6 +19,7 @@ import os
 from pathlib import Path
 
 from controller.agent import FormationController
+from sitl.builders import controller_params
 from sitl.generate import grid_formation, scenario_from_dict
 from sitl.metrics import summarize
 from sitl.run import run_scenario
@@ -48,7 +49,7 @@ def main() -> None:
         best_ctrl = best_wall = math.inf
         summary = None
         for _ in range(args.repeats):
-            ctrl = TimedController(FormationController(s.controller_params(), s.offsets_d_m()))
+            ctrl = TimedController(FormationController(controller_params(s), s.offsets_d_m()))
             log = run_scenario(s, controller=ctrl)
             best_ctrl = min(best_ctrl, ctrl.step_s / ctrl.calls)
             best_wall = min(best_wall, log.wall_time_s / s.n_ticks)

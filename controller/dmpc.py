@@ -46,7 +46,7 @@ import osqp
 from scipy import sparse
 
 from controller.agent import AgentState, Measurement, StepOutput
-from controller.config import ConfigError, check_fields
+from controller.dmpc_params import DmpcParams
 from controller.geometry import wrap_angle
 from controller.hocbf import MIN_RANGE_M
 from controller.neighbours import Obstacles, SensedUavs
@@ -61,55 +61,6 @@ ACTIVE_TOL_M = 1e-3
 SLACK_TOL_M = 1e-3
 #: Placeholder written into every structural entry at setup (OSQP keeps the pattern; values come by update).
 PATTERN_VALUE = 1.0
-
-
-@dataclass(frozen=True)
-class DmpcParams:
-    """Horizon, weights and solver settings of the distributed MPC (units in the names; weights per unit^2).
-
-    ``horizon_steps`` H and ``step_s`` h give a horizon of H h seconds; ``sqp_iterations`` rounds of
-    linearise-and-solve per control step; ``delay_ticks``: swarm-link delay of shared plans beyond the one tick
-    a plan needs to be made; bounds as in the proposed method.
-    """
-
-    horizon_steps: int
-    step_s: float
-    sqp_iterations: int
-    w_pos: float
-    w_speed: float
-    w_heading: float
-    w_a: float
-    w_omega: float
-    w_da: float
-    w_domega: float
-    terminal_weight: float
-    slack_l1: float
-    slack_l2: float
-    margin_m: float
-    d_s_m: float
-    v_min_m_s: float
-    v_max_m_s: float
-    delay_ticks: int = 0
-    speed_margin_m_s: float = 0.0
-    osqp_eps: float = 1e-5
-    osqp_max_iter: int = 4000
-
-    def __post_init__(self) -> None:
-        for name in ("horizon_steps", "sqp_iterations", "osqp_max_iter"):
-            if getattr(self, name) < 1:
-                raise ConfigError(f"{name} must be >= 1, got {getattr(self, name)}")
-        if self.delay_ticks < 0:
-            raise ConfigError(f"delay_ticks must be >= 0, got {self.delay_ticks}")
-        check_fields(self, ("step_s", "d_s_m", "v_min_m_s", "v_max_m_s", "terminal_weight", "osqp_eps", "slack_l1",
-                            "slack_l2"))
-        check_fields(self, ("w_pos", "w_speed", "w_heading", "w_a", "w_omega", "w_da", "w_domega", "margin_m",
-                            "speed_margin_m_s"), zero_ok=True)
-        if self.v_min_m_s + self.speed_margin_m_s >= self.v_max_m_s - self.speed_margin_m_s:
-            raise ConfigError("v_min_m_s + speed_margin_m_s must be below v_max_m_s - speed_margin_m_s")
-
-    @property
-    def horizon_s(self) -> float:
-        return self.horizon_steps * self.step_s
 
 
 # ---- the model ------------------------------------------------------------------------------------------------

@@ -44,15 +44,15 @@ class PotentialFieldParams:
     [1/s]: speed and heading gains; ``d_s_m`` [m]: UAV safety distance; speed bounds [m/s] shape v_d.
     """
 
-    k_att_1_s: float
-    k_rep_m4_s: float
-    influence_m: float
-    min_clearance_m: float
-    k_speed_1_s: float
-    k_heading_1_s: float
     d_s_m: float
     v_min_m_s: float
     v_max_m_s: float
+    k_att_1_s: float = 0.5
+    k_rep_m4_s: float = 0.5
+    influence_m: float = 4.0
+    min_clearance_m: float = 0.05
+    k_speed_1_s: float = 2.0
+    k_heading_1_s: float = 2.0
 
     def __post_init__(self) -> None:
         check_fields(self, ("k_att_1_s", "k_rep_m4_s", "influence_m", "min_clearance_m", "k_speed_1_s",

@@ -36,14 +36,13 @@ from bridge.lockstep import TickClock
 from bridge.mapping import MotionCommand, PlanarFix, SwarmPacket
 from bridge.swarm import NetworkModel, SwarmHub
 from bridge.wire import Address, mavlink
-from controller.agent import AgentState, FormationController, Measurement, StepOutput
+from controller.agent import AgentState, Measurement, StepOutput
 from controller.neighbours import GRID_MIN_UAVS, SensedUavs
 from controller.observer import Inbox, InboxRouter, LeaderEstimate
 from controller.staleness import predict_states, sense_stale, sense_stale_batch, stack_sensed
-from sitl.inproc_link import staleness_params
+from sitl.builders import build_group_controller, staleness_params, tick_clock
 from sitl.leader import LeaderTrajectory
 from sitl.parts import PartWriter
-from sitl.plant_proc import tick_clock
 from sitl.run import leader_message
 from sitl.runlog import RunLog
 from sitl.scenario import Scenario
@@ -66,12 +65,6 @@ class AgentProcessOptions:
     part_path: Path | None = None
     signing_key: bytes | None = None  #: the run's key (from the supervisor); None: the scenario's, if any
     report: Callable[[str], None] | None = None  #: where a started-by-hand process says what it does
-
-
-def build_group_controller(s: Scenario, idx: np.ndarray) -> FormationController:
-    """The scenario's controller for the followers ``idx`` (0-based)."""
-    ctrl = FormationController(s.controller_params(), s.offsets_d_m()[idx])
-    return ctrl.with_rows(s.hocbf_params(robust=False)) if s.method == "hocbf_nonrobust" else ctrl
 
 
 def _newest_common_tick(links: list[AgentLink]) -> int:

@@ -17,8 +17,9 @@ from sitl import mavlink_run
 from sitl.metrics import summarize, write_json_atomic
 from sitl.outputs import check_out_dir, write_text_atomic
 from sitl.run import run_scenario
-from sitl.scenario import DISTURBANCES, load_scenario
+from sitl.scenario import load_scenario
 from sitl.schema import ScenarioError
+from sitl.tables import DISTURBANCES
 
 EXIT_BAD_INPUT = 2
 EXIT_INTERRUPTED = 130
@@ -170,7 +171,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
         mavlink_runner,
         write_table,
     )
-    from sitl.scenario import MAVLINK_METHODS
+    from sitl.tables import MAVLINK_METHODS
 
     scenario = load_scenario(args.scenario, args.set or [])
     known = MAVLINK_METHODS if scenario.plant == "jsbsim" else COMPARE_METHODS + EXTRA_METHODS

@@ -25,12 +25,13 @@ from typing import Any
 import numpy as np
 
 from controller.hocbf import barrier_geometry, psi_1, speed_barrier
-from sitl.methods import build_controller
+from sitl.builders import build_controller, hocbf_params
 from sitl.metrics import summarize
 from sitl.outputs import write_text_atomic
 from sitl.run import RunLog, run_scenario
 from sitl.safety import obstacle_clearance, pairwise_separation
-from sitl.scenario import DISTURBANCES, DOB_METHOD, MAVLINK_METHODS, Scenario, load_scenario
+from sitl.scenario import Scenario, load_scenario
+from sitl.tables import DISTURBANCES, DOB_METHOD, MAVLINK_METHODS
 
 log = logging.getLogger(__name__)
 
@@ -66,7 +67,7 @@ def barrier_minima(s: Scenario, run: RunLog) -> dict[str, float | None]:
     pos, spd, crs = run.position_m[: k + 1], run.speed_m_s[: k + 1], run.course_rad[: k + 1]
     t1, n = pos.shape[0], pos.shape[1]
     obst = s.obstacles()
-    hp = s.hocbf_params()
+    hp = hocbf_params(s)
     out: dict[str, float | None] = {"h_pair_m": None, "h_obstacle_m": None, "psi1_pair": None,
                                     "psi1_obstacle": None}
     flat_p, flat_v, flat_th = pos.reshape(-1, 2), spd.reshape(-1), crs.reshape(-1)

@@ -14,7 +14,8 @@ import numpy as np
 
 from aircraft.base import PlanarState, Plant, PlantEvent, PlantTelemetry
 from aircraft.jsbsim_plant import JsbsimPlant, JsbsimPlantConfig
-from sitl.scenario import Scenario, params_from_spec
+from sitl.builders import params_from_spec
+from sitl.scenario import Scenario
 
 
 def uav_seed(s: Scenario, uav_id: int) -> int:

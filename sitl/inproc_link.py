@@ -16,18 +16,12 @@ import numpy as np
 from bridge.swarm import NetworkModel
 from controller.neighbours import SensedUavs
 from controller.observer import Inbox, InboxRouter, LeaderEstimate
-from controller.staleness import StalenessParams, sense_stale, stack_sensed
+from controller.staleness import sense_stale, stack_sensed
+from sitl.builders import staleness_params
 from sitl.scenario import Scenario
 
 #: The leader's sender id on the swarm link (UAV ids are 1..N), as in ``sitl.agent_proc``.
 LEADER_ID = 0
-
-
-def staleness_params(s: Scenario) -> StalenessParams:
-    """The motion bounds of the staleness rule from a scenario (the disturbance bounds the method assumes)."""
-    hp = s.hocbf_params(robust=s.method != "hocbf_nonrobust")
-    return StalenessParams(s.bounds.v_max_m_s, s.bounds.a_max_m_s2, s.bounds.omega_max_rad_s,
-                           hp.da_max_m_s2, hp.dw_max_rad_s)
 
 
 class InProcessLink:

@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from controller.geometry import wrap_angle
-from sitl.scenario import LeaderSpec
+from sitl.tables import LeaderSpec
 
 #: Integration grid of the leader position [s].
 LEADER_STEP_S = 0.001

@@ -9,10 +9,12 @@ from typing import Any
 
 import numpy as np
 
+from sitl.builders import hocbf_params
 from sitl.outputs import write_text_atomic
 from sitl.run import RunLog
 from sitl.safety import safety_trace
-from sitl.scenario import DOB_METHOD, Scenario
+from sitl.scenario import Scenario
+from sitl.tables import DOB_METHOD
 
 #: Tolerance of the bound checks (numerical round-off, not a margin).
 BOUND_TOL = 1e-9
@@ -185,7 +187,7 @@ def residual_report(s: Scenario, log: RunLog) -> dict[str, Any]:
         d = d - np.stack([log.d_hat_a[:k], log.d_hat_omega[:k]], axis=-1)
         bound = np.stack([log.e_bound_a[:k], log.e_bound_omega[:k]], axis=-1)
     else:  # the non-robust rows assume no residual at all
-        hp = s.hocbf_params(robust=s.method != "hocbf_nonrobust")
+        hp = hocbf_params(s, robust=s.method != "hocbf_nonrobust")
         bound = np.broadcast_to(np.array([hp.da_max_m_s2, hp.dw_max_rad_s]), d.shape)
     names = ("a_m_s2", "omega_rad_s")
     per_uav = [{"uav": i + 1, **{names[c]: _residual_channel(d[:, i, c], bound[:, i, c]) for c in (0, 1)}}

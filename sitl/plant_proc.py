@@ -26,11 +26,12 @@ from pathlib import Path
 import numpy as np
 
 from aircraft.jsbsim_plant import JsbsimPlant
-from bridge.commands import FAILSAFE, CommandLimits
-from bridge.lockstep import TickClock, WallPacer
+from bridge.commands import FAILSAFE
+from bridge.lockstep import WallPacer
 from bridge.mapping import AuxSample, VehicleSample
 from bridge.plant_endpoint import Home, PlantEndpoint, poll_all, wait_ready
 from bridge.wire import Address
+from sitl.builders import command_limits, tick_clock
 from sitl.fleet import build_plants
 from sitl.parts import EXTRA_PREFIX, PartWriter, ProgressWriter
 from sitl.scenario import Scenario
@@ -55,16 +56,6 @@ class PlantProcessOptions:
     progress_path: Path | None = None
     signing_key: bytes | None = None  #: the run's key (from the supervisor); None: the scenario's, if any
     report: Callable[[str], None] | None = None  #: where a started-by-hand process says what it does
-
-
-def command_limits(s: Scenario) -> CommandLimits:
-    b = s.bounds
-    return CommandLimits(b.a_max_m_s2, b.omega_max_rad_s, b.v_min_m_s, b.v_max_m_s)
-
-
-def tick_clock(s: Scenario) -> TickClock:
-    m = s.mavlink
-    return TickClock.from_seconds(s.control_dt_s, m.clock, m.resend_s, m.timeout_s, m.busy_wait_s)
 
 
 def _samples(plant: JsbsimPlant, time_ms: int, home_alt_m: float,

@@ -16,8 +16,9 @@ from dataclasses import replace
 from types import TracebackType
 
 from bridge.wire import Address, InheritedSockets, LinkError, bind_udp
-from sitl.scenario import AUTO_PORT, Scenario
+from sitl.scenario import Scenario
 from sitl.schema import ScenarioError
+from sitl.tables import AUTO_PORT
 
 #: Where a free block of ports is looked for when a base port is 0 (above the usual ephemeral range's start).
 AUTO_PORT_RANGE = (20000, 30000)

@@ -19,9 +19,9 @@ from aircraft.kinematic import UnicyclePlant
 from controller.agent import AgentController, Measurement
 from controller.neighbours import sense_uavs
 from controller.observer import InboxRouter, LeaderEstimate
+from sitl.builders import build_controller, disturbance_model
 from sitl.inproc_link import InProcessLink
 from sitl.leader import LeaderTrajectory
-from sitl.methods import build_controller
 from sitl.runlog import RunLog
 from sitl.scenario import Scenario
 
@@ -32,7 +32,7 @@ ProgressFn = Callable[[int, int], None]
 
 def build_plant(s: Scenario) -> Plant:
     """The plant a scenario names (the kinematic unicycle here)."""
-    return UnicyclePlant(s.initial_state(), s.disturbance_model(), substeps=s.kinematic.substeps)
+    return UnicyclePlant(s.initial_state(), disturbance_model(s), substeps=s.kinematic.substeps)
 
 
 def leader_message(leader_row: np.ndarray, t_s: float) -> LeaderEstimate:

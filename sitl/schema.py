@@ -105,3 +105,29 @@ def load_table(cls: type[T], table: dict[str, Any], path: str = "") -> T:
 
 def _join(path: str, name: str) -> str:
     return f"{path}.{name}" if path else name
+
+
+def table_of(cls: type, name: str, doc: str, *, keep: tuple[str, ...] = (), drop: tuple[str, ...] = (),
+             defaults: dict[str, Any] | None = None, extra: tuple[tuple[str, Any, Any], ...] = ()) -> type:
+    """A scenario table's dataclass made from the fields of ``cls``: same names, types and defaults, so that they
+    are written once, in ``cls``.  ``keep`` (all when empty) and ``drop`` choose the fields (those the scenario
+    fills in from other tables are dropped); ``defaults`` replaces a default where the file's differs on purpose;
+    ``extra`` adds (name, type, default) fields that only the file has."""
+    hints = typing.get_type_hints(cls)
+    defaults = defaults or {}
+    fields: list[tuple[str, Any, Any]] = []
+    for f in dataclasses.fields(cls):
+        if f.name in drop or (keep and f.name not in keep):
+            continue
+        if f.name in defaults:
+            fields.append((f.name, hints[f.name], dataclasses.field(default=defaults[f.name])))
+        elif f.default is not dataclasses.MISSING:
+            fields.append((f.name, hints[f.name], dataclasses.field(default=f.default)))
+        elif f.default_factory is not dataclasses.MISSING:
+            fields.append((f.name, hints[f.name], dataclasses.field(default_factory=f.default_factory)))
+        else:
+            fields.append((f.name, hints[f.name]))
+    fields += [(n, tp, dataclasses.field(default=d)) for n, tp, d in extra]
+    return dataclasses.make_dataclass(name, fields, frozen=True,
+                                      namespace={"__doc__": doc, "__module__": "sitl.tables"})
+

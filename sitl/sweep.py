@@ -32,8 +32,8 @@ from sitl.metrics import summarize, write_json_atomic
 from sitl.outputs import check_out_dir, write_text_atomic
 from sitl.overrides import KEY_PATTERN, assign, parse_value, read_table
 from sitl.run import run_scenario
-from sitl.scenario import AUTO_PORT
 from sitl.schema import ScenarioError
+from sitl.tables import AUTO_PORT
 
 log = logging.getLogger(__name__)
 

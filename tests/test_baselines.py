@@ -14,10 +14,11 @@ from controller.dmpc import SLACK_TOL_M, DmpcController, predict_positions, rk4_
 from controller.geometry import wrap_angle
 from controller.neighbours import sense_uavs
 from controller.potential_field import PotentialFieldController
+from sitl.builders import build_controller
 from sitl.compare import method_row
-from sitl.methods import build_controller
 from sitl.run import run_scenario
-from sitl.scenario import Scenario, UavSpec, load_scenario
+from sitl.scenario import Scenario, load_scenario
+from sitl.tables import UavSpec
 
 SCENARIOS = Path(__file__).resolve().parent.parent / "scenarios"
 N_RANDOM_STATES = 200
@@ -237,8 +238,8 @@ def test_mpc_uses_neighbour_plans_one_tick_old(mpc_crossing) -> None:
 
 
 def test_scenario_rejects_a_short_mpc_horizon() -> None:
-    from sitl.scenario import validate
     from sitl.schema import ScenarioError
+    from sitl.validation import validate
 
     s = _paper()
     with pytest.raises(ScenarioError, match=r"dmpc\.horizon_steps"):

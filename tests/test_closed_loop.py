@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from controller.neighbours import sense_uavs
-from sitl.methods import build_controller
+from sitl.builders import build_controller
 from sitl.metrics import summarize
 from sitl.run import run_scenario
 from sitl.safety import obstacle_clearance, pairwise_separation

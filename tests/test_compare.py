@@ -14,9 +14,9 @@ import pytest
 from tomlgen import toml_dumps
 
 from aircraft.disturbance import ADVERSARY_CANDIDATES, AdversarialDisturbance
+from sitl.builders import build_controller, disturbance_model
 from sitl.cli import main
 from sitl.compare import COMPARE_METHODS, PAPER_TABLE1, barrier_minima, compare_methods, render_markdown, write_table
-from sitl.methods import build_controller
 from sitl.run import run_scenario
 from sitl.safety import pairwise_separation
 from sitl.scenario import Scenario, load_scenario
@@ -104,8 +104,8 @@ def test_cli_compare_writes_the_table(tmp_path) -> None:
 def test_adversary_stays_in_bounds_and_is_deterministic() -> None:
     s = _with(_load("paper_5uav"), disturbance="adversarial")
     rng = np.random.default_rng(11)
-    a = s.disturbance_model()
-    b = s.disturbance_model()
+    a = disturbance_model(s)
+    b = disturbance_model(s)
     assert isinstance(a, AdversarialDisturbance)
     hold = s.adversary.hold_s
     for k in range(40):

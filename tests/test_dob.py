@@ -231,7 +231,9 @@ def test_dob_hocbf_flies_the_paper_case_with_its_residual_inside_the_bound():
 
     from sitl.metrics import summarize
     from sitl.run import run_scenario
-    from sitl.scenario import DisturbanceObserverSpec, InputModelSpec, load_scenario, validate
+    from sitl.scenario import load_scenario
+    from sitl.tables import DisturbanceObserverSpec, InputModelSpec
+    from sitl.validation import validate
 
     base = load_scenario(Path(__file__).resolve().parent.parent / "scenarios" / "paper_5uav.toml")
     d = base.disturbance  # sinusoid: |d'| <= amplitude * rate; twice that covers the plant's start-of-tick log
@@ -284,8 +286,9 @@ def test_a_non_finite_own_state_neither_reaches_the_command_nor_poisons_the_obse
 
     from controller.agent import Measurement
     from controller.neighbours import sense_uavs
-    from sitl.methods import build_controller
-    from sitl.scenario import DisturbanceObserverSpec, load_scenario
+    from sitl.builders import build_controller
+    from sitl.scenario import load_scenario
+    from sitl.tables import DisturbanceObserverSpec
 
     base = load_scenario(Path(__file__).resolve().parent.parent / "scenarios" / "paper_5uav.toml")
     s = dataclasses.replace(base, method="dob_hocbf", disturbance_observer=DisturbanceObserverSpec(1.0, 0.2))

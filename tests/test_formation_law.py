@@ -21,6 +21,7 @@ from controller.formation_law import (
     lookahead_step,
 )
 from controller.observer import LeaderEstimate
+from sitl.builders import controller_params
 from sitl.scenario import load_scenario, scenario_from_table
 from sitl.schema import ScenarioError
 
@@ -147,8 +148,8 @@ def test_paper_law_is_the_default_and_selects_the_paper_nominal() -> None:
     del t["nominal"]["law"]
     s = scenario_from_table(t)
     assert s.nominal.law == "paper"
-    assert s.controller_params().law == "paper" and s.controller_params().lookahead is None
-    assert load_scenario(ROOT / "scenarios" / "paper_5uav.toml").controller_params().law == "paper"
+    assert controller_params(s).law == "paper" and controller_params(s).lookahead is None
+    assert controller_params(load_scenario(ROOT / "scenarios" / "paper_5uav.toml")).law == "paper"
 
 
 def test_settling_report_measures_rocking_and_recovery() -> None:

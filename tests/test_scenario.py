@@ -12,8 +12,9 @@ import pytest
 from tomlgen import DELETE, set_path, toml_dumps
 
 from controller.hocbf import HocbfParams, barrier_geometry, psi_bar_1
-from sitl.scenario import guaranteed_sensing_radius_m, load_scenario
+from sitl.scenario import load_scenario
 from sitl.schema import ScenarioError
+from sitl.validation import guaranteed_sensing_radius_m
 
 ROOT = Path(__file__).resolve().parent.parent
 PAPER = ROOT / "scenarios" / "paper_5uav.toml"

@@ -27,6 +27,7 @@ from controller.neighbours import SensedUavs, sense_uavs
 from controller.observer import Inbox, InboxRouter, LeaderEstimate
 from controller.staleness import StalenessParams, sense_stale
 from sitl.agent_proc import _Ears
+from sitl.builders import controller_params
 from sitl.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -150,7 +151,7 @@ def test_batched_sensing_is_per_agent_sensing(stale: bool) -> None:
 
 def test_act_then_advance_is_step() -> None:
     s = load_scenario(ROOT / "scenarios" / "paper_5uav.toml")
-    ctrl = FormationController(s.controller_params(), s.offsets_d_m())
+    ctrl = FormationController(controller_params(s), s.offsets_d_m())
     router = InboxRouter(s.comm_graph())
     rng = np.random.default_rng(3)
     n = s.n_uav
