@@ -13,8 +13,8 @@ from __future__ import annotations
 from collections import Counter
 from collections.abc import Sequence
 from dataclasses import dataclass
-from types import TracebackType
 
+from bridge.closing import Closing
 from bridge.guard import FrameGuard, sign_outgoing
 from bridge.lockstep import Deadline, TickClock
 from bridge.mapping import (
@@ -46,7 +46,7 @@ class ProfileSettings:
             raise ValueError(f"command profile must be one of {PROFILES}, got {self.profile!r}")
 
 
-class AgentLink:
+class AgentLink(Closing):
     """UAV ``uav_id``'s agent talking to the plant endpoint at ``plant``."""
 
     def __init__(self, uav_id: int, plant: Address, clock: TickClock, settings: ProfileSettings,
@@ -115,14 +115,6 @@ class AgentLink:
 
     def close(self) -> None:
         self.socket.close()
-
-    def __enter__(self) -> AgentLink:
-        return self
-
-    def __exit__(
-        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
-    ) -> None:
-        self.close()
 
 
 def poll_links(links: Sequence[AgentLink], timeout_s: float, spin_s: float = 0.0) -> None:

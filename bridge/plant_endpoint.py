@@ -43,11 +43,11 @@ import time
 from collections import Counter
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from types import TracebackType
 
 from aircraft.geodesy import LocalTangent
 from aircraft.guidance import Pose
 from bridge import identity
+from bridge.closing import Closing
 from bridge.commands import FAILSAFE_AFTER_S, CommandLimits, CommandState
 from bridge.guard import FrameGuard, sign_outgoing
 from bridge.lockstep import TickClock
@@ -150,7 +150,7 @@ class Link:
     """When this link last got the whole parameter list [s, monotonic]."""
 
 
-class PlantEndpoint:
+class PlantEndpoint(Closing):
     """UAV ``uav_id``'s endpoint bound to ``bind``; ``initial_speed_m_s`` is the speed held before any command.
 
     ``home`` is the local frame's origin, ``aux_every_ticks`` the agent's ATTITUDE / VFR_HUD /
@@ -664,14 +664,6 @@ class PlantEndpoint:
 
     def close(self) -> None:
         self.socket.close()
-
-    def __enter__(self) -> PlantEndpoint:
-        return self
-
-    def __exit__(
-        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
-    ) -> None:
-        self.close()
 
 
 def _setpoint_content(msg: mavlink.MAVLink_message) -> tuple[object, ...]:

@@ -18,10 +18,10 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from types import TracebackType
 
 import numpy as np
 
+from bridge.closing import Closing
 from bridge.lockstep import Deadline, TickClock
 from bridge.mapping import MappingError, SwarmPacket, encode_swarm, swarm_packet
 from bridge.wire import (
@@ -79,7 +79,7 @@ class SwarmCounters:
     foreign: int = 0
 
 
-class SwarmHub:
+class SwarmHub(Closing):
     """The swarm link of the agents ``local_ids`` of one process (UAV ids), among agents ``all_ids``.
 
     ``bind`` is this hub's UDP address, ``peers`` the other hubs' addresses; ``n_ticks`` sizes the loss table.
@@ -218,10 +218,3 @@ class SwarmHub:
         if self.socket is not None:
             self.socket.close()
 
-    def __enter__(self) -> SwarmHub:
-        return self
-
-    def __exit__(
-        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
-    ) -> None:
-        self.close()

@@ -17,13 +17,14 @@ import select
 import socket
 import time
 from collections.abc import Iterable
-from types import TracebackType
 
 os.environ.setdefault("MAVLINK20", "1")
 
 import contextlib
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from bridge.closing import Closing
 
 Address = tuple[str, int]
 
@@ -134,7 +135,7 @@ class InheritedSockets:
 INHERITED = InheritedSockets()
 
 
-class UdpSocket:
+class UdpSocket(Closing):
     """A non-blocking UDP socket bound to (host, port); port 0 picks a free one.  A socket of that address in
     :data:`INHERITED` is adopted instead of binding a new one."""
 
@@ -165,14 +166,6 @@ class UdpSocket:
     def close(self) -> None:
         """Release the port; idempotent."""
         self._sock.close()
-
-    def __enter__(self) -> UdpSocket:
-        return self
-
-    def __exit__(
-        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
-    ) -> None:
-        self.close()
 
 
 def wait_readable(sockets: Iterable[UdpSocket], timeout_s: float, spin_s: float = 0.0) -> list[UdpSocket]:

@@ -13,8 +13,8 @@ import random
 import socket
 from collections.abc import Sequence
 from dataclasses import replace
-from types import TracebackType
 
+from bridge.closing import Closing
 from bridge.wire import Address, InheritedSockets, LinkError, bind_udp
 from sitl.scenario import Scenario
 from sitl.schema import ScenarioError
@@ -48,7 +48,7 @@ def wanted_ports(s: Scenario) -> list[tuple[str, Address]]:
     return out
 
 
-class PortReservation:
+class PortReservation(Closing):
     """Every port of a run bound now (``with``: released at exit).  :attr:`scenario` has the base ports filled
     in when the scenario asked for a free block; :attr:`sets` are the ``--set`` items that tell the children."""
 
@@ -102,9 +102,3 @@ class PortReservation:
             sock.close()
         self._socks.clear()
 
-    def __enter__(self) -> PortReservation:
-        return self
-
-    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
-                 tb: TracebackType | None) -> None:
-        self.close()

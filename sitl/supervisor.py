@@ -21,7 +21,8 @@ import sys
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from types import TracebackType
+
+from bridge.closing import Closing
 
 log = logging.getLogger(__name__)
 
@@ -65,7 +66,7 @@ class ChildSpec:
     env: tuple[tuple[str, str], ...] = ()
 
 
-class ProcessGroup:
+class ProcessGroup(Closing):
     """The children of one run."""
 
     def __init__(self, term_grace_s: float = TERM_GRACE_S) -> None:
@@ -128,14 +129,6 @@ class ProcessGroup:
                 proc.wait()
         for _, proc in self.children:
             proc.wait()
-
-    def __enter__(self) -> ProcessGroup:
-        return self
-
-    def __exit__(
-        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
-    ) -> None:
-        self.close()
 
 
 def exit_on_sigterm() -> None:
