@@ -40,7 +40,7 @@ from controller.observer import ObserverParams
 from controller.potential_field import PotentialFieldController, PotentialFieldParams
 from controller.qp import QpParams
 from controller.staleness import StalenessParams
-from sitl.tables import DOB_METHOD, METHODS
+from sitl.tables import AUTO_LAW, DOB_METHOD, METHODS
 
 if TYPE_CHECKING:
     from sitl.scenario import Scenario
@@ -115,6 +115,13 @@ def lookahead_params(s: Scenario) -> LookaheadParams:
                             v_max_m_s=s.bounds.v_max_m_s)
 
 
+def nominal_law(s: Scenario) -> str:
+    """The law the agents fly: ``[nominal] law``, with "auto" resolved (``sitl.tables.AUTO_LAW``)."""
+    if s.nominal.law != AUTO_LAW:
+        return s.nominal.law
+    return "lookahead" if s.plant == "jsbsim" and s.method == DOB_METHOD else "paper"
+
+
 def controller_params(s: Scenario) -> ControllerParams:
     """Every method's nominal law sees ``[disturbance_bounds]`` (its sign terms' gains, the same for the paper's
     method and ``dob_hocbf``); the rows see :func:`hocbf_params` (``dob_hocbf``: the observer's error bound, per
@@ -129,8 +136,8 @@ def controller_params(s: Scenario) -> ControllerParams:
         solver=s.hocbf.solver,
         dob=dob_params(s),
         input_model=input_model_params(s),
-        law=s.nominal.law,
-        lookahead=lookahead_params(s) if s.nominal.law == "lookahead" else None,
+        law=nominal_law(s),
+        lookahead=lookahead_params(s) if nominal_law(s) == "lookahead" else None,
     )
 
 

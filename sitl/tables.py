@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 from bridge.guard import load_key
 from controller.dmpc_params import DmpcParams
-from controller.formation_law import LookaheadParams
+from controller.formation_law import LAWS, LookaheadParams
 from controller.nominal import NominalParams
 from controller.observer import ObserverParams
 from controller.potential_field import PotentialFieldParams
@@ -92,11 +92,17 @@ class DisturbanceObserverSpec:
     nominal_tau_s: float = 0.0
 
 
+#: ``[nominal] law``: "paper" or "lookahead", or "auto" (the default): the lookahead law for the new method on
+#: the aircraft (``dob_hocbf`` on ``plant = "jsbsim"``), the paper's law otherwise, so that ``--set method=...``
+#: alone switches between the paper's method and the new one (``sitl.builders.nominal_law``).
+AUTO_LAW = "auto"
+NOMINAL_LAWS = (AUTO_LAW, *LAWS)
+
 #: ``[nominal]``: the paper's nominal law (``controller.nominal.NominalParams``; its disturbance bounds come from
-#: ``[disturbance_bounds]``) and ``law``, the law the agents fly: "paper" or "lookahead" (``[lookahead]``).
+#: ``[disturbance_bounds]``) and ``law``, the law the agents fly (``[lookahead]`` holds the other law's gains).
 NominalSpec = table_of(
     NominalParams, "NominalSpec", "The paper's nominal law gains and the law the agents fly.",
-    drop=("da_max_m_s2", "dw_max_rad_s"), extra=(("law", str, "paper"),))
+    drop=("da_max_m_s2", "dw_max_rad_s"), extra=(("law", str, AUTO_LAW),))
 
 #: ``[lookahead]``: the lookahead formation law (``controller.formation_law.LookaheadParams``; the speed bounds come
 #: from ``[bounds]``).

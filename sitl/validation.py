@@ -16,7 +16,6 @@ import numpy as np
 
 from bridge.guard import SigningError
 from controller.config import ConfigError
-from controller.formation_law import LAWS
 from controller.graph import GraphError
 from controller.hocbf import barrier_geometry, psi_bar_1
 from sitl import builders
@@ -34,6 +33,7 @@ from sitl.tables import (
     MAVLINK_METHODS,
     MAX_FAILSAFE_AFTER_S,
     METHODS,
+    NOMINAL_LAWS,
     PLANTS,
     SIGNING_MODES,
     TURBULENCE_KINDS,
@@ -97,8 +97,8 @@ def validate(s: Scenario) -> None:
         raise ScenarioError("disturbance_bounds.dw_max_rad_s: must be below bounds.omega_max_rad_s, or no input "
                             "is left")
     _check_params("nominal", builders.nominal_params, s)
-    _one_of(s.nominal.law, LAWS, "nominal.law")
-    if s.nominal.law == "lookahead":
+    _one_of(s.nominal.law, NOMINAL_LAWS, "nominal.law")
+    if builders.nominal_law(s) == "lookahead":
         _check_params("lookahead", builders.lookahead_params, s)
     _check_params("observer", builders.observer_params, s)
     _positive(s.observer.converged_tol, "observer.converged_tol")
@@ -303,7 +303,7 @@ def _validate_uavs(s: Scenario) -> None:
 
 def _validate_leader(s: Scenario) -> None:
     """The leader's speed leaves the law its catch-up room: alpha1 (paper) or the speed margin (lookahead)."""
-    room, room_key = ((s.nominal.alpha1_m_s, "nominal.alpha1_m_s") if s.nominal.law == "paper"
+    room, room_key = ((s.nominal.alpha1_m_s, "nominal.alpha1_m_s") if builders.nominal_law(s) == "paper"
                       else (s.lookahead.speed_margin_m_s, "lookahead.speed_margin_m_s"))
     lo = s.bounds.v_min_m_s + room
     hi = s.bounds.v_max_m_s - room

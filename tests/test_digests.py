@@ -20,10 +20,11 @@ ROOT = Path(__file__).resolve().parent.parent
 STORE = Path(__file__).with_name("digests.json")
 #: The arrays a digest covers: the flown states and the commands sent.
 TRAJECTORY = ("position_m", "speed_m_s", "course_rad", "a_cmd", "omega_cmd")
-#: (name, scenario file, extra `sitl run` arguments); the method is pinned so that default changes show apart.
+#: (name, scenario file, extra `sitl run` arguments); the method and law are pinned so that default changes show apart.
 CASES = {
     "paper_5uav": ("scenarios/paper_5uav.toml", ("--set", 'method="robust_hocbf"')),
-    "jsbsim_5uav": ("scenarios/jsbsim_5uav.toml", ("--set", 'method="robust_hocbf"')),
+    "jsbsim_5uav": ("scenarios/jsbsim_5uav.toml",
+                    ("--set", 'method="robust_hocbf"', "--set", 'nominal.law="lookahead"')),
 }
 
 

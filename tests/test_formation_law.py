@@ -143,13 +143,19 @@ def test_bad_params_name_the_field() -> None:
         scenario_from_table(t)
 
 
-def test_paper_law_is_the_default_and_selects_the_paper_nominal() -> None:
+def test_the_method_alone_picks_the_law_unless_the_file_names_one() -> None:
+    """``law = "auto"`` (the default): the lookahead law for dob_hocbf on the aircraft, the paper's otherwise."""
     t = tomllib.loads(JSBSIM.read_text())
-    del t["nominal"]["law"]
+    t["nominal"].pop("law", None)
     s = scenario_from_table(t)
-    assert s.nominal.law == "paper"
-    assert controller_params(s).law == "paper" and controller_params(s).lookahead is None
+    assert s.nominal.law == "auto" and s.method == "dob_hocbf"
+    assert controller_params(s).law == "lookahead" and controller_params(s).lookahead is not None
+    paper = scenario_from_table({**t, "method": "robust_hocbf"})
+    assert controller_params(paper).law == "paper" and controller_params(paper).lookahead is None
+    assert controller_params(scenario_from_table({**t, "plant": "kinematic"})).law == "paper"
     assert controller_params(load_scenario(ROOT / "scenarios" / "paper_5uav.toml")).law == "paper"
+    t["nominal"]["law"] = "paper"
+    assert controller_params(scenario_from_table(t)).law == "paper"
 
 
 def test_settling_report_measures_rocking_and_recovery() -> None:

@@ -9,6 +9,7 @@ from pathlib import Path
 import pytest
 from _mavlink_util import SCENARIO, free_bases, port_sets, run_sitl
 
+from sitl.builders import nominal_law
 from sitl.merge import merge_parts
 from sitl.scenario import load_scenario
 from sitl.settling import settling_report
@@ -32,7 +33,7 @@ def test_no_wing_rocking_and_recovery_on_jsbsim_5uav(tmp_path: Path) -> None:
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["completed"] and summary["collisions"] == 0
     s = load_scenario(SCENARIO, [a for a in sets if a != "--set"])
-    assert s.nominal.law == "lookahead"
+    assert nominal_law(s) == "lookahead"
     log = merge_parts(s, tmp_path / "parts", 1.0)
     rep = settling_report(s, log, log.extras.get("roll_rad"))
     assert max(rep["omega_cmd_p2p_rad_s"]) <= OMEGA_P2P_MAX_RAD_S, rep
