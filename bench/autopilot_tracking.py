@@ -26,7 +26,8 @@ from pathlib import Path
 
 import numpy as np
 
-from aircraft.jsbsim_plant import JsbsimPlant, JsbsimPlantConfig
+from aircraft.jsbsim_config import JsbsimPlantConfig
+from aircraft.jsbsim_plant import JsbsimPlant
 
 ROOT = Path(__file__).resolve().parent.parent
 

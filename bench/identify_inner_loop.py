@@ -37,7 +37,8 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 from aircraft.identification import binned_mean, per_tick_change, step_lag  # noqa: E402
-from aircraft.jsbsim_plant import AUTOPILOT_GAINS, JsbsimPlant  # noqa: E402
+from aircraft.jsbsim_config import AUTOPILOT_GAINS  # noqa: E402
+from aircraft.jsbsim_plant import JsbsimPlant  # noqa: E402
 from controller.disturbance_observer import DobParams, DobState, InputModel, observe, remember  # noqa: E402
 from sitl.fleet import jsbsim_config, uav_seed  # noqa: E402
 from sitl.scenario import Scenario, load_scenario  # noqa: E402

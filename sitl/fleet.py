@@ -13,7 +13,8 @@ from collections.abc import Sequence
 import numpy as np
 
 from aircraft.base import PlanarState, Plant, PlantEvent, PlantTelemetry
-from aircraft.jsbsim_plant import JsbsimPlant, JsbsimPlantConfig
+from aircraft.jsbsim_config import JsbsimPlantConfig
+from aircraft.jsbsim_plant import JsbsimPlant
 from sitl.builders import params_from_spec
 from sitl.scenario import Scenario
 

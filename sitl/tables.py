@@ -10,6 +10,7 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass
 
+from aircraft.jsbsim_config import TURBULENCE_TYPES, JsbsimPlantConfig
 from bridge.guard import load_key
 from controller.dmpc_params import DmpcParams
 from controller.formation_law import LAWS, LookaheadParams
@@ -116,25 +117,15 @@ LookaheadSpec = table_of(LookaheadParams, "LookaheadSpec", "Gains of the lookahe
 ObserverSpec = table_of(ObserverParams, "ObserverSpec", "Gains of the leader observer.", drop=("max_age_s",),
                         defaults={"gain_age_s": 0.1}, extra=(("converged_tol", float, 0.01),))
 
-@dataclass(frozen=True)
-class JsbsimSpec:
-    """The JSBSim plant (``aircraft.jsbsim_plant``): model, physics step [s], autopilot rate [Hz], altitude
-    held above home [m], steady wind [m/s NED], turbulence kind and MIL-F-8785C severity, home point.
-
-    The scenario-wide subset of ``aircraft.jsbsim_plant.JsbsimPlantConfig`` (which holds per-UAV starts, gains
-    and envelope too); ``sitl.fleet.jsbsim_config`` maps one onto the other."""
-
-    aircraft: str = "fw110"
-    physics_dt_s: float = 0.0025
-    autopilot_rate_hz: float = 100.0
-    altitude_m: float = 100.0
-    wind_north_m_s: float = 0.0
-    wind_east_m_s: float = 0.0
-    turbulence: str = "none"
-    turbulence_severity: int = 2
-    home_lat_deg: float = 47.397742
-    home_lon_deg: float = 8.545594
-    home_alt_m: float = 0.0
+#: ``[jsbsim]``: the JSBSim plant of every UAV, the scenario-wide part of ``aircraft.jsbsim_config.JsbsimPlantConfig``
+#: (which holds the per-UAV starts, gains and envelope too; ``sitl.fleet.jsbsim_config`` maps one onto the other):
+#: model, physics step [s], autopilot rate [Hz], altitude held above home [m] (one for all), steady wind [m/s NED],
+#: turbulence kind and MIL-F-8785C severity, home point.
+JsbsimSpec = table_of(
+    JsbsimPlantConfig, "JsbsimSpec", "The JSBSim plant of every UAV.",
+    keep=("aircraft", "physics_dt_s", "autopilot_rate_hz", "wind_north_m_s", "wind_east_m_s", "turbulence",
+          "turbulence_severity", "home_lat_deg", "home_lon_deg", "home_alt_m"),
+    extra=(("altitude_m", float, JsbsimPlantConfig.__dataclass_fields__["altitude_m"].default),))
 
 
 
@@ -212,7 +203,7 @@ class KinematicSpec:
     substeps: int = 1
 
 
-TURBULENCE_KINDS = ("none", "milspec", "tustin")
+TURBULENCE_KINDS = tuple(TURBULENCE_TYPES)
 #: What an aircraft model's name may hold (it becomes a folder name).
 AIRCRAFT_NAME = re.compile(r"[A-Za-z0-9_-]+")
 

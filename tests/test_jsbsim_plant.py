@@ -14,12 +14,8 @@ import numpy as np
 import pytest
 
 from aircraft.base import PlantError
-from aircraft.jsbsim_plant import (
-    PROJECT_ROOT,
-    JsbsimModelError,
-    JsbsimPlant,
-    JsbsimPlantConfig,
-)
+from aircraft.jsbsim_config import JsbsimPlantConfig
+from aircraft.jsbsim_plant import PROJECT_ROOT, JsbsimModelError, JsbsimPlant
 
 DT_S = 0.02
 CRUISE_V = 20.0

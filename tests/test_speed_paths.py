@@ -17,7 +17,8 @@ import numpy as np
 import pytest
 
 from aircraft.autopilot import FW110_GAINS, Autopilot, AutopilotInput
-from aircraft.jsbsim_plant import JsbsimPlant, JsbsimPlantConfig
+from aircraft.jsbsim_config import JsbsimPlantConfig
+from aircraft.jsbsim_plant import JsbsimPlant
 from bridge.lockstep import TickClock
 from bridge.mapping import PlanarFix, SwarmPacket, encode_swarm, swarm_packet
 from bridge.swarm import as_received
