@@ -31,6 +31,7 @@ result is finite whatever the input rows (non-finite rows are refused by the cal
 from __future__ import annotations
 
 import functools
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -444,7 +445,15 @@ class ExactQp:
             g = np.concatenate([e[idx], rows.speed_e[idx, None, :], g_box], axis=1)
             h = np.concatenate([c[idx], speed_c[idx, None], h_box], axis=1)
             u[idx], ok[idx] = _enumerate(u_nom[idx], g, h)
-        return _finish(self.params, u_nom, rows, speed_c, tightened, u, ok, lhs, idx)
+        return _finish(self._relax, u_nom, rows, speed_c, tightened, u, ok, lhs, idx)
+
+    def _relax(self, u_nom: np.ndarray, rows: QpRows, speed_c: np.ndarray,
+               bad: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The exact penalised-slack QP of the agents ``bad``."""
+        w = np.ones(rows.collision_c.shape) if rows.collision_weight is None else rows.collision_weight
+        box = None if rows.box_lo is None else tuple(b[bad] for b in input_box(rows, self.params))
+        return relax_exact(u_nom[bad], rows.collision_e[bad], rows.collision_c[bad], rows.speed_e[bad], speed_c[bad],
+                           w[bad], self.params, box)
 
 
 class OsqpQp:
@@ -478,7 +487,20 @@ class OsqpQp:
             if res.info.status_val in (osqp.SolverStatus.OSQP_SOLVED, osqp.SolverStatus.OSQP_SOLVED_INACCURATE):
                 u[i] = res.x
                 ok[i] = True
-        return _finish(self._slack, u_nom, rows, speed_c, tightened, u, ok)
+        return _finish(self._relax, u_nom, rows, speed_c, tightened, u, ok)
+
+    def _relax(self, u_nom: np.ndarray, rows: QpRows, speed_c: np.ndarray,
+               bad: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The penalised-slack QP of the agents ``bad``, one OSQP problem each."""
+        weight = rows.collision_weight
+        lo, hi = (None, None) if rows.box_lo is None else input_box(rows, self.params)
+        u, slack = np.empty((bad.size, 2)), np.empty(bad.size)
+        for m, i in enumerate(bad):
+            u[m], slack[m] = self._slack.solve(
+                u_nom[i], rows.collision_e[i], rows.collision_c[i], rows.speed_e[i], float(speed_c[i]),
+                None if weight is None else weight[i], None if lo is None else lo[i], None if hi is None else hi[i],
+            )
+        return u, slack
 
     def _setup(self, k: int) -> osqp.OSQP:
         import osqp
@@ -502,8 +524,13 @@ class OsqpQp:
         return solver
 
 
+#: How a solver relaxes the agents ``bad`` (M,) whose rows are infeasible: their commands (M, 2) and largest
+#: slacks (M,), from (u_nom, rows, tightened speed rhs, bad).
+Relax = Callable[[np.ndarray, QpRows, np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
+
+
 def _finish(
-    slack_solver: SlackSolver | QpParams,
+    relax: Relax,
     u_nom: np.ndarray,
     rows: QpRows,
     speed_c: np.ndarray,
@@ -513,28 +540,15 @@ def _finish(
     lhs: np.ndarray | None = None,
     changed: np.ndarray | None = None,
 ) -> QpSolution:
-    """Relax the agents whose rows were infeasible (exactly when given QpParams, with OSQP when given a
-    SlackSolver) and count the collision rows active at u.
+    """Relax the agents whose rows were infeasible (with the solver's ``relax``) and count the collision rows
+    active at u.
 
     ``lhs`` (N, K) may hold E u for the agents not in ``changed`` (their u is u_nom); an empty row slot has
     c = INACTIVE_RHS and is never counted."""
     slack_max = np.zeros(u.shape[0])
-    weight = rows.collision_weight
     bad = np.flatnonzero(~ok)
-    if bad.size and isinstance(slack_solver, QpParams):
-        w = np.ones(rows.collision_c.shape) if weight is None else weight
-        box = None if rows.box_lo is None else tuple(b[bad] for b in input_box(rows, slack_solver))
-        u[bad], slack_max[bad] = relax_exact(
-            u_nom[bad], rows.collision_e[bad], rows.collision_c[bad], rows.speed_e[bad], speed_c[bad], w[bad],
-            slack_solver, box,
-        )
-    elif bad.size:
-        lo, hi = (None, None) if rows.box_lo is None else input_box(rows, slack_solver.params)
-        for i in bad:
-            u[i], slack_max[i] = slack_solver.solve(
-                u_nom[i], rows.collision_e[i], rows.collision_c[i], rows.speed_e[i], float(speed_c[i]),
-                None if weight is None else weight[i], None if lo is None else lo[i], None if hi is None else hi[i],
-            )
+    if bad.size:
+        u[bad], slack_max[bad] = relax(u_nom, rows, speed_c, bad)
     e = rows.collision_e
     if lhs is None or changed is None:
         lhs = e[..., 0] * u[:, 0:1] + e[..., 1] * u[:, 1:2]
