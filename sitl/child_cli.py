@@ -58,6 +58,8 @@ def _child_scenario(args: argparse.Namespace) -> Scenario:
         sets.append(f'mavlink.clock="{args.clock}"')
     if args.duration:
         sets.append(f"duration_s={args.duration}")
+    if getattr(args, "speedup", None):
+        sets.append(f"mavlink.speedup={args.speedup}")
     s = load_scenario(args.scenario, sets)
     if s.plant != "jsbsim":
         raise ScenarioError(f"plant: {s.plant!r}; sitl plant / sitl agent need plant = \"jsbsim\"")
@@ -144,6 +146,8 @@ def add_commands(sub: Any) -> None:
     _common(plant)
     plant.add_argument("--gcs", action="append", metavar="HOST:PORT",
                        help="also send telemetry to this address (a ground station on udpin:)")
+    plant.add_argument("--speedup", type=float, metavar="X",
+                       help="with --clock wall: fly X sim seconds per wall second (override mavlink.speedup)")
     plant.add_argument("--progress", type=Path, help=argparse.SUPPRESS)
     plant.set_defaults(func=cmd_plant)
     agent = sub.add_parser("agent", help="run the controller of UAV(s) against their plant endpoint(s)")

@@ -173,7 +173,7 @@ def run_plant_process(s: Scenario, opts: PlantProcessOptions) -> int:
                 loop_wall = time.perf_counter() - loop0
                 writer.update()
         else:
-            pacer = WallPacer(dt)
+            pacer = WallPacer(dt / m.speedup)
             for k in range(n_ticks + 1):
                 while (left := pacer.remaining(k)) > 0:
                     poll_all(endpoints, left)

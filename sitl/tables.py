@@ -225,11 +225,13 @@ class MavlinkSpec:
     whose first UAV is i on ``host:swarm_base_port + i``; a base of 0 lets ``sitl run`` pick a free block (so runs
     of one scenario can fly side by side).  ``sitl run`` binds every port before it starts a process and hands the
     sockets down, so two runs cannot race for them.  ``clock``: ``lockstep`` (a plant tick waits for its
-    command; repeatable) or ``wall`` (real-time pacing).  ``command_profile``: ``native`` or ``guided``
-    (``bridge.mapping``); ``guided_lead_s`` is the GUIDED speed-target lead.  ATTITUDE, VFR_HUD and
-    GLOBAL_POSITION_INT go out every ``aux_every_ticks`` ticks (1 = the control rate), HEARTBEAT at 1 Hz.
-    ``plants_per_process`` / ``agents_per_process`` group several UAVs in one process.  A lockstep peer
-    silent for ``resend_s`` is sent the last packets again; after ``timeout_s`` the run stops.
+    command; repeatable) or ``wall`` (real-time pacing, ``speedup`` sim seconds per wall second, as ArduPilot
+    SITL's ``--speedup``: a ground-station session that flies a mission takes a third of the time at 3).
+    ``command_profile``: ``native`` or ``guided`` (``bridge.mapping``); ``guided_lead_s`` is the GUIDED
+    speed-target lead.  ATTITUDE, VFR_HUD and GLOBAL_POSITION_INT go out every ``aux_every_ticks`` ticks (1 = the
+    control rate), HEARTBEAT at 1 Hz.  ``plants_per_process`` / ``agents_per_process`` group several UAVs in one
+    process.  A lockstep peer silent for ``resend_s`` is sent the last packets again; after ``timeout_s`` the run
+    stops.
 
     ``signing`` (``on``, the default, or ``off``): MAVLink 2 signing of the command links (agent <-> plant; the
     swarm link carries no commands and is not signed, see docs/reliability.md).  ``signing_key_file``: a file
@@ -253,6 +255,7 @@ class MavlinkSpec:
     plant_base_port: int = 14600
     swarm_base_port: int = 14700
     clock: str = "lockstep"
+    speedup: float = 1.0
     command_profile: str = "native"
     guided_lead_s: float = 1.0
     aux_every_ticks: int = 1

@@ -247,7 +247,7 @@ def _validate_jsbsim_mavlink(s: Scenario) -> None:
         raise ScenarioError("mavlink.swarm_base_port: its port range overlaps mavlink.plant_base_port's")
     for name in ("aux_every_ticks", "plants_per_process", "agents_per_process"):
         _positive(getattr(m, name), f"mavlink.{name}")
-    for name in ("guided_lead_s", "resend_s", "timeout_s", "failsafe_after_s", "failsafe_wait_s"):
+    for name in ("guided_lead_s", "resend_s", "timeout_s", "failsafe_after_s", "failsafe_wait_s", "speedup"):
         _positive(getattr(m, name), f"mavlink.{name}")
     if m.failsafe_after_s > MAX_FAILSAFE_AFTER_S:
         raise ScenarioError(f"mavlink.failsafe_after_s: must be at most {MAX_FAILSAFE_AFTER_S} s (the link-loss "

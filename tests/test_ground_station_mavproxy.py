@@ -36,6 +36,8 @@ NEAR_M = 20.0
 SET_SETTLE_S = 2.0
 RUN_S = 900.0
 """Sim time the plant would fly [s]; the test stops it when done."""
+SPEEDUP = 3.0
+"""The wall-clock plant flies this many sim seconds per wall second (``--speedup``, as ArduPilot SITL's)."""
 
 
 def _script(gcs: MavproxySession, tmp: Path) -> dict[str, object]:
@@ -88,7 +90,8 @@ def test_mavproxy_flies_a_wall_clock_plant_like_an_arduplane(tmp_path: Path) -> 
     plant_base, _ = free_bases()
     part = tmp_path / "plant.npz"
     plant = subprocess.Popen(
-        sitl_argv("plant", str(SCENARIO), "--uav", "1", "--clock", "wall", "--duration", str(RUN_S),
+        sitl_argv("plant", str(SCENARIO), "--uav", "1", "--clock", "wall", "--speedup", str(SPEEDUP),
+                  "--duration", str(RUN_S),
                   "--part", str(part), *port_sets(plant_base, plant_base + 10)),
         cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     gcs = MavproxySession(plant_base + 1, tmp_path)

@@ -31,6 +31,8 @@ from mavsdk.plugins.mission_raw import MissionItem  # noqa: E402
 from mavsdk.plugins.telemetry import FlightMode  # noqa: E402
 
 RUN_S = 900.0
+SPEEDUP = 3.0
+"""The wall-clock plant flies this many sim seconds per wall second (``--speedup``, as ArduPilot SITL's)."""
 CONNECT_S = 30.0
 FLY_S = 180.0
 """Wall time a leg may take [s]."""
@@ -53,8 +55,8 @@ def plant_port(request: pytest.FixtureRequest, tmp_path: Path) -> Iterator[int]:
     """The port of a plant endpoint: one wall-clock plant (UAV 1), or UAV 4 of a lockstep jsbsim_5uav run."""
     plant_base, swarm_base = free_bases()
     if request.param == "wall":
-        argv = sitl_argv("plant", str(SCENARIO), "--uav", "1", "--clock", "wall", "--duration", str(RUN_S),
-                         *port_sets(plant_base, swarm_base))
+        argv = sitl_argv("plant", str(SCENARIO), "--uav", "1", "--clock", "wall", "--speedup", str(SPEEDUP),
+                         "--duration", str(RUN_S), *port_sets(plant_base, swarm_base))
         port = plant_base + 1
     else:
         # MAVSDK-Python 4.1 does not sign: its lockstep run leaves the command links unsigned
