@@ -22,6 +22,14 @@ TANGENT = LocalTangent(HOME_LAT, HOME_LON)
 MAVPROXY_MODULES = "cmdlong,mode,arm,param,wp,link,signing"
 #: The operator's passphrase of the tests: MAVProxy's ``signing key`` turns it into the key (SHA-256 of it).
 OPERATOR_PASSPHRASE = "formation-sitl-operator"
+#: A session's plant would fly this long [s of sim time]; the test stops it when done.
+RUN_S = 900.0
+#: A wall-clock plant of a session flies this many sim seconds per wall second (``--speedup``, as ArduPilot SITL's).
+SPEEDUP = 3.0
+#: Acceptance radius of every waypoint of a session's mission [m] (param2 of the mission items).
+RADIUS_M = 30.0
+#: How far off a loiter or home circle the aircraft may be while it loiters [m].
+NEAR_M = 20.0
 
 
 def mavproxy_path() -> Path:

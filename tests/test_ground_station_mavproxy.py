@@ -18,26 +18,28 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from _gcs_session import OPERATOR_PASSPHRASE, TANGENT, MavproxySession, operator_key_file, write_mission
+from _gcs_session import (
+    NEAR_M,
+    OPERATOR_PASSPHRASE,
+    RADIUS_M,
+    RUN_S,
+    SPEEDUP,
+    TANGENT,
+    MavproxySession,
+    operator_key_file,
+    write_mission,
+)
 from _mavlink_util import ROOT, SCENARIO, free_bases, load_parts, port_sets, sitl_argv, wait_for
 
 pytest.importorskip("MAVProxy")
 pytestmark = [pytest.mark.jsbsim, pytest.mark.slow]
 
-RADIUS_M = 30.0
-"""Acceptance radius of every waypoint (param2 of the mission items)."""
 LOITER_RAD_M = 120.0
 """WP_LOITER_RAD set over MAVLink: the guided loiter must fly this radius."""
 LEG_M = 250.0
 MISSION_TIMEOUT_S = 240.0
 """Wall time the mission may take [s] (about 60 s of flight; the lockstep run may be slower than real time)."""
-NEAR_M = 20.0
-"""How far off the loiter circle / home circle the aircraft may be while it loiters [m]."""
 SET_SETTLE_S = 2.0
-RUN_S = 900.0
-"""Sim time the plant would fly [s]; the test stops it when done."""
-SPEEDUP = 3.0
-"""The wall-clock plant flies this many sim seconds per wall second (``--speedup``, as ArduPilot SITL's)."""
 
 
 def _script(gcs: MavproxySession, tmp: Path) -> dict[str, object]:

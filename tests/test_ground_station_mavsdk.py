@@ -16,7 +16,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
-from _gcs_session import HOME_LAT, HOME_LON, TANGENT
+from _gcs_session import HOME_LAT, HOME_LON, NEAR_M, RADIUS_M, RUN_S, SPEEDUP, TANGENT
 from _mavlink_util import ROOT, SCENARIO, free_bases, port_sets, sitl_argv
 
 mavsdk = pytest.importorskip("mavsdk.asyncio")
@@ -30,15 +30,10 @@ from mavsdk.asyncio.plugins.telemetry import TelemetryAsync  # noqa: E402
 from mavsdk.plugins.mission_raw import MissionItem  # noqa: E402
 from mavsdk.plugins.telemetry import FlightMode  # noqa: E402
 
-RUN_S = 900.0
-SPEEDUP = 3.0
-"""The wall-clock plant flies this many sim seconds per wall second (``--speedup``, as ArduPilot SITL's)."""
 CONNECT_S = 30.0
 FLY_S = 180.0
 """Wall time a leg may take [s]."""
-RADIUS_M = 30.0
 LOITER_RAD_M = 80.0
-NEAR_M = 20.0
 FRAME_RELATIVE_INT = 6
 NAV_WAYPOINT = 16
 MODE_SETTLE_S = 1.5
