@@ -119,12 +119,14 @@ class InboxRouter:
     def __init__(self, graph: CommGraph) -> None:
         n = graph.n
         lists = [[*graph.neighbours(i).tolist(), *([n] if graph.leader_gain[i] > 0 else [])] for i in range(n)]
+        weights = [[*graph.neighbour_weights(i).tolist(), *([graph.leader_gain[i]] if graph.leader_gain[i] > 0 else [])]
+                   for i in range(n)]
         k = max(1, max(len(lst) for lst in lists))
         self.index = np.full((n, k), n, dtype=int)  # index n is the leader
         self.weight = np.zeros((n, k))
-        for i, lst in enumerate(lists):
+        for i, (lst, w) in enumerate(zip(lists, weights, strict=True)):
             self.index[i, : len(lst)] = lst
-            self.weight[i, : len(lst)] = [graph.adjacency[i, j] if j < n else graph.leader_gain[i] for j in lst]
+            self.weight[i, : len(lst)] = w
 
     def route(self, followers: LeaderEstimate, leader: LeaderEstimate) -> Inbox:
         """Inbox of every follower from all followers' latest messages (N rows) and the leader's (1 row)."""

@@ -9,6 +9,7 @@ one :class:`ScenarioError` that names the field by its dotted path.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import types
 import typing
@@ -76,9 +77,15 @@ def _convert(value: Any, tp: Any, path: str) -> Any:
     raise TypeError(f"schema type {tp!r} at {path} is not supported")  # a programming error, not user input
 
 
+@functools.cache
+def _hints(cls: type) -> dict[str, Any]:
+    """The field types of a table's dataclass (resolved once per class: a 10^4-UAV file has 10^4 [[uav]] tables)."""
+    return typing.get_type_hints(cls)
+
+
 def load_table(cls: type[T], table: dict[str, Any], path: str = "") -> T:
     """Build dataclass ``cls`` from ``table``; ``path`` prefixes field names in error messages."""
-    hints = typing.get_type_hints(cls)
+    hints = _hints(cls)
     fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
     unknown = sorted(set(table) - set(fields))
     if unknown:

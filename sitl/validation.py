@@ -18,6 +18,7 @@ from bridge.guard import SigningError
 from controller.config import ConfigError
 from controller.graph import GraphError
 from controller.hocbf import barrier_geometry, psi_bar_1
+from controller.neighbours import sense_uavs
 from sitl import builders
 from sitl.schema import ScenarioError
 from sitl.tables import (
@@ -43,6 +44,8 @@ if TYPE_CHECKING:
     from sitl.scenario import Scenario
 
 log = logging.getLogger(__name__)
+#: Relative widening of the radius within which UAV pairs are checked at the start (round-off at its edge).
+PAIR_RADIUS_SLACK = 1e-9
 
 
 def _check_params(table: str, build: Callable[[Scenario], object], s: Scenario) -> None:
@@ -348,16 +351,22 @@ def _check_initial_safety(s: Scenario) -> None:
             log.warning(
                 "uav[%d] vs obstacle[%d]: psi_bar_1(0) = %.3f <= 0, outside the guaranteed set", i, k, psi[i, k]
             )
-    n = len(spd)
-    for i in range(n):
-        for j in range(i + 1, n):
-            r = float(np.hypot(*(pos[i] - pos[j])))
-            if r <= s.safety.d_s_m:
-                raise ScenarioError(
-                    f"uav[{j}].start_ned_m: starts {r:.2f} m from uav[{i}], inside safety.d_s_m {s.safety.d_s_m}"
-                )
-            geo = barrier_geometry(pos[i:i + 1], spd[i:i + 1], crs[i:i + 1], pos[None, j:j + 1],
-                                   spd[None, j:j + 1], crs[None, j:j + 1], s.safety.d_s_m)
-            psi = float(psi_bar_1(geo, spd[i:i + 1], spd[None, j:j + 1], s.hocbf.k4)[0, 0])
-            if psi <= 0:
-                log.warning("uav[%d] vs uav[%d]: psi_bar_1(0) = %.3f <= 0, outside the guaranteed set", i, j, psi)
+    # psi_bar_1 > 0 beyond the guaranteed sensing radius (guaranteed_sensing_radius_m), so only the pairs within
+    # it are checked: a grid search finds them in O(N), which keeps a 10^4-UAV swarm's check to seconds
+    near = sense_uavs(pos, spd, crs, max(guaranteed_sensing_radius_m(s), s.safety.d_s_m) * (1.0 + PAIR_RADIUS_SLACK))
+    rows, slots = np.nonzero(near.valid)
+    pairs = sorted({(int(i), int(near.ids[i, kk])) for i, kk in zip(rows, slots, strict=True) if near.ids[i, kk] > i})
+    first, second = (np.array(x, dtype=int) for x in zip(*pairs, strict=True)) if pairs else (np.zeros(0, int),) * 2
+    r = np.hypot(*(pos[first] - pos[second]).T)
+    inside = np.flatnonzero(r <= s.safety.d_s_m)
+    if inside.size:
+        i, j, rr = first[inside[0]], second[inside[0]], r[inside[0]]
+        raise ScenarioError(
+            f"uav[{j}].start_ned_m: starts {rr:.2f} m from uav[{i}], inside safety.d_s_m {s.safety.d_s_m}"
+        )
+    geo = barrier_geometry(pos[first], spd[first], crs[first], pos[second][:, None, :], spd[second][:, None],
+                           crs[second][:, None], s.safety.d_s_m)
+    psi = psi_bar_1(geo, spd[first], spd[second][:, None], s.hocbf.k4)[:, 0]
+    for m in np.flatnonzero(psi <= 0):
+        log.warning("uav[%d] vs uav[%d]: psi_bar_1(0) = %.3f <= 0, outside the guaranteed set", first[m], second[m],
+                    psi[m])
