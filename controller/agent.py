@@ -4,7 +4,8 @@ Per agent i, at time t, from its own state, its inbox (graph neighbours' estimat
 
 1. nominal command u_nom from the observer's current estimates (``controller.nominal``, the paper's law, or
    ``controller.formation_law``, chosen by ``ControllerParams.law``);
-2. rows: UAV-pair halves against the sensed UAVs, obstacle rows, the speed row (``controller.hocbf``);
+2. rows: UAV-pair halves against the sensed UAVs (whole rows with the other's worst input against a UAV that
+   does not fly the formation, ``SensedUavs.cooperative``), obstacle rows, the speed row (``controller.hocbf``);
 3. u = argmin |u - u_nom|^2 over those rows and the input box (``controller.qp``);
 4. the observer and the nominal filter advance to t + dt with the inbox.
 
@@ -30,7 +31,14 @@ import numpy as np
 from controller.config import ConfigError, check_finite
 from controller.disturbance_observer import DobParams, DobState, InputModel, observe, remember, shift_rows
 from controller.formation_law import LAWS, LookaheadParams, lookahead_step
-from controller.hocbf import INACTIVE_RHS, HocbfParams, barrier_geometry, barrier_rows, speed_row
+from controller.hocbf import (
+    INACTIVE_RHS,
+    HocbfParams,
+    barrier_geometry,
+    barrier_rows,
+    other_input_term,
+    speed_row,
+)
 from controller.neighbours import Obstacles, SensedUavs
 from controller.nominal import NominalParams, nominal_step
 from controller.observer import Inbox, LeaderEstimate, ObserverParams, initial_estimate, observer_step
@@ -41,7 +49,8 @@ SOLVERS = ("exact", "osqp")
 #: way first: the other UAV carries its own half of the pair's condition, an obstacle cannot move.  The penalty
 #: is on the squared slack, so at the relaxed optimum an obstacle row is violated about sqrt(100) = 10 times less
 #: than a pair row of the same geometry (with equal weights, paper_5uav under the adversarial disturbance split
-#: a pair/obstacle clash evenly and gave up obstacle clearance).
+#: a pair/obstacle clash evenly and gave up obstacle clearance).  A UAV that does not fly the formation carries
+#: nothing either: its rows get this weight too.
 OBSTACLE_SLACK_WEIGHT = 100.0
 
 
@@ -147,6 +156,12 @@ class FormationController:
         est = initial_estimate(position_m, speed_m_s, course_rad, self.offset_d_m, t_s)
         return AgentState(estimate=est, phi=np.zeros(speed_m_s.shape[0]))
 
+    def noncooperative_bounds(self) -> tuple[float, float]:
+        """The worst total input (|a| [m/s^2], |omega| [rad/s]) of a UAV that does not fly the formation: the
+        input box plus the disturbance bounds of the parameters (not an observer's: it is the other UAV's)."""
+        hp, qp = self.params.hocbf, self.params.qp
+        return qp.a_max_m_s2 + hp.da_max_m_s2, qp.omega_max_rad_s + hp.dw_max_rad_s
+
     def rows(self, position_m: np.ndarray, speed_m_s: np.ndarray, course_rad: np.ndarray,
              sensed: SensedUavs, obstacles: Obstacles, hocbf: HocbfParams | None = None) -> QpRows:
         """The QP rows of N agents: pair halves against the sensed UAVs, then obstacle rows; speed row
@@ -171,9 +186,21 @@ class FormationController:
         share = np.concatenate([np.full(k, 0.5), np.ones(m)])
         k4 = hp.k4 if hp.k4_obstacle is None else np.concatenate([np.full(k, hp.k4), np.full(m, hp.k4_obstacle)])
         weight = np.broadcast_to(np.concatenate([np.ones(k), np.full(m, OBSTACLE_SLACK_WEIGHT)]), (n, k + m))
+        noncoop = None if sensed.cooperative is None else sensed_ok & ~sensed.cooperative
+        if noncoop is not None and noncoop.any():  # a UAV nobody flies in formation: the whole k5 term, and hard
+            share = np.broadcast_to(share, (n, k + m)).copy()
+            share[:, :k] = np.where(noncoop, 1.0, 0.5)
+            weight = weight.copy()
+            weight[:, :k] = np.where(noncoop, OBSTACLE_SLACK_WEIGHT, 1.0)
+        else:
+            noncoop = None
         valid = np.concatenate([sensed_ok, obstacles.sensed(position_m, self.params.sensing_radius_m)], axis=1)
         geo = barrier_geometry(position_m, speed_m_s, course_rad, p_o, v_o, th_o, safe)
         e, c = barrier_rows(geo, speed_m_s, v_o, hp, share, k4)
+        if noncoop is not None:  # ... and the other UAV's part of psi_bar_1' at its worst input
+            a_o, w_o = self.noncooperative_bounds()
+            term = other_input_term(geo, v_o, a_o, w_o, hp.k4, hp.kink_band_rad)[:, :k]
+            c[:, :k] = np.where(noncoop, c[:, :k] + term, c[:, :k])
         e_s, c_s = speed_row(speed_m_s, hp)
         return QpRows(
             collision_e=np.where(valid[..., None], e, 0.0),

@@ -36,6 +36,19 @@ with share = 1/2 for a UAV pair (each agent carries half of the pair's k5 term, 
 pair condition) and share = 1 for an obstacle.  The paper prints -da_max (1 - |D_i|), which adds slack instead
 of removing it when |D_i| > 1; the worst case needs the absolute value.
 
+A UAV o that is not flying the formation (an operator or a failsafe flies it: *non-cooperative*) carries no
+half.  Written out, psi_bar_1' = [a_i (1 - H(D_i)) - v_i H'(D_i) (omega_i - phi') + k4 v_i cos D_i]
++ [a_o (1 - H(D_o)) - v_o H'(D_o) (omega_o - phi') + k4 v_o cos D_o], with D_i' = omega_i - phi',
+D_o' = omega_o - phi' and h' = v_i cos D_i + v_o cos D_o; a cooperative UAV o keeps the second bracket plus the
+other half of the k5 term >= 0 with its own row.  A non-cooperative o keeps nothing, so agent i takes the whole
+k5 term (share = 1) and the second bracket at o's worst total input |a_o| <= A_o, |omega_o| <= W_o (``A_o`` =
+a_max + da_max and ``W_o`` = omega_max + dw_max: the input box plus the disturbance bounds):
+
+    c_nc = c(share = 1) + v_o H'(D_o) phi' - A_o |1 - H(D_o)| - W_o v_o |H'(D_o)| + k4 v_o cos D_o
+
+(E unchanged: the row still holds only agent i's input).  At the kink D_o = +-pi the one-sided derivative of
+-v_o H(D_o) is +v_o |D_o'|, above the -v_o H'(D_o) D_o' the row assumes, so the row is sufficient there too.
+
 Head-on geometry (flying straight at o) is D_i = +-pi; the wrap puts it at +pi, so H'(D_i) = +1 there and the
 row asks for a left turn (omega < 0) or braking, deterministically.
 
@@ -185,6 +198,35 @@ def barrier_rows(
         + k5_share * params.k5 * psi_bar_1(geo, v_i, v_o, k4, params.kink_band_rad)
     )
     return e, c
+
+
+def other_input_term(geo: BarrierGeometry, v_o: np.ndarray, a_o_max_m_s2: float, omega_o_max_rad_s: float,
+                     k4: float | np.ndarray, band_rad: float = KINK_BAND_RAD) -> np.ndarray:
+    """A non-cooperative body's part of psi_bar_1' at its worst input (module docstring), shape (N, K):
+    v_o H'(D_o) phi' - A_o |1 - H(D_o)| - W_o v_o |H'(D_o)| + k4 v_o cos D_o, for v_o (N, K)."""
+    abs_o, slope_o = rounded_abs(geo.d_o, band_rad)
+    return (v_o * slope_o * geo.phi_dot - a_o_max_m_s2 * np.abs(1.0 - abs_o)
+            - omega_o_max_rad_s * v_o * np.abs(slope_o) + k4 * v_o * np.cos(geo.d_o))
+
+
+def noncooperative_rows(
+    p_i: np.ndarray,
+    v_i: np.ndarray,
+    theta_i: np.ndarray,
+    p_o: np.ndarray,
+    v_o: np.ndarray,
+    theta_o: np.ndarray,
+    valid: np.ndarray,
+    params: HocbfParams,
+    a_o_max_m_s2: float,
+    omega_o_max_rad_s: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Agent i's whole rows against non-cooperative UAVs o whose total input is bounded by |a_o| <=
+    ``a_o_max_m_s2``, |omega_o| <= ``omega_o_max_rad_s``; shapes as :func:`pair_rows`."""
+    geo = barrier_geometry(p_i, v_i, theta_i, p_o, v_o, theta_o, params.d_s_m)
+    e, c = barrier_rows(geo, v_i, v_o, params, 1.0)
+    c = c + other_input_term(geo, v_o, a_o_max_m_s2, omega_o_max_rad_s, params.k4, params.kink_band_rad)
+    return _mask(e, c, valid)
 
 
 def pair_rows(

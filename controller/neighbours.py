@@ -11,7 +11,9 @@ import numpy as np
 class SensedUavs:
     """Other UAVs seen by N agents, K slots each: ``position_m`` (N, K, 2), ``speed_m_s``, ``course_rad``,
     ``valid`` (N, K); ``ids`` (N, K) are the 0-based UAV ids (-1 in an empty slot).  ``margin_m`` (N, K) [m],
-    when given, is added to the pair's safety distance (stale data, ``controller.staleness``)."""
+    when given, is added to the pair's safety distance (stale data, ``controller.staleness``).  ``cooperative``
+    (N, K) bool, when given, is False in a slot whose UAV does not fly the formation (an operator or a failsafe
+    flies it): the rows then treat it as a non-cooperative body (``controller.hocbf``); None: all cooperative."""
 
     position_m: np.ndarray
     speed_m_s: np.ndarray
@@ -19,6 +21,7 @@ class SensedUavs:
     valid: np.ndarray
     ids: np.ndarray
     margin_m: np.ndarray | None = None
+    cooperative: np.ndarray | None = None
 
 
 @dataclass(frozen=True)

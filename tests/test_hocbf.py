@@ -10,13 +10,17 @@ formula (the evidence is the mutation table, docs/mutations.md).
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
+from controller.agent import OBSTACLE_SLACK_WEIGHT, ControllerParams, FormationController
 from controller.geometry import wrap_angle
 from controller.hocbf import (
     KINK_BAND_RAD,
     HocbfParams,
     barrier_geometry,
+    noncooperative_rows,
     obstacle_rows,
     pair_rows,
     psi_1,
@@ -24,6 +28,9 @@ from controller.hocbf import (
     rounded_abs,
     speed_row,
 )
+from controller.neighbours import Obstacles, sense_uavs
+from controller.nominal import NominalParams
+from controller.observer import ObserverParams
 from controller.qp import ExactQp, QpParams, QpRows
 
 PARAMS = HocbfParams(d_s_m=2.0, k4=1.0, k5=2.0, k6=1.0, v_min_m_s=0.5, v_max_m_s=3.0,
@@ -295,3 +302,100 @@ def test_non_robust_rows_equal_robust_rows_with_zero_bounds():
     slope = np.where(np.abs(geo.d_i) < KINK_BAND_RAD, geo.d_i / KINK_BAND_RAD, np.sign(geo.d_i))
     robust_margin = 0.5 * np.abs(1 - abs_d) + 0.1 * v_i[:, None] * np.abs(slope)
     np.testing.assert_allclose(c_n - c_r, robust_margin, atol=1e-12)
+
+
+#: The other UAV's worst total input in the non-cooperative checks: the input box plus the disturbance bounds.
+A_O, W_O = A_MAX + PARAMS.da_max_m_s2, W_MAX + PARAMS.dw_max_rad_s
+#: Draws of the non-cooperative check: about a third are infeasible (the worst case asks much) or inside D_s.
+N_NONCOOP_DRAWS = 15_000
+#: Pieces a wrong non-cooperative row could miss or flip, written out by this file (``noncoop_condition_worst``).
+NONCOOP_MUTANTS = ("pair_row", "half_k5", "no_a_o", "no_omega_o", "phi_dot_sign", "no_k4_v_o")
+
+
+def noncoop_condition_worst(params: HocbfParams, rng: np.random.Generator, n: int = N_NONCOOP_DRAWS,
+                            mutant: str | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """min over agent i's 4 disturbance corners and the other UAV's 4 input corners (|a_o| = A_O, |omega_o| =
+    W_O: it flies whatever it likes) of psi_bar_1' + k5 psi_bar_1, agent i under an input that meets its
+    non-cooperative row (``mutant``: the row with one piece wrong, put in by this test); per state, the states
+    used and their kinds (D_o = 0 and D_o = pi for o, besides those of :func:`with_kinks`)."""
+    p_i, v_i, th_i, p_o, v_o, th_o, kind = with_kinks(rng, n)
+    away_o = np.arctan2(*(p_o - p_i).T[::-1])
+    th_o = np.where(kind == 0, np.where(rng.random(n) < 0.5, wrap_angle(away_o + np.pi), th_o), th_o)  # D_o = pi
+    far = np.hypot(*(p_i - p_o).T) > params.d_s_m + 0.1
+    one = np.ones((n, 1), bool)
+    e, c = noncooperative_rows(p_i, v_i, th_i, p_o[:, None], v_o[:, None], th_o[:, None], one, params, A_O, W_O)
+    if mutant is not None:
+        geo = barrier_geometry(p_i, v_i, th_i, p_o[:, None], v_o[:, None], th_o[:, None], params.d_s_m)
+        d_o = geo.d_o[:, 0]
+        h_o = own_h(d_o, params.kink_band_rad)
+        s_o = np.where(np.abs(d_o) < params.kink_band_rad, d_o / params.kink_band_rad, np.sign(d_o))
+        psi = own_psi_bar(p_i, th_i, v_i, p_o, th_o, v_o, params.d_s_m, params.k4, band=params.kink_band_rad)
+        _, c_pair = pair_rows(p_i, v_i, th_i, p_o[:, None], v_o[:, None], th_o[:, None], one, params)
+        c[:, 0] += {"pair_row": c_pair[:, 0] - c[:, 0],
+                    "half_k5": -0.5 * params.k5 * psi,
+                    "no_a_o": A_O * np.abs(1 - h_o),
+                    "no_omega_o": W_O * v_o * np.abs(s_o),
+                    "phi_dot_sign": -2 * v_o * s_o * geo.phi_dot[:, 0],
+                    "no_k4_v_o": -params.k4 * v_o * np.cos(d_o)}[mutant]
+    se, sc = speed_row(v_i, params)
+    u_i, inf_i = inputs_satisfying(e, c, se, sc, rng)
+    use = far & ~inf_i
+    x_i = np.column_stack([p_i, v_i, th_i])
+    x_o = np.column_stack([p_o, v_o, th_o])
+    band = params.kink_band_rad
+    psi = own_psi_bar(p_i, th_i, v_i, p_o, th_o, v_o, params.d_s_m, params.k4, band=band)
+    worst = np.full(n, np.inf)
+    no_input = np.zeros((n, 2))
+    for ci in CORNERS:
+        d_i = np.broadcast_to(ci * [params.da_max_m_s2, params.dw_max_rad_s], (n, 2))
+        a = simulate(x_i, u_i, d_i, FWD_EPS_S)
+        for co in CORNERS:
+            b = simulate(x_o, no_input, np.broadcast_to(co * [A_O, W_O], (n, 2)), FWD_EPS_S)
+            later = own_psi_bar(a[:, :2], a[:, 3], a[:, 2], b[:, :2], b[:, 3], b[:, 2], params.d_s_m, params.k4,
+                                band=band)
+            worst = np.minimum(worst, (later - psi) / FWD_EPS_S + params.k5 * psi)
+    return worst, use, kind
+
+
+def test_noncooperative_rows_keep_the_hocbf_condition_whatever_the_other_uav_flies():
+    """At least 10^4 states, with the kinks of D_i and of D_o; the other UAV at each corner of its input box."""
+    worst, use, kind = noncoop_condition_worst(PARAMS, np.random.default_rng(6))
+    assert use.sum() >= N_STATES, use.sum()
+    for k in range(6):
+        assert (use & (kind == k)).sum() > N_STATES // 20, k
+    assert np.min(worst[use]) >= -FWD_TOL, np.min(worst[use])
+
+
+def test_check_sees_every_missing_or_flipped_piece_of_the_noncooperative_row():
+    """Each mutant of the row (the cooperative pair row itself, half the k5 term, no a_o or omega_o worst case,
+    phi' term of the wrong sign, no k4 v_o cos D_o) lets the other UAV break the condition in some states: the
+    check above has the power to see each."""
+    for mutant in NONCOOP_MUTANTS:
+        worst, use, _ = noncoop_condition_worst(PARAMS, np.random.default_rng(6), mutant=mutant)
+        assert np.min(worst[use]) < -1e-3, mutant
+
+
+
+def test_the_controller_gives_a_uav_that_is_not_cooperative_its_whole_row_and_leaves_the_others_alone():
+    """FormationController.rows: all-cooperative flags change no bit; a slot flagged non-cooperative gets the row
+    of :func:`noncooperative_rows` with the controller's worst-input bounds and an obstacle's slack weight."""
+    ctrl = FormationController(ControllerParams(ObserverParams(), NominalParams(), PARAMS, QpParams(A_MAX, W_MAX),
+                                                30.0), np.zeros((6, 2)))
+    rng = np.random.default_rng(8)
+    pos, spd, crs = rng.uniform(-8, 8, (6, 2)), rng.uniform(0.6, 2.9, 6), rng.uniform(-3, 3, 6)
+    sensed = sense_uavs(pos, spd, crs, 30.0)
+    none = Obstacles(np.zeros((0, 2)), np.zeros(0))
+    base = ctrl.rows(pos, spd, crs, sensed, none)
+    same = ctrl.rows(pos, spd, crs, replace(sensed, cooperative=np.ones_like(sensed.valid)), none)
+    for name in ("collision_e", "collision_c", "collision_weight"):
+        np.testing.assert_array_equal(getattr(same, name), getattr(base, name))
+    flagged = sensed.ids == 2  # UAV 3 (0-based 2), wherever it sits in each agent's slots
+    got = ctrl.rows(pos, spd, crs, replace(sensed, cooperative=~flagged), none)
+    assert ctrl.noncooperative_bounds() == (A_O, W_O)
+    e_n, c_n = noncooperative_rows(pos, spd, crs, sensed.position_m, sensed.speed_m_s, sensed.course_rad,
+                                   sensed.valid, PARAMS, A_O, W_O)
+    np.testing.assert_allclose(got.collision_c[flagged], c_n[flagged], rtol=1e-12)
+    np.testing.assert_array_equal(got.collision_e[flagged], e_n[flagged])
+    np.testing.assert_array_equal(got.collision_c[~flagged], base.collision_c[~flagged])
+    assert flagged.sum() == 5 and np.all(got.collision_weight[flagged] == OBSTACLE_SLACK_WEIGHT)
+    assert np.all(got.collision_weight[~flagged] == base.collision_weight[~flagged])
