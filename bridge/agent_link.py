@@ -2,9 +2,11 @@
 
 The link binds a free local port, says hello with a HEARTBEAT (so the plant learns where to send telemetry),
 keeps the LOCAL_POSITION_NED fixes it receives by tick, and sends u = (a, omega) in one of the two command
-profiles of :mod:`bridge.mapping`.  COMMAND_ACKs are counted by result.  :func:`wait_fixes` is the agent's
+profiles of :mod:`bridge.mapping`.  COMMAND_ACKs are counted by result.  The plant's HEARTBEAT (1 Hz) tells
+who flies the UAV: :attr:`AgentLink.flies_formation` (:func:`bridge.modes.flies_formation`; True until a
+HEARTBEAT says otherwise), which the agent puts in its swarm packets.  :func:`wait_fixes` is the agent's
 lockstep wait for tick k's telemetry on all its links.  Received datagrams pass a
-:class:`~bridge.guard.FrameGuard` (only LOCAL_POSITION_NED and COMMAND_ACK are decoded; with a signing key,
+:class:`~bridge.guard.FrameGuard` (only LOCAL_POSITION_NED, COMMAND_ACK and HEARTBEAT are decoded; with a signing key,
 only authentic fresh frames); refusals are counted by reason in ``AgentLink.guard.rejected``.
 """
 
@@ -26,10 +28,12 @@ from bridge.mapping import (
     encode_native,
     planar_fix,
 )
+from bridge.modes import flies_formation, pilot_text
 from bridge.wire import COMP_AGENT, Address, LinkError, UdpSocket, mavlink, new_codec, wait_readable
 
 #: What an agent decodes of its plant's traffic (the rest, ATTITUDE and so on, is skipped unread).
-AGENT_WANTS = frozenset({mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, mavlink.MAVLINK_MSG_ID_COMMAND_ACK})
+AGENT_WANTS = frozenset({mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, mavlink.MAVLINK_MSG_ID_COMMAND_ACK,
+                         mavlink.MAVLINK_MSG_ID_HEARTBEAT})
 
 
 @dataclass(frozen=True)
@@ -66,6 +70,10 @@ class AgentLink:
         self.acks: Counter[int] = Counter()
         self.bad_data = 0
         self._last: tuple[MotionCommand, float] | None = None
+        self.flies_formation = True
+        """Does the plant's last HEARTBEAT say this agent flies the UAV (not an operator, not its failsafe)?"""
+        self.pilot = "its agent"
+        """Who flies the UAV by that HEARTBEAT, in words (:func:`bridge.modes.pilot_text`)."""
 
     def hello(self) -> None:
         """Tell the plant this link exists (and keep telling it while nothing has been sent)."""
@@ -83,6 +91,9 @@ class AgentLink:
                         self.latest = fix
                 elif kind == "COMMAND_ACK":
                     self.acks[int(msg.result)] += 1
+                elif kind == "HEARTBEAT" and msg.get_srcSystem() == self.uav_id:
+                    self.flies_formation = flies_formation(msg.custom_mode, msg.base_mode, msg.system_status)
+                    self.pilot = pilot_text(msg.custom_mode, msg.base_mode, msg.system_status)
                 elif kind == "BAD_DATA":
                     self.bad_data += 1
 

@@ -53,7 +53,10 @@ Agent <-> agent: the swarm link (source system = UAV id, component MAV_COMP_ID_O
 * DEBUG_FLOAT_ARRAY, name "SWARM", array_id :data:`SWARM_ARRAY_ID`, time_usec = sim time of the tick it was
   made [us]; data[0:4] = the sender's planar state (north_m, east_m, speed_m_s, course_rad) as its plant
   reported it at that tick; data[4:10] = its observer estimate of the leader (north_m, east_m, speed_m_s,
-  accel_m_s2, course_rad, course_rate_rad_s), valid at time_usec; the rest zero (MAVLink 2 trims them).
+  accel_m_s2, course_rad, course_rate_rad_s), valid at time_usec; data[10] (:data:`SWARM_NOT_FORMATION_INDEX`)
+  = 1 when the sender's UAV does not fly the formation (its plant reports an operator's mode or its failsafe:
+  :func:`bridge.modes.flies_formation`), 0 when it does; the rest zero (MAVLink 2 trims them, so a
+  cooperative packet is the same bytes as before the flag).
 
 What a plant refuses, signing and link loss (details in :mod:`bridge.guard`, :mod:`bridge.plant_endpoint`,
 :mod:`bridge.commands`)
@@ -123,6 +126,8 @@ SWARM_NAME = b"SWARM"
 SWARM_ARRAY_ID = 5000
 SWARM_FLOATS = 58
 """DEBUG_FLOAT_ARRAY data length (the full array must be given)."""
+SWARM_NOT_FORMATION_INDEX = 10
+"""data index of the swarm packet's flag: 1.0 = the sender does not fly the formation, 0.0 = it does."""
 HEARTBEAT_BASE_MODE = (
     mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
     | mavlink.MAV_MODE_FLAG_GUIDED_ENABLED
@@ -222,6 +227,8 @@ class SwarmPacket:
     """north_m, east_m, speed_m_s, course_rad"""
     estimate: tuple[float, float, float, float, float, float]
     """north_m, east_m, speed_m_s, accel_m_s2, course_rad, course_rate_rad_s"""
+    cooperative: bool = True
+    """False when the sender's UAV does not fly the formation (an operator or its failsafe flies it)."""
 
 
 class MappingError(ValueError):
@@ -382,7 +389,7 @@ def speed_target(msg: mavlink.MAVLink_message) -> SpeedTarget:
 
 # ---- agent <-> agent: the swarm link ------------------------------------------------------------------------
 def encode_swarm(codec: mavlink.MAVLink, p: SwarmPacket) -> bytes:
-    data = [*p.state, *p.estimate]
+    data = [*p.state, *p.estimate, 0.0 if p.cooperative else 1.0]
     data += [0.0] * (SWARM_FLOATS - len(data))
     return frame(codec, codec.debug_float_array_encode(p.time_us, SWARM_NAME, SWARM_ARRAY_ID, data))
 
@@ -392,9 +399,14 @@ def swarm_packet(msg: mavlink.MAVLink_debug_float_array_message) -> SwarmPacket:
     if msg.array_id != SWARM_ARRAY_ID:
         raise MappingError(f"DEBUG_FLOAT_ARRAY.array_id {msg.array_id} is not the swarm link's {SWARM_ARRAY_ID}")
     d = np.asarray(msg.data[:10], dtype=float)
+    flag = float(msg.data[SWARM_NOT_FORMATION_INDEX])
+    if flag not in (0.0, 1.0):
+        raise MappingError(f"SWARM data[{SWARM_NOT_FORMATION_INDEX}] (not flying the formation) must be 0 or 1, "
+                           f"got {flag}")
     return SwarmPacket(
         sender_id=msg.get_srcSystem(),
         time_us=int(msg.time_usec),
         state=(d[0], d[1], d[2], d[3]),
         estimate=(d[4], d[5], d[6], d[7], d[8], d[9]),
+        cooperative=flag == 0.0,
     )

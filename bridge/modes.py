@@ -23,8 +23,13 @@ forced with param2 = 21196 and stops the motor; the plant cannot glide without i
 holds altitude), so a forced disarm is DENIED with a STATUSTEXT that says so.
 
 base_mode (as ArduPlane builds it): CUSTOM_MODE_ENABLED always; STABILIZE_ENABLED in every flown mode;
-GUIDED_ENABLED in the navigating modes (GUIDED, AUTO, RTL, LOITER, CIRCLE); SAFETY_ARMED when armed.
+GUIDED_ENABLED in the navigating modes (GUIDED, AUTO, RTL, LOITER, CIRCLE); SAFETY_ARMED when armed.  Beyond
+ArduPlane: AUTO_ENABLED ("the system finds its own goal positions", a flag ArduPlane never sets) while the
+operator's mode flies the UAV, so that a guided goto, which keeps the mode GUIDED, is told from the formation mode.
 system_status: ACTIVE when armed, STANDBY when disarmed, CRITICAL while the link-loss failsafe flies.
+
+:func:`flies_formation` reads a HEARTBEAT that way: the agent flies the UAV only in the formation mode, without
+AUTO_ENABLED and outside the failsafe (an ArduPlane, which never sets the flag, is judged by its mode).
 """
 
 from __future__ import annotations
@@ -55,6 +60,21 @@ def mode_name(number: int) -> str:
     return MODE_NAMES.get(number, f"MODE({number})")
 
 
+def flies_formation(custom_mode: int, base_mode: int, system_status: int) -> bool:
+    """Does a plant's HEARTBEAT say its agent flies it (module docstring)?"""
+    return (custom_mode == FORMATION_MODE and not base_mode & mavlink.MAV_MODE_FLAG_AUTO_ENABLED
+            and system_status != mavlink.MAV_STATE_CRITICAL)
+
+
+def pilot_text(custom_mode: int, base_mode: int, system_status: int) -> str:
+    """Who flies a UAV whose HEARTBEAT is this, in words (for events)."""
+    if system_status == mavlink.MAV_STATE_CRITICAL:
+        return f"failsafe ({mode_name(custom_mode)})"
+    if flies_formation(custom_mode, base_mode, system_status):
+        return f"its agent ({mode_name(custom_mode)})"
+    return f"the operator ({mode_name(custom_mode)})"
+
+
 @dataclass
 class ModeState:
     """The mode, the arming state and who flies the UAV (the agent or the operator)."""
@@ -74,6 +94,8 @@ class ModeState:
             flags |= mavlink.MAV_MODE_FLAG_GUIDED_ENABLED
         if self.armed:
             flags |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+        if not self.agent_flies:
+            flags |= mavlink.MAV_MODE_FLAG_AUTO_ENABLED
         return flags
 
     def system_status(self, in_failsafe: bool) -> int:

@@ -67,7 +67,8 @@ def as_received(p: SwarmPacket) -> SwarmPacket:
     """The packet as a hub decodes it off the wire (DEBUG_FLOAT_ARRAY carries float32): what a local agent
     hears of another agent of its own hub, bit for bit, without encoding and decoding a MAVLink frame."""
     d = np.asarray([*p.state, *p.estimate], dtype=np.float32).astype(float)
-    return SwarmPacket(p.sender_id, int(p.time_us), (d[0], d[1], d[2], d[3]), (d[4], d[5], d[6], d[7], d[8], d[9]))
+    return SwarmPacket(p.sender_id, int(p.time_us), (d[0], d[1], d[2], d[3]), (d[4], d[5], d[6], d[7], d[8], d[9]),
+                       p.cooperative)
 
 
 @dataclass

@@ -11,6 +11,11 @@ virtual leader, whose trajectory every agent can compute from the scenario, thro
 (sender id 0).  Agents grouped in one process run as one batched controller call: each row is still its
 own agent with its own inbox, link and sensed set, so the batch changes nothing an agent computes.
 
+Who flies: each packet says whether its UAV flies the formation, as the plant's HEARTBEAT says
+(:attr:`bridge.agent_link.AgentLink.flies_formation`); the other agents then take it into their rows as a
+non-cooperative body (``SensedUavs.cooperative``, ``controller.hocbf``), and each change of the flag a process
+publishes is an event of its part (kind :data:`SWARM_EVENT`).
+
 Joining (lockstep): an agent answers the tick its plants are at.  At start it takes the newest tick any link
 has telemetry of (tick 0 in a normal run: a plant does not step before its agent answered; a restarted agent
 is sent only the ticks open now, and UAVs in failsafe fly on each on its own clock, so the others reach that
@@ -26,7 +31,7 @@ import contextlib
 import logging
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -42,7 +47,7 @@ from controller.observer import Inbox, InboxRouter, LeaderEstimate
 from controller.staleness import predict_states, sense_stale, sense_stale_batch, stack_sensed
 from sitl.inproc_link import staleness_params
 from sitl.leader import LeaderTrajectory
-from sitl.parts import PartWriter
+from sitl.parts import PartWriter, event_arrays
 from sitl.plant_proc import tick_clock
 from sitl.run import leader_message
 from sitl.runlog import RunLog
@@ -53,6 +58,8 @@ log = logging.getLogger(__name__)
 #: The leader's sender id on the swarm link (UAV ids are 1..N).
 LEADER_ID = 0
 MAV_RESULT_ACCEPTED = mavlink.MAV_RESULT_ACCEPTED
+SWARM_EVENT = "swarm"
+"""Kind of the events of a UAV's cooperative status on the swarm link (summary ``link_events``)."""
 
 
 @dataclass(frozen=True)
@@ -89,6 +96,8 @@ class Heard:
     ages: np.ndarray
     position_m: np.ndarray | None = None
     error_m: np.ndarray | None = None
+    cooperative: np.ndarray | None = None
+    """(G, n) bool: False for a UAV whose newest packet says it does not fly the formation (None: all do)."""
 
 
 class _Ears:
@@ -143,15 +152,18 @@ class _Ears:
         n = self.n
         views = np.full((len(self.ids), n, 4), np.nan)  # never heard (wall mode only): never sensed
         ages = np.zeros((len(self.ids), n))
+        coop = np.ones((len(self.ids), n), dtype=bool)
         for r, i in enumerate(self.ids):
             arr, age = views[r], ages[r]
             for sender, p in view[i].items():
                 arr[sender - 1] = p.state
                 age[sender - 1] = (k - self.clock.tick_of_us(p.time_us)) * self.clock.dt_s
+                coop[r, sender - 1] = p.cooperative
+        cooperative = None if coop.all() else coop
         if not 1 < n < GRID_MIN_UAVS:
-            return Heard(views, ages)
+            return Heard(views, ages, cooperative=cooperative)
         return Heard(views, ages, *predict_states(views[:, :, :2], views[:, :, 2], views[:, :, 3], ages,
-                                                  self.staleness))
+                                                  self.staleness), cooperative=cooperative)
 
     def sensed_from(self, heard: Heard, fixes: list[PlanarFix]) -> SensedUavs:
         """What each local agent senses: its own fix exact (age 0), every other UAV from the newest packet it
@@ -164,10 +176,15 @@ class _Ears:
             ages[r, i - 1] = 0.0
         if heard.position_m is None or heard.error_m is None:
             # n - 1 slots, as the batched path: the same width whatever the agents' grouping
-            return stack_sensed([sense_stale(i - 1, views[r, :, :2], views[r, :, 2], views[r, :, 3], ages[r],
-                                             self.radius, self.staleness) for r, i in enumerate(self.ids)],
-                                width=max(self.n - 1, 1))
-        return sense_stale_batch(views, heard.position_m, heard.error_m, np.array(self.ids) - 1, self.radius)
+            sensed = stack_sensed([sense_stale(i - 1, views[r, :, :2], views[r, :, 2], views[r, :, 3], ages[r],
+                                               self.radius, self.staleness) for r, i in enumerate(self.ids)],
+                                  width=max(self.n - 1, 1))
+        else:
+            sensed = sense_stale_batch(views, heard.position_m, heard.error_m, np.array(self.ids) - 1, self.radius)
+        if heard.cooperative is None:
+            return sensed
+        coop = np.take_along_axis(heard.cooperative, np.maximum(sensed.ids, 0), axis=1) | (sensed.ids < 0)
+        return replace(sensed, cooperative=coop)
 
 
 @dataclass
@@ -202,6 +219,9 @@ class AgentProcess:
         self.state: AgentState | None = None
         self._early: tuple[int, dict[int, dict[int, SwarmPacket]], Heard] | None = None
         self._last_ms = [-1] * len(self.ids)
+        self.events: list[tuple[float, int, str, str]] = []
+        """(sim time [s], UAV id, kind, text): each change of a local UAV's cooperative flag it published."""
+        self._published_coop = [True] * len(self.ids)
 
     def join(self) -> int:
         """The first tick to fly: in lockstep the newest tick a plant has sent (0 in a normal run), else 0."""
@@ -240,10 +260,21 @@ class AgentProcess:
         packets = [
             SwarmPacket(i, clock.time_us(k), (pos[r, 0], pos[r, 1], spd[r], crs[r]),
                         (est.position_m[r, 0], est.position_m[r, 1], est.speed_m_s[r], est.accel_m_s2[r],
-                         est.course_rad[r], est.course_rate_rad_s[r]))
+                         est.course_rad[r], est.course_rate_rad_s[r]), links[r].flies_formation)
             for r, i in enumerate(self.ids)
         ]
+        self._note_cooperation(k)
         return _Tick(k, fixes, pos, spd, crs, packets, max(k - self.delay, 0) == k)
+
+    def _note_cooperation(self, k: int) -> None:
+        """An event for each local UAV whose cooperative flag changes at tick k."""
+        for r, (i, link) in enumerate(zip(self.ids, self.links, strict=True)):
+            if link.flies_formation != self._published_coop[r]:
+                self._published_coop[r] = link.flies_formation
+                text = ("cooperative again on the swarm link" if link.flies_formation
+                        else "not flying the formation: the others treat it as a non-cooperative body")
+                self.events.append((self.clock.time_s(k), i, SWARM_EVENT, f"{link.pilot} flies; {text}"))
+                log.info("UAV %d at t = %.2f s: %s flies; %s", i, self.clock.time_s(k), link.pilot, text)
 
     def sense(self, tick: _Tick) -> tuple[dict[int, dict[int, SwarmPacket]], Heard]:
         """The swarm view of tick k: made early while the plants flew the last tick, or waited for now."""
@@ -319,6 +350,7 @@ class AgentProcess:
             "uav_ids": np.array(self.ids), "ticks_done": np.array(self.log.ticks_done),
             "acks_accepted": accepted, "acks_refused": refused,
             "swarm_lost_by_model": np.array(counters.lost_by_model), "swarm_received": np.array(counters.received),
+            **event_arrays(self.events),
         }
 
 

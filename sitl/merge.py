@@ -77,9 +77,10 @@ def merge_parts(s: Scenario, parts: Path, wall_time_s: float) -> RunLog:
 
 
 def link_events(parts: Path) -> list[tuple[float, int, str, str]]:
-    """(sim time [s], UAV id, kind, text) of every plant's link events (failsafe, link regained), by time."""
+    """(sim time [s], UAV id, kind, text) of every process's events, by time: the plants' (failsafe, link
+    regained, hand-overs, modes, parameters, mission) and the agents' (a UAV's cooperative flag on the swarm link)."""
     rows = []
-    for path in sorted(parts.glob("plant_*.npz")):
+    for path in sorted(parts.glob("*.npz")):
         part = read_part(path)
         if "event_t_s" in part:
             rows += [(float(t), int(u), str(k), str(x)) for t, u, k, x in zip(

@@ -1,15 +1,16 @@
 """Files the processes of a MAVLink run leave for the supervisor: ``.npz`` parts and a progress file.
 
 A part holds what one process flew: :class:`~sitl.runlog.RunLog` arrays by their field names (the process's
-UAV columns), plant extras as ``extra__<name>``, counters, ``uav_ids`` and ``ticks_done``.  A process rewrites its
-part every :data:`PART_PERIOD_S` of wall time while it flies (each time whole, through a temporary file) and
-once more at the end, so a process that is killed (even by SIGKILL) leaves what it had flown until shortly before.
+UAV columns), plant extras as ``extra__<name>``, counters, events, ``uav_ids`` and ``ticks_done``.  A process
+rewrites its part every :data:`PART_PERIOD_S` of wall time while it flies (each time whole, through a temporary
+file) and once more at the end, so a process that is killed (even by SIGKILL) leaves what it had flown until
+shortly before.
 """
 
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -22,6 +23,15 @@ PROGRESS_PERIOD_S = 0.25
 PART_PERIOD_S = 0.5
 #: Key prefix of the plant extras in a part.
 EXTRA_PREFIX = "extra__"
+
+
+def event_arrays(events: Sequence[tuple[float, int, str, str]]) -> dict[str, np.ndarray]:
+    """A process's events (sim time [s], UAV id, kind, text) as the part arrays ``event_t_s``, ``event_uav``,
+    ``event_kind`` and ``event_text`` (:func:`sitl.merge.link_events` reads them back)."""
+    return {"event_t_s": np.array([e[0] for e in events], dtype=float),
+            "event_uav": np.array([e[1] for e in events], dtype=int),
+            "event_kind": np.array([e[2] for e in events], dtype=str),
+            "event_text": np.array([e[3] for e in events], dtype=str)}
 
 
 def write_part(path: Path, arrays: dict[str, np.ndarray]) -> None:

@@ -32,7 +32,7 @@ from bridge.mapping import AuxSample, VehicleSample
 from bridge.plant_endpoint import Home, PlantEndpoint, poll_all, wait_ready
 from bridge.wire import Address
 from sitl.fleet import build_plants
-from sitl.parts import EXTRA_PREFIX, PartWriter, ProgressWriter
+from sitl.parts import EXTRA_PREFIX, PartWriter, ProgressWriter, event_arrays
 from sitl.scenario import Scenario
 
 log = logging.getLogger(__name__)
@@ -232,9 +232,5 @@ def _counts(endpoints: Sequence[PlantEndpoint], g: int) -> dict[str, np.ndarray]
     out["rejected_reasons"] = np.array(reasons, dtype=str)
     out["rejected_counts"] = np.array([[c.get(r, 0) for r in reasons] for c in rejected], dtype=int).reshape(
         len(endpoints), len(reasons))
-    events = [(t, ep.uav_id, kind, text) for ep in endpoints for t, kind, text in ep.commands.events]
-    out["event_t_s"] = np.array([e[0] for e in events], dtype=float)
-    out["event_uav"] = np.array([e[1] for e in events], dtype=int)
-    out["event_kind"] = np.array([e[2] for e in events], dtype=str)
-    out["event_text"] = np.array([e[3] for e in events], dtype=str)
+    out.update(event_arrays([(t, ep.uav_id, kind, text) for ep in endpoints for t, kind, text in ep.commands.events]))
     return out

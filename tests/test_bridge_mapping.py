@@ -3,15 +3,18 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
 from bridge.commands import CommandLimits, CommandState
+from bridge.identity import heartbeat
 from bridge.lockstep import TickClock
 from bridge.mapping import (
     GUIDED_ROLL_TYPE_MASK,
     NATIVE_TYPE_MASK,
+    SWARM_NOT_FORMATION_INDEX,
     AuxSample,
     MappingError,
     MotionCommand,
@@ -32,8 +35,9 @@ from bridge.mapping import (
     swarm_packet,
     turn_for_roll,
 )
-from bridge.swarm import NetworkModel
-from bridge.wire import COMP_AGENT, COMP_AUTOPILOT, decode, mavlink, new_codec
+from bridge.modes import GUIDED, LOITER, RTL, ModeState, flies_formation
+from bridge.swarm import NetworkModel, as_received
+from bridge.wire import COMP_AGENT, COMP_AUTOPILOT, HEADER_V2, decode, mavlink, new_codec
 
 LIMITS = CommandLimits(a_max_m_s2=1.0, omega_max_rad_s=0.35, v_min_m_s=14.0, v_max_m_s=28.0)
 DT_S = 0.02
@@ -147,6 +151,47 @@ def test_swarm_packet_round_trip_in_float32() -> None:
     assert q.sender_id == 5 and q.time_us == p.time_us
     np.testing.assert_allclose(q.state, p.state, rtol=1e-7)
     np.testing.assert_allclose(q.estimate, p.estimate, rtol=1e-6)
+
+
+def test_swarm_packet_carries_the_not_flying_the_formation_flag_at_no_cost_when_clear() -> None:
+    tx = new_codec(5, COMP_AGENT)
+    p = SwarmPacket(5, 2_340_000, (1000.125, -20.5, 20.0, 0.25), (1060.0, 40.0, 20.0, 0.01, 0.2, -0.001))
+    clear, taken = encode_swarm(tx, p), encode_swarm(tx, replace(p, cooperative=False))
+    (a,), (b,) = _roundtrip([clear]), _roundtrip([taken])
+    assert swarm_packet(a).cooperative and not swarm_packet(b).cooperative
+    assert swarm_packet(b).state == swarm_packet(a).state and swarm_packet(b).estimate == swarm_packet(a).estimate
+    # MAVLink 2 trims trailing zeros: a cooperative packet is the 10 floats it always was, the flag adds one float
+    assert len(clear) == HEADER_V2 + 8 + 10 + 2 + 10 * 4 + 2 and len(taken) == len(clear) + 4
+    assert list(a.data[:SWARM_NOT_FORMATION_INDEX + 1])[-1] == 0.0 and b.data[SWARM_NOT_FORMATION_INDEX] == 1.0
+    assert as_received(replace(p, cooperative=False)).cooperative is False
+
+
+@pytest.mark.parametrize("flag", [0.5, -1.0, float("nan"), 2.0])
+def test_swarm_packet_with_a_flag_that_is_not_0_or_1_is_refused_by_name(flag: float) -> None:
+    tx = new_codec(5, COMP_AGENT)
+    data = [1.0] * 10 + [flag] + [0.0] * 47
+    (msg,) = _roundtrip([tx.debug_float_array_encode(1, b"SWARM", 5000, data).pack(tx)])
+    with pytest.raises(MappingError, match=r"SWARM data\[10\] \(not flying the formation\)"):
+        swarm_packet(msg)
+
+
+def test_a_heartbeat_says_whether_the_agent_flies_the_uav() -> None:
+    """The formation mode flown by the agent; an operator's mode, a guided goto (still GUIDED) or the failsafe
+    not; an ArduPlane (which never sets AUTO_ENABLED) by its mode."""
+    modes = ModeState()
+
+    def flies(in_failsafe: bool = False) -> bool:
+        hb = heartbeat(modes, in_failsafe)
+        return flies_formation(hb.custom_mode, hb.base_mode, hb.system_status)
+
+    assert flies() and not flies(in_failsafe=True)
+    modes.take_guided(40.0, "DO_REPOSITION")
+    assert modes.mode == GUIDED and not flies()
+    assert modes.set_mode(GUIDED, 55.0, "DO_SET_MODE") == mavlink.MAV_RESULT_ACCEPTED and flies()
+    assert modes.set_mode(LOITER, 60.0, "DO_SET_MODE") == mavlink.MAV_RESULT_ACCEPTED and not flies()
+    plane = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | mavlink.MAV_MODE_FLAG_GUIDED_ENABLED
+    assert flies_formation(GUIDED, plane, mavlink.MAV_STATE_ACTIVE)
+    assert not flies_formation(RTL, plane, mavlink.MAV_STATE_ACTIVE)
 
 
 def test_decode_filter_skips_unwanted_frames() -> None:

@@ -183,3 +183,21 @@ def test_pymavlink_packs_with_the_fast_crc_and_it_is_the_same_crc() -> None:
     for n in (0, 1, 7, 64, 279):
         data = rng.integers(0, 256, n, dtype=np.uint8).tobytes()
         assert dialect._x25crc_fast(data).crc == dialect._x25crc_slow(data).crc
+
+
+@pytest.mark.parametrize("n", [5, 80])
+def test_a_packet_that_says_not_flying_the_formation_flags_that_uav_in_every_sensed_slot(n: int) -> None:
+    """Both sensing paths (all pairs below GRID_MIN_UAVS, per agent above): the slot holding UAV 3 is
+    non-cooperative wherever it is sorted, every other slot cooperative; with no flag set, no flags at all."""
+    rng = np.random.default_rng(4)
+    ids = (1, 2, 4)
+    views = rng.uniform(-40.0, 40.0, (len(ids), n, 4))
+    ears = _SensingOnly(n, ids)
+    view, fixes = _as_heard(views, np.zeros((len(ids), n), dtype=int), ids, TICK)
+    assert ears.sensed_from(ears.heard(view, TICK), fixes).cooperative is None
+    for i in ids:
+        view[i][3] = SwarmPacket(3, view[i][3].time_us, view[i][3].state, view[i][3].estimate, cooperative=False)
+    got = ears.sensed_from(ears.heard(view, TICK), fixes)
+    assert got.cooperative is not None
+    np.testing.assert_array_equal(got.cooperative, got.ids != 2)
+    assert np.all((got.ids == 2).sum(axis=1) == 1)
