@@ -2,12 +2,13 @@
 
 The link binds a free local port, says hello with a HEARTBEAT (so the plant learns where to send telemetry),
 keeps the LOCAL_POSITION_NED fixes it receives by tick, and sends u = (a, omega) in one of the two command
-profiles of :mod:`bridge.mapping`.  COMMAND_ACKs are counted by result.  The plant's HEARTBEAT (1 Hz) tells
-who flies the UAV: :attr:`AgentLink.flies_formation` (:func:`bridge.modes.flies_formation`; True until a
-HEARTBEAT says otherwise), which the agent puts in its swarm packets.  :func:`wait_fixes` is the agent's
-lockstep wait for tick k's telemetry on all its links.  Received datagrams pass a
-:class:`~bridge.guard.FrameGuard` (only LOCAL_POSITION_NED, COMMAND_ACK and HEARTBEAT are decoded; with a signing key,
-only authentic fresh frames); refusals are counted by reason in ``AgentLink.guard.rejected``.
+profiles of :mod:`bridge.mapping`.  COMMAND_ACKs are counted by result.  The plant's HEARTBEAT (1 Hz, and in
+the first tick's telemetry after a hand-over) tells who flies the UAV: :attr:`AgentLink.flies_formation`
+(:func:`bridge.modes.flies_formation`; True until a HEARTBEAT says otherwise), which the agent puts in its swarm
+packets.  :func:`wait_fixes` is the agent's lockstep wait for tick k's telemetry on all its links.  Received
+datagrams pass a :class:`~bridge.guard.FrameGuard` (only LOCAL_POSITION_NED, COMMAND_ACK and HEARTBEAT are
+decoded; with a signing key, only authentic fresh frames); refusals are counted by reason in
+``AgentLink.guard.rejected``.
 """
 
 from __future__ import annotations

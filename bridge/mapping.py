@@ -7,7 +7,8 @@ home point; course over ground clockwise from north; omega = course rate (> 0 ri
 Plant -> agent / ground station (source system = UAV id, component MAV_COMP_ID_AUTOPILOT1)
 ---------------------------------------------------------------------------------------------
 * HEARTBEAT: type MAV_TYPE_FIXED_WING, autopilot MAV_AUTOPILOT_ARDUPILOTMEGA, custom_mode = the ArduPlane
-  mode, base_mode and system_status true to the state (:mod:`bridge.modes`, :mod:`bridge.identity`) (1 Hz).
+  mode, base_mode and system_status true to the state (:mod:`bridge.modes`, :mod:`bridge.identity`) (1 Hz;
+  to the agent also with the first tick's telemetry after a hand-over between agent and operator or failsafe).
 * LOCAL_POSITION_NED: x, y, z = north_m, east_m, down_m; vx, vy, vz = v_north_m_s, v_east_m_s, v_down_m_s
   (every control tick: the agent's planar state is speed = hypot(vx, vy), course = atan2(vy, vx)).
 * ATTITUDE: roll, pitch, yaw [rad], rollspeed, pitchspeed, yawspeed [rad/s] (body rates).

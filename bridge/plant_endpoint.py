@@ -206,6 +206,9 @@ class PlantEndpoint:
         self._pose = Pose(0.0, 0.0, initial_speed_m_s, 0.0)
         self._last_setpoint_ms = -1
         self._text_at: dict[str, float] = {}
+        self._agent_was_flying = True
+        self._tell_agent_tick = -1
+        """The tick whose telemetry carries an extra HEARTBEAT to the agent: who flies changed before it."""
 
     def _new_link(self, agent: bool) -> Link:
         codec = new_codec(self.uav_id, COMP_AUTOPILOT)
@@ -247,11 +250,19 @@ class PlantEndpoint:
         if aux is not None:
             self._aux = aux
             self.battery.update(self.clock.time_s(tick), aux.throttle)
+        flying = self.modes.agent_flies and not self.commands.in_failsafe
+        if flying != self._agent_was_flying:
+            self._agent_was_flying, self._tell_agent_tick = flying, tick
         for peer, link in self.peers.items():
             self._send(self._due(link, tick), peer)
 
     def _due(self, link: Link, tick: int) -> list[mavlink.MAVLink_message]:
-        return [m for msg_id in link.streams.due(tick) if (m := self._message(msg_id)) is not None]
+        """What ``link`` gets at ``tick``: its rates' messages and, on the agent's link at a tick before which
+        the operator or the failsafe took the UAV or gave it back, a HEARTBEAT that says so at once."""
+        due = link.streams.due(tick)
+        if link.agent and tick == self._tell_agent_tick and M.MAVLINK_MSG_ID_HEARTBEAT not in due:
+            due = [*due, M.MAVLINK_MSG_ID_HEARTBEAT]
+        return [m for msg_id in due if (m := self._message(msg_id)) is not None]
 
     def _message(self, msg_id: int) -> mavlink.MAVLink_message | None:
         """The message ``msg_id`` built from the latest state (None when it needs data not yet read)."""

@@ -5,7 +5,9 @@ number of ticks at most the control rate.  Two defaults:
 
 * the UAV's agent (a peer whose first frames came from system = UAV id, MAV_COMP_ID_ONBOARD_COMPUTER) gets
   what it always got: LOCAL_POSITION_NED every tick, ATTITUDE, VFR_HUD, GLOBAL_POSITION_INT every
-  ``aux_every_ticks``, HEARTBEAT at 1 Hz (its lockstep telemetry; nothing else is added to it);
+  ``aux_every_ticks``, HEARTBEAT at 1 Hz (its lockstep telemetry; nothing else is added to it but one
+  HEARTBEAT in the first tick after the operator or the failsafe took the UAV or gave it back,
+  :meth:`bridge.plant_endpoint.PlantEndpoint.publish`);
 * a ground station (any other peer, and every peer given at start) gets :data:`GCS_DEFAULT_HZ`.
 
 A ground station changes its own link's rates (ArduPilot's per-channel rates):

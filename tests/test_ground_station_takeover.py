@@ -39,8 +39,8 @@ SLOT_TOL_M = 5.0
 KEEP_SLOT = (1, 4)
 """The UAVs whose tracks no obstacle crosses around the take-over (2 and 5 avoid the scenario's obstacles)."""
 FORMATION_MODE = 15
-HEARTBEAT_PERIOD_S = 1.0
-"""The agent hears who flies its UAV in its plant's HEARTBEAT, at 1 Hz."""
+FLAG_LAG_S = 0.1
+"""The agent hears who flies its UAV in the HEARTBEAT its plant adds to the first tick after a hand-over."""
 RUN_TIMEOUT_S = 900.0
 
 
@@ -99,11 +99,11 @@ def test_an_operator_takes_uav_3_out_of_the_formation_and_gives_it_back(tmp_path
     assert len(events) == 2 and events[0][0] == pytest.approx(T_TAKE_S, abs=0.5), events
     assert "operator flies" in events[0][1] and "agent flies" in events[1][1]
     t_back = events[1][0]
-    # the swarm is told: UAV 3's packets say it does not fly the formation from its plant's next HEARTBEAT on
+    # the swarm is told: UAV 3's packets say it does not fly the formation from the next tick on
     swarm = [(e["t_s"], e["text"]) for e in summary["link_events"] if e["uav"] == UAV and e["kind"] == "swarm"]
     assert len(swarm) == 2 and "non-cooperative body" in swarm[0][1] and "cooperative again" in swarm[1][1], swarm
-    assert events[0][0] <= swarm[0][0] <= events[0][0] + HEARTBEAT_PERIOD_S, (events, swarm)
-    assert t_back <= swarm[1][0] <= t_back + HEARTBEAT_PERIOD_S, (events, swarm)
+    assert events[0][0] <= swarm[0][0] <= events[0][0] + FLAG_LAG_S, (events, swarm)
+    assert t_back <= swarm[1][0] <= t_back + FLAG_LAG_S, (events, swarm)
     parts = load_parts(out)
     plant, agent = parts["plant_1"], parts["agent_1"]
     s = load_scenario(SCENARIO)

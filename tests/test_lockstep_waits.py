@@ -18,6 +18,7 @@ from bridge.agent_link import AgentLink, ProfileSettings
 from bridge.commands import CommandLimits
 from bridge.lockstep import TickClock
 from bridge.mapping import MotionCommand, VehicleSample
+from bridge.modes import GUIDED
 from bridge.plant_endpoint import PlantEndpoint, wait_ready
 from bridge.wire import UdpSocket, wait_readable
 from sitl import mavlink_run
@@ -175,3 +176,20 @@ def test_a_waiting_uav_keeps_resending_while_another_flies_on_in_failsafe() -> N
             copies += 1
         assert p1.lost and k1 > 5 and not p2.lost and not p2.released
         assert copies >= 6  # tick 0 sent once, then again every resend_s
+
+
+def test_the_agent_hears_at_the_next_tick_that_an_operator_took_its_uav_or_gave_it_back() -> None:
+    """Between the 1 Hz HEARTBEATs (ticks 0, 50, ...) a hand-over is told in the next tick's telemetry."""
+    clock = TickClock(DT_MS, timeout_s=5.0)
+    with _two_uavs(clock) as (plants, agents):
+        (p1, _), (a1, a2) = plants, agents
+        _open(1, plants, agents)
+        assert a1.flies_formation and a2.flies_formation
+        p1.modes.take_guided(p1.now_s, "DO_REPOSITION")
+        _open(2, plants, agents)
+        assert not a1.flies_formation and a2.flies_formation and "operator" in a1.pilot
+        _open(3, plants, agents)
+        assert not a1.flies_formation
+        p1.modes.set_mode(GUIDED, p1.now_s, "DO_SET_MODE")
+        _open(4, plants, agents)
+        assert a1.flies_formation and a2.flies_formation
