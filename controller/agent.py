@@ -180,24 +180,31 @@ class FormationController:
 
     def rows(self, position_m: np.ndarray, speed_m_s: np.ndarray, course_rad: np.ndarray,
              sensed: SensedUavs, obstacles: Obstacles, hocbf: HocbfParams | None = None) -> QpRows:
-        """The QP rows of N agents: pair halves against the sensed UAVs, then obstacle rows; speed row
-        (``hocbf``: other bounds than the parameters', e.g. an observer's error bound)."""
+        """The QP rows of N agents: pair halves against the sensed UAVs, then obstacle rows (as many slots as the
+        agent that senses most obstacles needs); speed row (``hocbf``: other bounds than the parameters', e.g. an
+        observer's error bound)."""
         hp = self.params.hocbf if hocbf is None else hocbf
         n, k, m = speed_m_s.shape[0], sensed.speed_m_s.shape[1], obstacles.m
         sensed_ok = sensed.valid & np.isfinite(sensed.speed_m_s + sensed.course_rad) & np.isfinite(
             sensed.position_m[..., 0] + sensed.position_m[..., 1]
         )
+        seen = obstacles.sensed(position_m, self.params.sensing_radius_m)  # (N, M)
+        o_centre, o_safe = obstacles.centre_m[None], obstacles.safe_radius_m[None]
+        m_seen = int(seen.sum(axis=1).max(initial=0))
+        if m_seen < m:  # each agent's sensed obstacles in m_seen slots (index order), not all M: O(N) at scale
+            pick = np.argsort(~seen, axis=1, kind="stable")[:, :m_seen]
+            o_centre, o_safe, seen, m = obstacles.centre_m[pick], obstacles.safe_radius_m[pick], np.take_along_axis(
+                seen, pick, axis=1), m_seen
         # one body axis: K sensed UAVs (half of the pair's k5 term) then M obstacles (v = 0, full k5 term)
         p_o = np.empty((n, k + m, 2))
         p_o[:, :k] = np.where(sensed_ok[..., None], sensed.position_m, 0.0)
-        p_o[:, k:] = obstacles.centre_m[None]
+        p_o[:, k:] = o_centre
         v_o = np.zeros((n, k + m))
         th_o = np.zeros((n, k + m))
         v_o[:, :k] = np.where(sensed_ok, sensed.speed_m_s, 0.0)
         th_o[:, :k] = np.where(sensed_ok, sensed.course_rad, 0.0)
-        safe = np.concatenate([np.full(k, hp.d_s_m), obstacles.safe_radius_m])
+        safe = np.concatenate([np.full((n, k), hp.d_s_m), np.broadcast_to(o_safe, (n, m))], axis=1)
         if sensed.margin_m is not None:  # stale neighbour data: the inflated safety distance of the rule
-            safe = np.broadcast_to(safe, (n, k + m)).copy()
             safe[:, :k] += np.where(sensed_ok, sensed.margin_m, 0.0)
         share = np.concatenate([np.full(k, 0.5), np.ones(m)])
         k4 = hp.k4 if hp.k4_obstacle is None else np.concatenate([np.full(k, hp.k4), np.full(m, hp.k4_obstacle)])
@@ -210,7 +217,7 @@ class FormationController:
             weight[:, :k] = np.where(noncoop, OBSTACLE_SLACK_WEIGHT, 1.0)
         else:
             noncoop = None
-        valid = np.concatenate([sensed_ok, obstacles.sensed(position_m, self.params.sensing_radius_m)], axis=1)
+        valid = np.concatenate([sensed_ok, seen], axis=1)
         geo = barrier_geometry(position_m, speed_m_s, course_rad, p_o, v_o, th_o, safe)
         e, c = barrier_rows(geo, speed_m_s, v_o, hp, share, k4)
         if noncoop is not None:  # ... and the other UAV's part of psi_bar_1' at its worst input
