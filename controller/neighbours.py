@@ -41,10 +41,30 @@ class Obstacles:
         return np.hypot(d[..., 0], d[..., 1]) - self.safe_radius_m[None, :]
 
     def sensed(self, position_m: np.ndarray, radius_m: float) -> np.ndarray:
-        """Obstacles whose safety circle comes within ``radius_m`` of each agent: (N, M) bool."""
-        return self.clearance_m(position_m) < radius_m
+        """Obstacles whose safety circle comes within ``radius_m`` of each agent: (N, M) bool.
+
+        From ``GRID_MIN_PAIRS`` agent-obstacle pairs on, only the obstacles in the 3 x 3 cells of a grid of
+        (``radius_m`` + the largest safe radius) around each agent are measured (the same clearance, so the same
+        answer), which keeps the cost O(N) instead of O(N M)."""
+        n, m = position_m.shape[0], self.m
+        if n * m < GRID_MIN_PAIRS or not np.all(np.isfinite(self.centre_m)):
+            return self.clearance_m(position_m) < radius_m
+        cell_m = radius_m + float(self.safe_radius_m.max())
+        both = np.concatenate([self.centre_m, position_m])
+        ids, _ = _grid_candidates(both, cell_m)  # candidates of every point among all of them
+        ids = ids[m:]  # the agents' rows
+        ok = ids < m  # obstacles only
+        c = np.where(ok, ids, 0)
+        d = position_m[:, None, :] - self.centre_m[c]
+        near = ok & (np.hypot(d[..., 0], d[..., 1]) - self.safe_radius_m[c] < radius_m)
+        out = np.zeros((n, m), dtype=bool)
+        rows, slots = np.nonzero(near)
+        out[rows, c[rows, slots]] = True
+        return out
 
 
+#: Below this many agent-obstacle pairs the dense clearance matrix is faster than the grid.
+GRID_MIN_PAIRS = 4096
 #: Below this many UAVs the all-pairs search is faster than the grid.
 GRID_MIN_UAVS = 64
 

@@ -24,7 +24,7 @@ from bridge.mapping import PlanarFix, SwarmPacket, encode_swarm, swarm_packet
 from bridge.swarm import as_received
 from bridge.wire import COMP_AGENT, decode, new_codec
 from controller.agent import FormationController, Measurement
-from controller.neighbours import SensedUavs, sense_uavs
+from controller.neighbours import GRID_MIN_PAIRS, Obstacles, SensedUavs, sense_uavs
 from controller.observer import Inbox, InboxRouter, LeaderEstimate
 from controller.staleness import StalenessParams, sense_stale
 from sitl.agent_proc import _Ears
@@ -148,6 +148,25 @@ def test_batched_sensing_is_per_agent_sensing(stale: bool) -> None:
                 assert np.all(pad == (-1 if name == "ids" else 0)), (trial, name)
         inflated += int(np.sum(got.margin_m > 0))
     assert (inflated > 100) == stale  # the stale case did exercise the inflation
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_grid_obstacle_sensing_is_the_dense_clearance_test(seed: int) -> None:
+    """Above GRID_MIN_PAIRS the grid path must sense exactly the obstacles the dense clearance matrix does,
+    edge cases included (agents on a safety circle's edge, a non-finite agent)."""
+    rng = np.random.default_rng(seed)
+    n, m, radius = 3000, 60, 10.0
+    assert n * m >= GRID_MIN_PAIRS
+    obst = Obstacles(rng.uniform(-300.0, 300.0, (m, 2)), rng.uniform(2.0, 12.0, m))
+    pos = rng.uniform(-320.0, 320.0, (n, 2))
+    ang = rng.uniform(0.0, 2 * np.pi, 20)
+    edge = (obst.safe_radius_m[:20] + radius)[:, None] * np.stack([np.cos(ang), np.sin(ang)], 1)
+    pos[:20] = obst.centre_m[:20] + edge
+    pos[20] = np.nan
+    want = obst.clearance_m(pos) < radius
+    got = obst.sensed(pos, radius)
+    np.testing.assert_array_equal(got, want)
+    assert want.sum() > n // 10
 
 
 def test_act_then_advance_is_step() -> None:
