@@ -5,6 +5,8 @@ Run from the repository root:
     .venv/bin/python bench/identify_inner_loop.py scenarios/jsbsim_5uav.toml
     .venv/bin/python bench/identify_inner_loop.py scenarios/jsbsim_5uav_turbulence.toml --flights 5
     .venv/bin/python bench/identify_inner_loop.py scenarios/jsbsim_5uav.toml --roll-rate-ff 1.0 --lags-only
+    .venv/bin/python bench/identify_inner_loop.py scenarios/jsbsim_5uav_dispersed.toml --flights 5 \
+        --set 'dispersion.wind_speed_m_s=[8.0, 8.0]' --set 'dispersion.turbulence_severity=[4, 4]'
 
 It flies single aircraft (the scenario's ``[jsbsim]`` conditions: wind, turbulence, physics step) at the
 scenario's control period and prints:
@@ -56,6 +58,9 @@ HOLD_MIN_S, HOLD_MAX_S, RANDOM_LEN_S, SPEED_GUARD_M_S = 0.5, 4.0, 120.0, 1.5
 RANDOM_SKIP_S = 1.0
 #: Bound keys are rounded up to this step.
 ROUND_STEP = 0.05
+#: When the largest rate gives an error bound R dt at or above the input authority (the scenario loader refuses
+#: it), the keys proposed instead are this percentile of the rate [%]; the rows then do not cover the rest.
+FALLBACK_PERCENTILE = 99.0
 
 
 def fly(s: Scenario, speed_m_s: float, duration_s: float, command, seed_offset: int = 0,
@@ -162,6 +167,22 @@ def round_up(x: float) -> float:
     return math.ceil(x / ROUND_STEP - 1e-9) * ROUND_STEP
 
 
+def fallback(rate: float, rates: np.ndarray, authority: float, dt: float, name: str) -> float:
+    """``rate`` if its error bound ``rate dt`` is below ``authority``; otherwise the FALLBACK_PERCENTILE rate
+    (printed, with what it leaves uncovered), or ``rate`` again when even that does not fit."""
+    if rate * dt < authority:
+        return rate
+    alt = round_up(float(np.percentile(np.abs(rates[np.isfinite(rates)]), FALLBACK_PERCENTILE)))
+    print(f"  {name} {rate:.2f}: its bound {rate * dt:.3f} is not below the input authority {authority:.3f}, so no "
+          f"observer bound covers every tick here")
+    if alt * dt >= authority:
+        print(f"  (the p{FALLBACK_PERCENTILE:g} rate {alt:.2f} does not fit either)")
+        return rate
+    print(f"  [disturbance_observer] {name} = {alt:.2f}   (p{FALLBACK_PERCENTILE:g} rate, rounded up: bound "
+          f"{alt * dt:.3f}; the rows do not cover the rest, and a run's summary says how much of it)")
+    return alt
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("scenario", help="scenario TOML file (its [jsbsim] conditions, bounds and observer)")
@@ -169,8 +190,11 @@ def main() -> None:
     parser.add_argument("--margin", type=float, default=0.9, help="a_min(v) = margin * idle deceleration")
     parser.add_argument("--roll-rate-ff", type=float, default=0.0, help="the autopilot's roll_rate_ff for the lags")
     parser.add_argument("--lags-only", action="store_true", help="only part 2")
+    parser.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
+                        help="override a scenario field (TOML value), as `sitl run --set`: e.g. the worst case of a "
+                             "[dispersion] range")
     args = parser.parse_args()
-    s = load_scenario(args.scenario)
+    s = load_scenario(args.scenario, args.sets)
     dt = s.control_dt_s
     j = s.jsbsim
     print(f"== {s.name}: {j.aircraft}, turbulence {j.turbulence} (severity {j.turbulence_severity}), wind "
@@ -215,6 +239,10 @@ def main() -> None:
     print(f"  its rate per tick [rad/s^2]: {stats(rate_w)}")
     r_a, r_w = round_up(float(rate_a.max())), round_up(float(rate_w.max()))
     print(f"  [disturbance_observer] rate_a_m_s3 = {r_a:.2f}, rate_w_rad_s2 = {r_w:.2f}   (largest rate, rounded up)")
+    authority = (min(model.a_max_m_s2, -model.a_min(np.array([0.5 * (s.bounds.v_min_m_s + s.bounds.v_max_m_s)]))[0]),
+                 s.bounds.omega_max_rad_s)
+    r_a, r_w = (fallback(r, x, limit, dt, name) for r, x, limit, name in
+                ((r_a, rate_a, authority[0], "rate_a_m_s3"), (r_w, rate_w, authority[1], "rate_w_rad_s2")))
     o = s.disturbance_observer
     dob = DobParams(o.tau_a_s if o else 0.0, o.tau_w_s if o else 0.0, r_a, r_w, s.disturbance_bounds.da_max_m_s2,
                     s.disturbance_bounds.dw_max_rad_s)

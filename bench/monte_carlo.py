@@ -10,7 +10,9 @@ Campaigns (each a ``sitl sweep`` over seeds and methods; resumable, so a second 
   scenario's 2% seeded swarm-link loss;
 * ``jsbsim_dispersed``: jsbsim_5uav_dispersed over MAVLink, each seed its own draw of the ``[dispersion]`` table
   (start jitter, wind 0-8 m/s from any direction, MIL-F-8785C severity 1-4: light to moderate), the robust rows
-  with the paper's nominal law and with the lookahead law (``nominal.law``), one row each.
+  with the paper's nominal law and with the lookahead law (``nominal.law``), one row each;
+* ``jsbsim_dispersed_dob``: the same seeds and draws flown by method ``dob_hocbf`` (the scenario's lookahead law and
+  its ``[input_model]`` / ``[disturbance_observer]``, measured for the worst draw), beside the paper's method above.
 
     .venv/bin/python bench/monte_carlo.py [--out DIR] [--paper-seeds 200] [--jsbsim-seeds 20] [--workers 2]
                                           [--only paper_random,...]
@@ -50,6 +52,7 @@ CAMPAIGNS = (
              ("jsbsim.turbulence=milspec", "nominal.law=paper")),
     Campaign("jsbsim_dispersed", "scenarios/jsbsim_5uav_dispersed.toml", "jsbsim", (), methods="robust_hocbf",
              laws="paper,lookahead"),
+    Campaign("jsbsim_dispersed_dob", "scenarios/jsbsim_5uav_dispersed.toml", "jsbsim", (), methods="dob_hocbf"),
 )
 
 
