@@ -70,10 +70,6 @@ from controller.observer import LeaderEstimate
 LAWS = ("paper", "lookahead")
 #: The least catch-up room [m/s] a speed estimate outside the bounds leaves (keeps g's tanh finite).
 MIN_ROOM_M_S = 1e-3
-#: An obstacle within this angle [rad] of the own course is dead ahead: a UAV whose track lies at least the kept
-#: radius off the leader's then passes it on the side away from the leader's track (the outside of the formation)
-#: instead of the side the own course leans to.
-DEAD_AHEAD_RAD = 0.035
 
 
 @dataclass(frozen=True)
@@ -132,11 +128,9 @@ def _closing_speed(e_al: np.ndarray, v0: np.ndarray, p: LookaheadParams) -> tupl
 
 
 def _bypass(position_m: np.ndarray, course_rad: np.ndarray, course_d: np.ndarray, obstacles: Obstacles,
-            p: LookaheadParams, cross_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            p: LookaheadParams) -> tuple[np.ndarray, np.ndarray]:
     """The desired course (N,) [rad] turned to the edge of the nearest obstacle cone that it or the own course
-    points into, on the side the own course leans to (dead ahead, with ``cross_m`` (N,) [m], the UAV's distance
-    right of the leader's track, beyond the kept radius: on the outside), and the (N,) flags of the UAVs that
-    bypass."""
+    points into, on the side the own course leans to, and the (N,) flags of the UAVs that bypass."""
     n = course_d.shape[0]
     if obstacles.m == 0 or p.bypass_range_m <= 0:
         return course_d, np.zeros(n, dtype=bool)
@@ -150,11 +144,8 @@ def _bypass(position_m: np.ndarray, course_rad: np.ndarray, course_d: np.ndarray
     near = dist - obstacles.safe_radius_m[None] < p.bypass_range_m
     blocking = near & ((np.abs(off_d) < half) | (np.abs(off) < half))
     # the side the obstacle row turns to as well: obstacle right of the own course (off > 0) -> pass it on the
-    # left; left of it or dead ahead -> on the right; dead ahead, where the row's preference is weakest, a UAV
-    # well off the leader's track passes on the outside, away from the UAVs inside the formation
-    outside = (np.abs(off) < DEAD_AHEAD_RAD) & (np.abs(cross_m)[:, None] >= keep)
-    lean = np.where(outside, -np.sign(cross_m)[:, None], off)
-    edge = np.where(lean > 0, bearing - half, bearing + half)
+    # left; left of it or dead ahead -> on the right
+    edge = np.where(off > 0, bearing - half, bearing + half)
     nearest = np.argmin(np.where(blocking, dist, np.inf), axis=1)
     avoid = blocking.any(axis=1)
     return np.where(avoid, edge[np.arange(n), nearest], course_d), avoid
@@ -195,8 +186,7 @@ def lookahead_step(
     dpsi_d = scale / (look_s * (1.0 + ratio * ratio))
     course_d = est.course_rad + psi_d
     if obstacles is not None:
-        cross = -s0 * (position_m[:, 0] - est.position_m[:, 0]) + c0 * (position_m[:, 1] - est.position_m[:, 1])
-        course_d, avoid = _bypass(position_m, course_rad, course_d, obstacles, p, cross)
+        course_d, avoid = _bypass(position_m, course_rad, course_d, obstacles, p)
     else:
         avoid = np.zeros(course_d.shape[0], dtype=bool)
     ff = np.where(avoid, 0.0, dpsi_d * e_ct_dot)
@@ -204,8 +194,7 @@ def lookahead_step(
     # longitudinal: closing speed on the along-track error shifted by the passing rule, speed up to the bounds
     e_p = e_al + (p.pass_m / chi) * psi_d
     g, dg = _closing_speed(e_p, v0, p)
-    # no 1/cos compensation while bypassing: it would speed the UAV up into its turn round the obstacle
-    want = (v0 + w0 * e_ct + g) / np.where(avoid, 1.0, np.maximum(cpsi, p.cos_floor))
+    want = (v0 + w0 * e_ct + g) / np.maximum(cpsi, p.cos_floor)
     v_d = np.clip(want, p.v_low_m_s, p.v_high_m_s)
     free = want == v_d
     accel = est.accel_m_s2 + np.where(free, dg * e_al_dot, 0.0) + p.k_speed_1_s * (v_d - speed_m_s)

@@ -207,24 +207,3 @@ def test_obstacle_on_the_slot_track_is_bypassed_on_one_side() -> None:
     assert np.array_equal(lookahead_step(pos, v, crs, d, est, np.zeros(1), PARAMS, far).u_nom, free)
     assert np.array_equal(free, np.zeros((1, 2)))
 
-
-def test_obstacle_dead_ahead_is_passed_on_the_outside_by_a_uav_off_the_leaders_track() -> None:
-    """Dead ahead (within DEAD_AHEAD_RAD of the own course), a UAV more than the kept radius right of the leader's
-    track passes on the right, one left of it on the left, whichever way the course leans; near the leader's
-    track, and outside the dead-ahead band, the lean decides as before."""
-    from controller.formation_law import DEAD_AHEAD_RAD
-    from controller.neighbours import Obstacles
-
-    v, crs = np.array([V0]), np.zeros(1)
-    lean = 0.5 * DEAD_AHEAD_RAD  # the obstacle a little right of the own course: the lean says pass on the left
-    for cross, sign in ((100.0, 1.0), (-100.0, -1.0), (10.0, -1.0)):
-        pos = np.array([[1000.0, cross]])
-        est = dataclasses.replace(leader(1, course=0.0), position_m=np.array([[1000.0, 0.0]]))
-        obst = Obstacles(np.array([[1100.0, cross + 100.0 * math.tan(lean)]]), np.array([35.0]))
-        omega = lookahead_step(pos, v, crs, est.position_m - pos, est, np.zeros(1), PARAMS, obst).u_nom[0, 1]
-        assert np.sign(omega) == sign, cross
-    pos = np.array([[1000.0, 100.0]])
-    est = dataclasses.replace(leader(1, course=0.0), position_m=np.array([[1000.0, 0.0]]))
-    off_band = Obstacles(np.array([[1100.0, 100.0 + 100.0 * math.tan(3 * DEAD_AHEAD_RAD)]]), np.array([35.0]))
-    omega = lookahead_step(pos, v, crs, est.position_m - pos, est, np.zeros(1), PARAMS, off_band).u_nom[0, 1]
-    assert omega < 0
