@@ -31,8 +31,8 @@ from mavsdk.plugins.mission_raw import MissionItem  # noqa: E402
 from mavsdk.plugins.telemetry import FlightMode  # noqa: E402
 
 CONNECT_S = 30.0
-FLY_S = 180.0
-"""Wall time a leg may take [s]."""
+FLY_S = 90.0
+"""Wall time a leg may take [s] (the wall-clock plant flies at SPEEDUP, a lockstep run faster than real time)."""
 LOITER_RAD_M = 80.0
 FRAME_RELATIVE_INT = 6
 NAV_WAYPOINT = 16
