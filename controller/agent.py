@@ -193,8 +193,8 @@ class FormationController:
         m_seen = int(seen.sum(axis=1).max(initial=0))
         if m_seen < m:  # each agent's sensed obstacles in m_seen slots (index order), not all M: O(N) at scale
             pick = np.argsort(~seen, axis=1, kind="stable")[:, :m_seen]
-            o_centre, o_safe, seen, m = obstacles.centre_m[pick], obstacles.safe_radius_m[pick], np.take_along_axis(
-                seen, pick, axis=1), m_seen
+            o_centre, o_safe = obstacles.centre_m[pick], obstacles.safe_radius_m[pick]
+            seen, m = np.take_along_axis(seen, pick, axis=1), m_seen
         # one body axis: K sensed UAVs (half of the pair's k5 term) then M obstacles (v = 0, full k5 term)
         p_o = np.empty((n, k + m, 2))
         p_o[:, :k] = np.where(sensed_ok[..., None], sensed.position_m, 0.0)

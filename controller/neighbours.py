@@ -51,12 +51,11 @@ class Obstacles:
             return self.clearance_m(position_m) < radius_m
         cell_m = radius_m + float(self.safe_radius_m.max())
         both = np.concatenate([self.centre_m, position_m])
-        ids, _ = _grid_candidates(both, cell_m)  # candidates of every point among all of them
-        ids = ids[m:]  # the agents' rows
+        ids, dist = _grid_candidates(both, cell_m)  # candidates of every point among all of them, and |p - c|
+        ids, dist = ids[m:], dist[m:]  # the agents' rows
         ok = ids < m  # obstacles only
         c = np.where(ok, ids, 0)
-        d = position_m[:, None, :] - self.centre_m[c]
-        near = ok & (np.hypot(d[..., 0], d[..., 1]) - self.safe_radius_m[c] < radius_m)
+        near = ok & (dist - self.safe_radius_m[c] < radius_m)
         out = np.zeros((n, m), dtype=bool)
         rows, slots = np.nonzero(near)
         out[rows, c[rows, slots]] = True

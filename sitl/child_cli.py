@@ -58,7 +58,7 @@ def _child_scenario(args: argparse.Namespace) -> Scenario:
         sets.append(f'mavlink.clock="{args.clock}"')
     if args.duration:
         sets.append(f"duration_s={args.duration}")
-    if getattr(args, "speedup", None):
+    if args.speedup:
         sets.append(f"mavlink.speedup={args.speedup}")
     s = load_scenario(args.scenario, sets)
     if s.plant != "jsbsim":
@@ -152,6 +152,7 @@ def add_commands(sub: Any) -> None:
     plant.set_defaults(func=cmd_plant)
     agent = sub.add_parser("agent", help="run the controller of UAV(s) against their plant endpoint(s)")
     _common(agent)
+    agent.set_defaults(speedup=None)  # an agent follows its plant's clock
     agent.add_argument("--plant", metavar="HOST:PORT[,...]",
                        help="plant endpoint(s), one per UAV (default: mavlink.host:plant_base_port + id)")
     agent.add_argument("--swarm-bind", metavar="HOST:PORT", help="this process's swarm-link address")

@@ -356,7 +356,7 @@ def _check_initial_safety(s: Scenario) -> None:
     near = sense_uavs(pos, spd, crs, max(guaranteed_sensing_radius_m(s), s.safety.d_s_m) * (1.0 + PAIR_RADIUS_SLACK))
     rows, slots = np.nonzero(near.valid)
     pairs = sorted({(int(i), int(near.ids[i, kk])) for i, kk in zip(rows, slots, strict=True) if near.ids[i, kk] > i})
-    first, second = (np.array(x, dtype=int) for x in zip(*pairs, strict=True)) if pairs else (np.zeros(0, int),) * 2
+    first, second = np.array(pairs, dtype=int).reshape(-1, 2).T
     r = np.hypot(*(pos[first] - pos[second]).T)
     inside = np.flatnonzero(r <= s.safety.d_s_m)
     if inside.size:
