@@ -6,6 +6,9 @@ STAMP  := $(VENV)/.installed
 SCENARIO ?= scenarios/jsbsim_5uav.toml
 # The ground station used by the tests, without its GUI modules' dependencies (see pyproject.toml).
 MAVPROXY := mavproxy==1.8.75
+# pytest-xdist workers of `make test`: the wall-clock ground-station tests wait on the aircraft, the other worker
+# runs meanwhile (docs/development.md).
+TEST_WORKERS ?= 2
 
 .PHONY: run test test-fast lint bench montecarlo ray clean
 
@@ -23,7 +26,7 @@ run: $(STAMP)
 
 test: $(STAMP)
 	$(BIN)/ruff check .
-	$(BIN)/python -m pytest
+	$(BIN)/python -m pytest -n $(TEST_WORKERS) --dist worksteal
 
 # The unit tests only (markers in tests/conftest.py): no subprocess, socket, JSBSim or whole run.
 test-fast: $(STAMP)

@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from sitl.scenario import load_scenario
-from sitl.timing import time_bare_fleet, time_mavlink
+from sitl.timing import median_rtf, time_bare_fleet, time_mavlink
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -90,8 +90,7 @@ def main() -> int:
     if bare_rtf:
         print(f"  bare loop                 {float(np.median(bare_rtf)):6.2f}x real time")
     for g, values in runs.items():
-        total = float(np.median([t for t, _ in values]))
-        loop = float(np.median([lo for _, lo in values]))
+        total, loop = median_rtf(values)
         n_proc = -(-s.n_uav // g[0]) + -(-s.n_uav // g[1])
         ok = "meets" if total >= TARGET_RTF else "MISSES"
         print(f"  mavlink lockstep {g[0]}x{g[1]:<3d} ({n_proc} processes) {total:6.2f}x total, {loop:6.2f}x loop "

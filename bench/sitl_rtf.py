@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from sitl.scenario import load_scenario
-from sitl.timing import time_bare_fleet, time_jsbsim_only, time_mavlink, time_plant_only
+from sitl.timing import median_rtf, time_bare_fleet, time_jsbsim_only, time_mavlink, time_plant_only
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -91,8 +91,7 @@ def main() -> int:
     print(f"  bare loop                 {b:6.1f}x real time ({b / limit:.0%} of the limit)")
     width = max(len(label) for label in mav)
     for label, runs in mav.items():
-        total = float(np.median([t for t, _ in runs]))
-        loop = float(np.median([lo for _, lo in runs]))
+        total, loop = median_rtf(runs)
         ok = "meets" if total >= TARGET_RTF and total >= TARGET_FRACTION * b else "MISSES"
         print(f"  mavlink lockstep {label:<{width}s} {total:6.1f}x total ({total / b:.0%} of bare, {total / limit:.0%} "
               f"of the limit), {loop:6.1f}x loop ({loop / b:.0%}) -> {ok} the targets (total)")

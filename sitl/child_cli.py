@@ -18,6 +18,7 @@ from typing import Any
 from bridge import wire
 from bridge.wire import Address, LinkError, parse_address
 from sitl.agent_proc import AgentProcessOptions, run_agent_process
+from sitl.cli import EXIT_INTERRUPTED, EXIT_LINK_FAILED
 from sitl.plant_proc import PlantProcessOptions, run_plant_process
 from sitl.ports import plant_address, swarm_address
 from sitl.scenario import Scenario, load_scenario
@@ -26,8 +27,6 @@ from sitl.supervisor import exit_on_sigterm
 
 #: Environment variable that carries the run's signing key (64 hex digits) from the supervisor to its children.
 RUN_KEY_ENV = "SITL_RUN_KEY"
-EXIT_LINK_FAILED = 3
-EXIT_INTERRUPTED = 130
 
 
 def _uav_ids(text: str, s: Scenario) -> tuple[int, ...]:

@@ -40,7 +40,6 @@ from sitl.supervisor import ChildFailedError, ChildSpec, ProcessGroup
 
 log = logging.getLogger(__name__)
 
-EXIT_LINK_FAILED = 3
 #: After an agent process died: wall time its plants get beyond ``failsafe_wait_s`` to fly their failsafe [s].
 FAILSAFE_SHOW_S = 1.0
 

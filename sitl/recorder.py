@@ -345,6 +345,8 @@ class RunRecorder:
         for name in log.plottable_extras():
             v = log.extras[name]
             rows = t.size if v.shape[0] == log.time_s.shape[0] else t.size - 1
+            if rows == 0:  # a per-command extra of a run interrupted before its first command
+                continue
             data = np.asarray(v[:rows], dtype=float)
             read = np.isfinite(data).reshape(rows, -1).any(axis=1)  # rows the plant read (others are NaN)
             s = 1 if data.ndim == 1 else data.shape[1]

@@ -45,6 +45,11 @@ class TimedRun:
     summary: dict[str, Any]
 
 
+def median_rtf(runs: list[tuple[float, float]]) -> tuple[float, float]:
+    """Medians of repeated (total, loop) real-time factors."""
+    return float(np.median([t for t, _ in runs])), float(np.median([lo for _, lo in runs]))
+
+
 def time_jsbsim_only(scenario: Path, sets: list[str]) -> float:
     """Real-time factor of JSBSim alone: every UAV's flight model stepped at the physics rate for the scenario's
     duration, no autopilot, no controller (the limit of the JSBSim path)."""

@@ -59,13 +59,13 @@ def write_mission(path: Path, points_ned: list[tuple[float, float]], radius_m: f
 
 
 class MavproxySession:
-    """MAVProxy with stdin piped, connected to a plant endpoint on ``port`` (or run as ``argv``); its output is
-    read as it comes."""
+    """MAVProxy with stdin piped, connected to a plant endpoint on ``port`` (or run as ``argv``) with its
+    ``modules``; its output is read as it comes."""
 
-    def __init__(self, port: int, cwd: Path, argv: list[str] | None = None) -> None:
+    def __init__(self, port: int, cwd: Path, argv: list[str] | None = None, modules: str = MAVPROXY_MODULES) -> None:
         self.proc = subprocess.Popen(
             argv or [sys.executable, str(mavproxy_path()), f"--master=udpout:127.0.0.1:{port}", "--no-state",
-                     f"--default-modules={MAVPROXY_MODULES}", "--mav20"],
+                     f"--default-modules={modules}", "--mav20"],
             cwd=cwd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, bufsize=1)
         self.lines: queue.Queue[str] = queue.Queue()
         self.seen: list[str] = []

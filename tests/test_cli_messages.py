@@ -10,7 +10,7 @@ import pytest
 from _mavlink_util import free_bases, port_sets, sitl_argv
 
 from sitl import screenshot
-from sitl.cli import _table, main
+from sitl.commands import _table, main
 from sitl.metrics import summarize
 from sitl.run import run_scenario
 from sitl.runlog import RunLog

@@ -15,7 +15,7 @@ from tomlgen import toml_dumps
 
 from aircraft.disturbance import ADVERSARY_CANDIDATES, AdversarialDisturbance
 from sitl.builders import build_controller, disturbance_model
-from sitl.cli import main
+from sitl.commands import main
 from sitl.compare import COMPARE_METHODS, PAPER_TABLE1, barrier_minima, compare_methods, render_markdown, write_table
 from sitl.run import run_scenario
 from sitl.safety import pairwise_separation

@@ -260,7 +260,7 @@ def test_dob_hocbf_flies_the_paper_case_with_its_residual_inside_the_bound():
 def test_residual_report_says_exceeded_when_the_assumed_bound_fails():
     from pathlib import Path
 
-    from sitl.cli import residual_rows
+    from sitl.commands import residual_rows
     from sitl.metrics import residual_report
     from sitl.run import run_scenario
     from sitl.scenario import load_scenario

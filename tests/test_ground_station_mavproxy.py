@@ -40,6 +40,8 @@ LEG_M = 250.0
 MISSION_TIMEOUT_S = 240.0
 """Wall time the mission may take [s] (about 60 s of flight; the lockstep run may be slower than real time)."""
 SET_SETTLE_S = 2.0
+STOP_TIMEOUT_S = 60.0
+"""How long a plant or run may take to stop and write its outputs after Ctrl-C [s]."""
 
 
 def _script(gcs: MavproxySession, tmp: Path) -> dict[str, object]:
@@ -80,6 +82,22 @@ def _script(gcs: MavproxySession, tmp: Path) -> dict[str, object]:
     return {"points": points, "target": target}
 
 
+def _session(port: int, tmp: Path, flight: subprocess.Popen[str], first: str = "") -> dict[str, object]:
+    """The scripted session against the plant on ``port`` (MAVProxy's ``first`` line before it), then the
+    ``flight`` it belongs to is stopped as Ctrl-C would; what ``_script`` returns."""
+    gcs = MavproxySession(port, tmp)
+    if first:
+        gcs.send(first)
+    try:
+        plan = _script(gcs, tmp)
+    finally:
+        out = gcs.close()
+        flight.send_signal(signal.SIGINT)
+        flight.communicate(timeout=STOP_TIMEOUT_S)
+    assert "Traceback" not in out, out
+    return plan
+
+
 def _check_track(track: np.ndarray, plan: dict[str, object]) -> None:
     """Every waypoint was passed within its acceptance radius, by the plant's own record."""
     points = plan["points"]
@@ -95,15 +113,8 @@ def test_mavproxy_flies_a_wall_clock_plant_like_an_arduplane(tmp_path: Path) -> 
         sitl_argv("plant", str(SCENARIO), "--uav", "1", "--clock", "wall", "--speedup", str(SPEEDUP),
                   "--duration", str(RUN_S),
                   "--part", str(part), *port_sets(plant_base, plant_base + 10)),
-        cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    gcs = MavproxySession(plant_base + 1, tmp_path)
-    try:
-        plan = _script(gcs, tmp_path)
-    finally:
-        out = gcs.close()
-        plant.send_signal(signal.SIGINT)
-        plant.wait(timeout=30)
-    assert "Traceback" not in out, out
+        cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, text=True)
+    plan = _session(plant_base + 1, tmp_path, plant)
     assert wait_for(part.is_file, 10.0)
     with np.load(part) as p:
         track = p["position_m"][: int(p["ticks_done"]) + 1, 0]
@@ -119,15 +130,8 @@ def test_mavproxy_takes_uav_4_of_a_lockstep_jsbsim_5uav_run(tmp_path: Path) -> N
                   "--set", f"duration_s={RUN_S}", *port_sets(plant_base, swarm_base),
                   "--set", f'mavlink.signing_key_file="{operator_key_file(tmp_path)[0]}"'),
         cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-    gcs = MavproxySession(plant_base + 4, tmp_path)
-    gcs.send(f"signing key {OPERATOR_PASSPHRASE}")  # a sitl run's plants take commands signed with its key only
-    try:
-        plan = _script(gcs, tmp_path)
-    finally:
-        out = gcs.close()
-        run.send_signal(signal.SIGINT)
-        run.communicate(timeout=60)
-    assert "Traceback" not in out, out
+    # a sitl run's plants take commands signed with its key only
+    plan = _session(plant_base + 4, tmp_path, run, first=f"signing key {OPERATOR_PASSPHRASE}")
     parts = load_parts(tmp_path / "run")
     plant = next(p for p in parts.values() if "uav_ids" in p and 4 in p["uav_ids"] and "position_m" in p)
     col = list(plant["uav_ids"]).index(4)

@@ -27,6 +27,10 @@ AUTO_PORTS = ("--set", "mavlink.plant_base_port=0", "--set", "mavlink.swarm_base
 #: Sim time of the runs started side by side [s].
 PAIR_S = 15.0
 RUN_TIMEOUT_S = 240.0
+#: How long a run may take to start flying [s of wall time].
+START_TIMEOUT_S = 60.0
+#: Ctrl-C this soon after the start reaches ``sitl run`` while it imports its modules [s].
+IMPORTING_S = 0.2
 EXIT_BAD_INPUT, EXIT_CHILD_DIED, EXIT_INTERRUPTED = 2, 3, 130
 #: Plant extras a JSBSim recording must show.
 EXTRAS = ("altitude_m", "roll_rad", "airspeed_m_s", "throttle", "failsafe")
@@ -84,10 +88,19 @@ def _assert_start_of(out: Path, summary: dict, solo: np.ndarray) -> None:
     assert _verify(out / "recording.rrd").returncode == 0
 
 
-@pytest.mark.parametrize("after_s", [3.0, 6.0])
-def test_ctrl_c_to_the_process_group_keeps_the_part_flown(tmp_path: Path, solo: np.ndarray, after_s: float) -> None:
+def _flown_ticks(out: Path) -> int:
+    """Ticks UAV 1's plant has flown so far (its progress file; 0 before it starts)."""
+    progress = out / "parts" / "progress_1.txt"
+    try:
+        return int(progress.read_text().split()[0])
+    except (FileNotFoundError, IndexError, ValueError):  # not written yet, or caught while being replaced
+        return 0
+
+
+@pytest.mark.parametrize("after_ticks", [60, 300])
+def test_ctrl_c_to_the_process_group_keeps_the_part_flown(tmp_path: Path, solo: np.ndarray, after_ticks: int) -> None:
     proc = _start(tmp_path, *AUTO_PORTS)
-    time.sleep(after_s)
+    assert wait_for(lambda: _flown_ticks(tmp_path) >= after_ticks, START_TIMEOUT_S), "the run did not start flying"
     os.killpg(proc.pid, signal.SIGINT)  # what a terminal's Ctrl-C does: every process of the group gets it
     code, err = _finish(proc)
     assert code == EXIT_INTERRUPTED, err
@@ -95,6 +108,32 @@ def test_ctrl_c_to_the_process_group_keeps_the_part_flown(tmp_path: Path, solo: 
     assert summary["completed"] is False
     _assert_start_of(tmp_path, summary, solo)
     _assert_nothing_left(tmp_path, summary)
+
+
+@pytest.mark.parametrize("when", ["importing", "spawning"])
+def test_ctrl_c_while_starting_is_one_line_and_no_made_up_data(tmp_path: Path, solo: np.ndarray, when: str) -> None:
+    """Ctrl-C while ``sitl run`` imports its modules, or once it has started its children: exit 130 with one line
+    and no traceback. A summary, where one is written, has figures only for what was flown."""
+    proc = _start(tmp_path, *AUTO_PORTS)
+    if when == "importing":
+        time.sleep(IMPORTING_S)
+    else:
+        assert wait_for((tmp_path / "parts").is_dir, START_TIMEOUT_S)
+    os.killpg(proc.pid, signal.SIGINT)
+    code, err = _finish(proc)
+    assert code == EXIT_INTERRUPTED and "Traceback" not in err, err
+    assert len(err.strip().splitlines()) == 1, err
+    if when == "importing":
+        assert not (tmp_path / "summary.json").exists()
+    elif (tmp_path / "summary.json").is_file():
+        summary = _summary(tmp_path)
+        assert summary["completed"] is False
+        if summary["flown_samples"] == 0:
+            assert summary["collisions"] is None and summary["min_separation_m"] is None
+            assert not (tmp_path / "runlog.npz").exists()
+        else:
+            _assert_start_of(tmp_path, summary, solo)
+    _assert_nothing_left(tmp_path, {"plant_base_port": 0, "n_uav": 0})
 
 
 def _child(out: Path, kind: str) -> int:
@@ -107,8 +146,7 @@ def _child(out: Path, kind: str) -> int:
 @pytest.mark.parametrize("kind", ["agent", "plant"])
 def test_a_child_killed_mid_run_leaves_a_summary_that_names_it(tmp_path: Path, solo: np.ndarray, kind: str) -> None:
     proc = _start(tmp_path, *AUTO_PORTS)
-    progress = tmp_path / "parts" / "progress_1.txt"
-    assert wait_for(lambda: progress.is_file() and int(progress.read_text().split()[0]) > 200, 60.0)
+    assert wait_for(lambda: _flown_ticks(tmp_path) > 200, START_TIMEOUT_S), "the run did not start flying"
     os.kill(_child(tmp_path, kind), signal.SIGKILL)
     code, err = _finish(proc)
     assert code == EXIT_CHILD_DIED, err

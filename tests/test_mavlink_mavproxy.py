@@ -7,12 +7,12 @@ from __future__ import annotations
 
 import re
 import subprocess
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 import pytest
+from _gcs_session import MavproxySession
 from _mavlink_util import ROOT, SCENARIO, free_bases, port_sets, sitl_argv, wait_for
 
 pytest.importorskip("MAVProxy")
@@ -24,15 +24,9 @@ TARGET_SPEED_M_S = 22.0
 INITIAL_SPEED_M_S = 19.0
 """UAV 1's start speed in jsbsim_5uav."""
 SETTLE_S = 4.0
-"""Waits between MAVProxy commands [s] (start-up, and the speed change at 0.5 m/s^2)."""
+"""Waits for MAVProxy's answers, and half the time the speed change takes at 0.5 m/s^2 [s]."""
+CONNECT_S = 15.0
 MAV_TYPE_FIXED_WING = 1
-
-
-def _mavproxy() -> Path:
-    path = Path(sys.executable).parent / "mavproxy.py"
-    if not path.is_file():
-        pytest.skip("mavproxy.py is not installed in this environment")
-    return path
 
 
 def test_mavproxy_sees_a_fixed_wing_and_its_speed_command_is_acked_and_flown(tmp_path: Path) -> None:
@@ -43,30 +37,17 @@ def test_mavproxy_sees_a_fixed_wing_and_its_speed_command_is_acked_and_flown(tmp
                   "--part", str(part), *port_sets(plant_base, plant_base + 10)),
         cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
     )
-    gcs = subprocess.Popen(
-        [sys.executable, str(_mavproxy()), f"--master=udpout:127.0.0.1:{plant_base + 1}", "--no-state",
-         "--default-modules=cmdlong", "--mav20"],
-        cwd=tmp_path, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-    )
+    gcs = MavproxySession(plant_base + 1, tmp_path, modules="cmdlong")
     try:
-        assert gcs.stdin is not None
-        time.sleep(SETTLE_S)
-        t_cmd = time.monotonic()
+        gcs.expect("Detected vehicle 1:1", CONNECT_S)
         for line in ("status HEARTBEAT", "status GLOBAL_POSITION_INT", "long DO_CHANGE_SPEED 0 22 -1"):
-            gcs.stdin.write(line + "\n")
-            gcs.stdin.flush()
-        time.sleep(2 * SETTLE_S + 1.0)
-        gcs.stdin.write("status VFR_HUD\n")
-        gcs.stdin.flush()
-        time.sleep(1.0)
-        gcs.stdin.write("exit\n")
-        gcs.stdin.flush()
-        out, _ = gcs.communicate(timeout=30)
-        elapsed = time.monotonic() - t_cmd
+            gcs.send(line)
+        gcs.expect("DO_CHANGE_SPEED: ACCEPTED", SETTLE_S)
+        time.sleep(2 * SETTLE_S)
+        gcs.send("status VFR_HUD")
+        gcs.expect("VFR_HUD", SETTLE_S)
     finally:
-        if gcs.poll() is None:
-            gcs.kill()
-            gcs.wait()
+        out = gcs.close()
         plant.terminate()
         plant.wait(timeout=30)
     assert "Detected vehicle 1:1" in out, out
@@ -82,4 +63,4 @@ def test_mavproxy_sees_a_fixed_wing_and_its_speed_command_is_acked_and_flown(tmp
     with np.load(part) as p:
         speed = p["speed_m_s"][: int(p["ticks_done"]) + 1, 0]  # state rows 0..ticks_done
     assert speed[0] == pytest.approx(INITIAL_SPEED_M_S, abs=0.05)
-    assert abs(speed[-1] - TARGET_SPEED_M_S) < 0.3 and elapsed > 0
+    assert abs(speed[-1] - TARGET_SPEED_M_S) < 0.3

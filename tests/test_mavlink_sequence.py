@@ -11,12 +11,12 @@ import json
 import os
 import re
 import subprocess
-import sys
 import textwrap
 import time
 from pathlib import Path
 
 import pytest
+from _gcs_session import MavproxySession
 from _mavlink_util import ROOT, SCENARIO, free_bases, port_sets, sitl_argv
 
 from bridge.agent_link import AgentLink, ProfileSettings
@@ -32,6 +32,10 @@ CLOCK = TickClock(20)
 #: More ticks than one turn of the counter, so the wrap from 255 to 0 is crossed.
 N_TICKS = 300
 HOST = "127.0.0.1"
+LINK_CONNECT_S = 15.0
+"""How long MAVProxy may take to detect the vehicle, and to answer ``link`` [s]."""
+LINK_LISTEN_S = 8.0
+"""How long MAVProxy counts the plant's frames before ``link`` [s]."""
 
 
 def _drain(sock: UdpSocket, tracker: SeqTracker) -> int:
@@ -159,13 +163,6 @@ def test_every_link_of_a_jsbsim_5uav_run_has_no_sequence_gaps(tmp_path: Path) ->
     assert gaps == 0, counts
 
 
-def _mavproxy() -> Path:
-    path = Path(sys.executable).parent / "mavproxy.py"
-    if not path.is_file():
-        pytest.skip("mavproxy.py is not installed in this environment")
-    return path
-
-
 @pytest.mark.slow
 @pytest.mark.jsbsim
 def test_mavproxy_link_reports_no_loss(tmp_path: Path) -> None:
@@ -175,23 +172,13 @@ def test_mavproxy_link_reports_no_loss(tmp_path: Path) -> None:
         sitl_argv("plant", str(SCENARIO), "--uav", "1", "--clock", "wall", "--duration", "30",
                   *port_sets(plant_base, plant_base + 10)),
         cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    gcs = subprocess.Popen(
-        [sys.executable, str(_mavproxy()), f"--master=udpout:{HOST}:{plant_base + 1}", "--no-state",
-         "--default-modules=link", "--mav20"],
-        cwd=tmp_path, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    gcs = MavproxySession(plant_base + 1, tmp_path, modules="link")
     try:
-        assert gcs.stdin is not None
-        time.sleep(8.0)
-        gcs.stdin.write("link\n")
-        gcs.stdin.flush()
-        time.sleep(1.0)
-        gcs.stdin.write("exit\n")
-        gcs.stdin.flush()
-        out, _ = gcs.communicate(timeout=30)
+        gcs.expect("Detected vehicle 1:1", LINK_CONNECT_S)
+        time.sleep(LINK_LISTEN_S)
+        gcs.command("link", r"\d+ packets", LINK_CONNECT_S)
     finally:
-        if gcs.poll() is None:
-            gcs.kill()
-            gcs.wait()
+        out = gcs.close()
         plant.terminate()
         plant.wait(timeout=30)
     m = re.search(r"\((\d+) packets, .*?(\d+) lost, ([\d.]+)% loss", out)

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from sitl.cli import EXIT_BAD_INPUT, main
+from sitl.commands import EXIT_BAD_INPUT, main
 from sitl.outputs import check_out_dir, write_atomic, write_text_atomic
 from sitl.schema import ScenarioError
 

@@ -19,8 +19,15 @@ from sitl.tomlio import dumps as toml_dumps
 __all__ = ["DELETE", "SCENARIOS", "set_path", "toml_dumps", "variant"]
 
 SCENARIOS = Path(__file__).resolve().parent.parent / "scenarios"
+class _Delete:
+    """The type of ``DELETE``: its repr names it, so test ids are the same in every process."""
+
+    def __repr__(self) -> str:
+        return "DELETE"
+
+
 #: An override value that removes the key.
-DELETE = object()
+DELETE = _Delete()
 
 
 def set_path(d: dict[str, Any], path: str, v: Any) -> dict[str, Any]:
