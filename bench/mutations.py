@@ -109,7 +109,7 @@ MUTATIONS: tuple[Mutation, ...] = (
              "c = np.abs(dv) * params.da_max_m_s2 + 0.5 * params.k6 * h_v",
              "speed row: the disturbance term added instead of removed"),
     Mutation("qp_replaced_by_clipping", "controller/qp.py",
-             "            u[idx], ok[idx] = _enumerate(u_nom[idx], g, h)\n",
+             "            u[idx], ok[idx] = self._project(u_nom, rows, speed_c, lo, hi, idx)\n",
              "            u[idx] = np.clip(u_nom[idx], [-p.a_max_m_s2, -p.omega_max_rad_s],"
              " [p.a_max_m_s2, p.omega_max_rad_s])\n            ok[idx] = True\n",
              "QP: the exact solver replaced by clipping u_nom to the box"),

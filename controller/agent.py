@@ -42,7 +42,7 @@ from controller.hocbf import (
 from controller.neighbours import Obstacles, SensedUavs
 from controller.nominal import NominalParams, nominal_step
 from controller.observer import Inbox, LeaderEstimate, ObserverParams, initial_estimate, observer_step
-from controller.qp import ExactQp, OsqpQp, QpParams, QpRows, QpSolution
+from controller.qp import ExactQp, OsqpQp, QpParams, QpRows, QpSolution, QpSolver
 
 SOLVERS = ("exact", "osqp")
 #: Slack penalty of an obstacle row relative to a UAV-pair row.  When the rows are infeasible the pair rows give
@@ -154,13 +154,16 @@ class AgentController(Protocol):
 class FormationController:
     """The robust HOCBF-QP formation controller, built once from checked parameters.
 
-    ``offset_d_m`` (N, 2) are the paper's offsets d_i (slot = p_0 - d_i) of the agents this instance runs.
+    ``offset_d_m`` (N, 2) are the paper's offsets d_i (slot = p_0 - d_i) of the agents this instance runs;
+    ``solver``: the QP solver (None: the one ``params.solver`` names; a benchmark passes one that records).
     """
 
-    def __init__(self, params: ControllerParams, offset_d_m: np.ndarray) -> None:
+    def __init__(self, params: ControllerParams, offset_d_m: np.ndarray, solver: QpSolver | None = None) -> None:
         self.params = params
         self.offset_d_m = np.asarray(offset_d_m, dtype=float)
-        self._qp: ExactQp | OsqpQp = ExactQp(params.qp) if params.solver == "exact" else OsqpQp(params.qp)
+        if solver is None:
+            solver = ExactQp(params.qp) if params.solver == "exact" else OsqpQp(params.qp)
+        self._qp: QpSolver = solver
 
     def with_rows(self, hocbf: HocbfParams) -> FormationController:
         """The same controller with other row parameters (e.g. disturbance bounds zero: non-robust)."""

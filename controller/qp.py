@@ -26,14 +26,21 @@ The exact path (:class:`ExactQp`, the default) solves this relaxation exactly in
 a semismooth Newton iteration over the hard rectangle); the reference path (:class:`OsqpQp`) solves it with OSQP
 (:class:`SlackSolver`, one solver per row count, set up once and updated), and the tests compare the two.  The
 result is finite whatever the input rows (non-finite rows are refused by the caller, see ``controller.agent``).
+
+Both exact steps (the projection and the relaxation) run in numpy batches over the agents, or, for a call with
+few agents to solve (``SCALAR_MAX_AGENTS``), one agent at a time in Python floats: numpy's fixed cost per
+operation is what a batch of one or two agents spends its time on.  The per-agent code does the batch's
+operations in the batch's order (einsum's left-to-right sums, numpy's pairwise row sums, ``argmin``'s first
+minimum, ``clip``'s ties), so the two give the same bits; ``tests/test_qp.py`` holds them to it.
 """
 
 from __future__ import annotations
 
 import functools
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
@@ -103,6 +110,14 @@ class QpSolution:
     active_rows: np.ndarray  #: collision rows active at the solution
 
 
+class QpSolver(Protocol):
+    """What the controller needs of a QP solver: N agents' commands from their nominal commands and rows."""
+
+    def solve(self, u_nom: np.ndarray, rows: QpRows) -> QpSolution:
+        """u_nom (N, 2) [m/s^2, rad/s] and the rows of the N agents' QPs -> their solution."""
+        ...
+
+
 def input_box(rows: QpRows, params: QpParams) -> tuple[np.ndarray, np.ndarray]:
     """Lower and upper input bounds (N, 2) of N agents: the rows' own box, else the symmetric one."""
     n = rows.speed_c.shape[0]
@@ -160,6 +175,7 @@ def _enumerate(u_nom: np.ndarray, g: np.ndarray, h: np.ndarray) -> tuple[np.ndar
     combination of the active rows' normals, so some active row k has g_k u_nom > h_k).  Phase 1 tries the
     projection onto each violated row's line: a feasible one is the optimum, since the polygon lies inside that
     row's half-plane.  Phase 2, for the agents left, tries every vertex of a violated row with any other row.
+    :func:`_enumerate_one` is the same for one agent in Python floats.
     """
     tol = FEAS_TOL * (1.0 + np.abs(h))
     viol = g[..., 0] * u_nom[:, 0:1] + g[..., 1] * u_nom[:, 1:2] > h + tol
@@ -210,11 +226,75 @@ def _enumerate(u_nom: np.ndarray, g: np.ndarray, h: np.ndarray) -> tuple[np.ndar
     return u, ok
 
 
+def _enumerate_one(un0: float, un1: float, g: list[list[float]], h: list[float]) -> tuple[float, float, bool]:
+    """:func:`_enumerate` of one agent in Python floats: u_nom (un0, un1), rows g (M, 2), h (M,); returns u (NaN
+    where the polygon is empty) and whether it is not.
+
+    The candidates, their feasibility tests and distances are those of the batch, operation for operation and
+    in the same order; the nearest feasible one is the first of least distance, as ``np.argmin`` takes it.  A
+    candidate is tested only if it is nearer than the best so far, which changes no answer.  Rows with g = 0
+    that u_nom meets are left out: such a row passes every finite candidate, and a candidate that is not finite
+    fails a box row in the batch as well.
+    """
+    viol: list[tuple[float, float, float, float, float]] = []
+    rest: list[tuple[float, float, float, float, float]] = []
+    for (g0, g1), hk in zip(g, h, strict=True):
+        bound = hk + FEAS_TOL * (1.0 + abs(hk))
+        row = (g0, g1, hk, bound, g0 * g0 + g1 * g1)
+        if g0 * un0 + g1 * un1 > bound:
+            viol.append(row)
+        elif g0 != 0.0 or g1 != 0.0:
+            rest.append(row)
+    rows = viol + rest
+    tests = [(g0, g1, bound) for g0, g1, _, bound, _ in rows]
+    # phase 1: projections onto the violated rows' lines
+    best, u0, u1 = np.inf, np.nan, np.nan
+    for g0, g1, hk, _, norm2 in viol:
+        if norm2 == 0.0:  # a violated zero row: the batch's candidate is NaN, and no point meets the row
+            continue
+        t = (g0 * un0 + g1 * un1 - hk) / norm2
+        c0, c1 = un0 - t * g0, un1 - t * g1
+        d0, d1 = c0 - un0, c1 - un1
+        dist = d0 * d0 + d1 * d1
+        if dist < best:
+            for x, y, bound in tests:
+                if not c0 * x + c1 * y <= bound:
+                    break
+            else:
+                best, u0, u1 = dist, c0, c1
+    if best < np.inf:
+        return u0, u1, True
+    # phase 2: vertices of a violated row with any later row
+    for i, (a0, a1, ha, _, na) in enumerate(viol):
+        for b0, b1, hb, _, nb in rows[i + 1:]:
+            det = a0 * b1 - a1 * b0
+            if not abs(det) > PARALLEL_TOL * math.sqrt(na * nb):
+                continue
+            c0, c1 = (ha * b1 - hb * a1) / det, (a0 * hb - b0 * ha) / det
+            d0, d1 = c0 - un0, c1 - un1
+            dist = d0 * d0 + d1 * d1
+            if dist < best:
+                for x, y, bound in tests:
+                    if not c0 * x + c1 * y <= bound:
+                        break
+                else:
+                    best, u0, u1 = dist, c0, c1
+    if best < np.inf:
+        return u0, u1, True
+    return np.nan, np.nan, False
+
+
 #: Iteration cap of the exact slack solver's Newton loop (it normally stops after 2-5 rounds).
 SLACK_MAX_ROUNDS = 100
 #: Step halvings of its line search, and the step below which an agent's iterate has converged.
 SLACK_MAX_HALVINGS = 40
 SLACK_STEP_TOL = 1e-12
+#: Up to this many agents to enumerate or relax, the exact path solves each in Python floats (the same bits),
+#: more as one numpy batch: numpy's fixed cost per operation (a few us) is paid once for a batch, but a batch of
+#: few agents is all fixed cost.
+SCALAR_MAX_AGENTS = 8
+#: Round-off the box QP allows a candidate outside its rectangle [m/s^2, rad/s].
+BOX_TOL = 1e-12
 
 
 def relax_exact(
@@ -226,6 +306,7 @@ def relax_exact(
     weight: np.ndarray,
     params: QpParams,
     box: tuple[np.ndarray, np.ndarray] | None = None,
+    scalar_max_agents: int = SCALAR_MAX_AGENTS,
 ) -> tuple[np.ndarray, np.ndarray]:
     """The penalised-slack problem of N agents, solved exactly in 2-D (``box``: per-agent bounds lo, hi (N, 2);
     None: the symmetric box).
@@ -240,9 +321,180 @@ def relax_exact(
     point no longer moves (semismooth Newton with a line search; the objective is convex, so the fixed point is
     the minimum).  Every iterate is inside the rectangle and finite.
 
+    Up to ``scalar_max_agents`` agents are solved one by one in Python floats (:func:`_relax_one`), more as one
+    numpy batch (:func:`relax_batched`): the same iteration, operation for operation, so both give the same
+    bits; the batch pays numpy's fixed cost per operation once for all its agents, the scalar loop not at all.
+
     Shapes: u_nom (N, 2), coll_e (N, K, 2), coll_c (N, K), speed_e (N, 2), speed_c (N,), weight (N, K).
     Returns u (N, 2) and the largest collision-row violation at u (N,).
     """
+    n = u_nom.shape[0]
+    if n > scalar_max_agents:
+        return relax_batched(u_nom, coll_e, coll_c, speed_e, speed_c, weight, params, box)
+    sym_a, sym_w = params.a_max_m_s2, params.omega_max_rad_s
+    if box is None:
+        bounds = [(-sym_a, sym_a, -sym_w, sym_w)] * n
+    else:
+        bounds = [(lo[0], hi[0], lo[1], hi[1]) for lo, hi in zip(box[0].tolist(), box[1].tolist(), strict=True)]
+    e0s, e1s = coll_e[..., 0].tolist(), coll_e[..., 1].tolist()
+    cs, rhos = coll_c.tolist(), (params.slack_penalty * weight).tolist()
+    u = np.empty((n, 2))
+    slack = np.empty(n)
+    for i, ((un0, un1), es, sc, (a_lo, a_hi, w_lo, w_hi)) in enumerate(
+        zip(u_nom.tolist(), speed_e[:, 0].tolist(), speed_c.tolist(), bounds, strict=True)
+    ):
+        # the a-interval narrowed by the speed row, as relax_batched does it (numpy's min / max on ties)
+        bound = sc / es if es != 0 else 0.0
+        if es > 0:
+            a_hi = a_hi if a_hi < bound else bound
+        if es < 0:
+            a_lo = a_lo if a_lo > bound else bound
+        a_lo = a_lo if a_lo < a_hi else a_hi
+        e0, e1 = e0s[i], e1s[i]
+        live = [x != 0.0 or y != 0.0 for x, y in zip(e0, e1, strict=True)]
+        u[i, 0], u[i, 1], slack[i] = _relax_one(un0, un1, e0, e1, cs[i], live, rhos[i], (a_lo, a_hi, w_lo, w_hi))
+    return u, slack
+
+
+def _clip(x: float, lo: float, hi: float) -> float:
+    """``np.clip`` of one float, ties and signed zeros included."""
+    x = x if x > lo else lo
+    return x if x < hi else hi
+
+
+def _sum(x: list[float]) -> float:
+    """numpy's sum of a contiguous float64 row, in its order: sequential below 8 terms, else 8 partial sums
+    (pairwise halves above ``_PAIRWISE_BLOCK`` terms)."""
+    n = len(x)
+    if n < _PAIRWISE_MIN:
+        res = 0.0
+        for v in x:
+            res += v
+        return res
+    if n > _PAIRWISE_BLOCK:
+        half = n // 2
+        half -= half % _PAIRWISE_MIN
+        return _sum(x[:half]) + _sum(x[half:])
+    r = x[:_PAIRWISE_MIN]
+    i = _PAIRWISE_MIN
+    while i < n - n % _PAIRWISE_MIN:
+        for j in range(_PAIRWISE_MIN):
+            r[j] += x[i + j]
+        i += _PAIRWISE_MIN
+    res = ((r[0] + r[1]) + (r[2] + r[3])) + ((r[4] + r[5]) + (r[6] + r[7]))
+    for v in x[i:]:
+        res += v
+    return res
+
+
+#: numpy's pairwise summation: 8 partial sums from this many terms on, halves above ``_PAIRWISE_BLOCK``.
+_PAIRWISE_MIN = 8
+_PAIRWISE_BLOCK = 128
+
+
+def _relax_one(un0: float, un1: float, e0: list[float], e1: list[float], c: list[float], live: list[bool],
+               rho: list[float], rect: tuple[float, float, float, float]) -> tuple[float, float, float]:
+    """One agent of :func:`relax_exact` in Python floats: u_nom (un0, un1), rows E (e0, e1), c, which rows hold a
+    constraint, penalties rho = slack_penalty w (K each), the rectangle (a_lo, a_hi, w_lo, w_hi) [m/s^2, rad/s].
+
+    Every operation is that of :func:`relax_batched` on one agent, in the same order (numpy's einsum sums its
+    products left to right from zero, its row sums as :func:`_sum`), so the result is the same to the bit.
+    Returns a [m/s^2], omega [rad/s] and the largest collision-row violation.
+    """
+    a_lo, a_hi, w_lo, w_hi = rect
+    rows = [(x, y, ck, rk) for x, y, ck, rk, lv in zip(e0, e1, c, rho, live, strict=True) if lv]
+    dead = len(c) - len(rows)
+
+    def objective(x0: float, x1: float) -> tuple[float, list[float]]:
+        dots = [x * x0 + y * x1 for x, y, _, _ in rows]
+        pen = []
+        for (_, _, ck, rk), dk in zip(rows, dots, strict=True):
+            v = dk - ck
+            v = v if v > 0.0 else 0.0
+            pen.append(rk * v * v)
+        d0, d1 = x0 - un0, x1 - un1
+        if dead and len(c) >= _PAIRWISE_MIN:  # the dead rows' zeros sit where numpy's partial sums put them
+            full = iter(pen)
+            pen = [next(full) if lv else 0.0 for lv in live]
+        return (d0 * d0 + d1 * d1) + _sum(pen), dots
+
+    u0, u1 = _clip(un0, a_lo, a_hi), _clip(un1, w_lo, w_hi)
+    f, dots = objective(u0, u1)
+    for _ in range(SLACK_MAX_ROUNDS):
+        s00 = s01 = s10 = s11 = t0 = t1 = 0.0
+        for (x, y, ck, rk), dk in zip(rows, dots, strict=True):
+            if dk > ck:
+                wx, wy, wc = rk * x, rk * y, rk * ck
+                s00 += wx * x
+                s01 += wx * y
+                s10 += wy * x
+                s11 += wy * y
+                t0 += wc * x
+                t1 += wc * y
+        q00, q01, q10, q11 = 1.0 + s00, 0.0 + s01, 0.0 + s10, 1.0 + s11
+        b0, b1 = un0 + t0, un1 + t1
+        c0, c1 = _box_qp_one(q00, q01, q10, q11, b0, b1, a_lo, a_hi, w_lo, w_hi)
+        st0, st1 = c0 - u0, c1 - u1
+        tr0, tr1 = u0 + st0, u1 + st1
+        f_trial, dots_trial = objective(tr0, tr1)
+        t = 1.0
+        for _ in range(SLACK_MAX_HALVINGS):
+            if not f_trial > f:
+                break
+            t *= 0.5
+            tr0, tr1 = u0 + t * st0, u1 + t * st1
+            f_trial, dots_trial = objective(tr0, tr1)
+        moved = abs(tr0 - u0)
+        m1 = abs(tr1 - u1)
+        moved = moved if moved > m1 else m1
+        if f_trial <= f:
+            u0, u1, f, dots = tr0, tr1, f_trial, dots_trial
+        if moved <= SLACK_STEP_TOL:
+            break
+    u0, u1 = _clip(u0, a_lo, a_hi), _clip(u1, w_lo, w_hi)
+    worst = 0.0
+    for x, y, ck, _ in rows:
+        v = (x * u0 + y * u1) - ck
+        worst = v if v > worst else worst
+    return u0, u1, worst
+
+
+def _box_qp_one(q00: float, q01: float, q10: float, q11: float, b0: float, b1: float, a_lo: float, a_hi: float,
+                w_lo: float, w_hi: float) -> tuple[float, float]:
+    """:func:`_box_qp` of one agent in Python floats, the same operations in the same order."""
+    det = q00 * q11 - q01 * q10
+    # an edge's candidate lies on the rectangle by construction; only the free minimiser can be outside (and
+    # where det rounds to 0 the batch's is inf or NaN, so outside too)
+    best, best0, best1 = np.inf, np.nan, np.nan
+    if det != 0.0:
+        f0, f1 = (q11 * b0 - q01 * b1) / det, (q00 * b1 - q10 * b0) / det
+        if a_lo - BOX_TOL <= f0 <= a_hi + BOX_TOL and w_lo - BOX_TOL <= f1 <= w_hi + BOX_TOL:
+            best, best0, best1 = (((f0 * q00) * f0 + (f0 * q01) * f1) + (f1 * q10) * f0 + (f1 * q11) * f1
+                                  - 2.0 * (f0 * b0 + f1 * b1)), f0, f1
+    for c0, c1 in (
+        (a_lo, _clip((b1 - q10 * a_lo) / q11, w_lo, w_hi)),
+        (a_hi, _clip((b1 - q10 * a_hi) / q11, w_lo, w_hi)),
+        (_clip((b0 - q01 * w_lo) / q00, a_lo, a_hi), w_lo),
+        (_clip((b0 - q01 * w_hi) / q00, a_lo, a_hi), w_hi),
+    ):
+        value = (((c0 * q00) * c0 + (c0 * q01) * c1) + (c1 * q10) * c0 + (c1 * q11) * c1) - 2.0 * (c0 * b0 + c1 * b1)
+        if value < best:
+            best, best0, best1 = value, c0, c1
+    return best0, best1
+
+
+def relax_batched(
+    u_nom: np.ndarray,
+    coll_e: np.ndarray,
+    coll_c: np.ndarray,
+    speed_e: np.ndarray,
+    speed_c: np.ndarray,
+    weight: np.ndarray,
+    params: QpParams,
+    box: tuple[np.ndarray, np.ndarray] | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`relax_exact` of N agents as one numpy batch (the iteration described there); arguments and
+    returns as there."""
     n = u_nom.shape[0]
     if box is None:
         a_lo, a_hi = np.full(n, -params.a_max_m_s2), np.full(n, params.a_max_m_s2)
@@ -310,7 +562,7 @@ def _box_qp(q: np.ndarray, b: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.
                                   lo[:, other], hi[:, other])
             cands.append(c)
     cand = np.stack(cands, axis=1)  # (N, 5, 2)
-    inside = np.all((cand >= lo[:, None] - 1e-12) & (cand <= hi[:, None] + 1e-12), axis=2)
+    inside = np.all((cand >= lo[:, None] - BOX_TOL) & (cand <= hi[:, None] + BOX_TOL), axis=2)
     value = np.einsum("nci,nij,ncj->nc", cand, q, cand) - 2.0 * np.einsum("nci,ni->nc", cand, b)
     value = np.where(inside, value, np.inf)
     return cand[np.arange(cand.shape[0]), np.argmin(value, axis=1)]
@@ -419,10 +671,14 @@ def _slack_matrix_data(coll_e: np.ndarray, speed_e: np.ndarray) -> np.ndarray:
 
 
 class ExactQp:
-    """The exact batched solver with the exact penalised-slack fallback (``relax_exact``)."""
+    """The exact batched solver with the exact penalised-slack fallback (``relax_exact``).
 
-    def __init__(self, params: QpParams) -> None:
+    ``scalar_max_agents``: up to this many agents of a call are solved one by one in Python floats, more as
+    numpy batches (0: always batched; the same bits either way)."""
+
+    def __init__(self, params: QpParams, scalar_max_agents: int = SCALAR_MAX_AGENTS) -> None:
         self.params = params
+        self.scalar_max_agents = scalar_max_agents
 
     def solve(self, u_nom: np.ndarray, rows: QpRows) -> QpSolution:
         """Solve N agents' QPs; u_nom (N, 2)."""
@@ -441,11 +697,30 @@ class ExactQp:
         ok = keep.copy()
         idx = np.flatnonzero(~keep)
         if idx.size:
-            g_box, h_box = box_rows(idx.size, p, lo[idx], hi[idx])
+            u[idx], ok[idx] = self._project(u_nom, rows, speed_c, lo, hi, idx)
+        return _finish(self._relax, u_nom, rows, speed_c, tightened, u, ok, lhs, idx)
+
+    def _project(self, u_nom: np.ndarray, rows: QpRows, speed_c: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+                 idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The exact projection of the agents ``idx`` onto their rows, speed row (rhs ``speed_c``) and box lo, hi:
+        u (M, 2) (NaN where the rows are infeasible) and whether they are feasible (M,)."""
+        e, c = rows.collision_e, rows.collision_c
+        if idx.size > self.scalar_max_agents:
+            g_box, h_box = box_rows(idx.size, self.params, lo[idx], hi[idx])
             g = np.concatenate([e[idx], rows.speed_e[idx, None, :], g_box], axis=1)
             h = np.concatenate([c[idx], speed_c[idx, None], h_box], axis=1)
-            u[idx], ok[idx] = _enumerate(u_nom[idx], g, h)
-        return _finish(self._relax, u_nom, rows, speed_c, tightened, u, ok, lhs, idx)
+            return _enumerate(u_nom[idx], g, h)
+        u = np.empty((idx.size, 2))
+        ok = np.empty(idx.size, dtype=bool)
+        for m, (un, ei, ci, si, sci, (lo0, lo1), (hi0, hi1)) in enumerate(zip(
+            u_nom[idx].tolist(), e[idx].tolist(), c[idx].tolist(), rows.speed_e[idx].tolist(), speed_c[idx].tolist(),
+            lo[idx].tolist(), hi[idx].tolist(), strict=True,
+        )):
+            # the rows in the batch's order: collision, speed, then box_rows' four
+            g = [*ei, si, [1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]]
+            h = [*ci, sci, hi0, -lo0, hi1, -lo1]
+            u[m, 0], u[m, 1], ok[m] = _enumerate_one(un[0], un[1], g, h)
+        return u, ok
 
     def _relax(self, u_nom: np.ndarray, rows: QpRows, speed_c: np.ndarray,
                bad: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -453,7 +728,7 @@ class ExactQp:
         w = np.ones(rows.collision_c.shape) if rows.collision_weight is None else rows.collision_weight
         box = None if rows.box_lo is None else tuple(b[bad] for b in input_box(rows, self.params))
         return relax_exact(u_nom[bad], rows.collision_e[bad], rows.collision_c[bad], rows.speed_e[bad], speed_c[bad],
-                           w[bad], self.params, box)
+                           w[bad], self.params, box, self.scalar_max_agents)
 
 
 class OsqpQp:

@@ -10,7 +10,9 @@ from typing import Any
 
 import numpy as np
 
-from controller.agent import AgentController, AgentState, StepOutput
+from controller.agent import AgentController, AgentState, FormationController, StepOutput
+from controller.qp import ExactQp, QpRows, QpSolution, QpSolver
+from sitl.builders import build_controller
 from sitl.metrics import summarize
 from sitl.run import RunLog, run_scenario
 from sitl.scenario import load_scenario
@@ -33,6 +35,49 @@ class TimedController:
         self.step_s += time.perf_counter() - t0
         self.calls += 1
         return out
+
+
+@dataclass(frozen=True)
+class RecordedQp:
+    """One call of a controller's QP: the nominal commands u_nom (N, 2), the rows, and which agents had to be
+    relaxed (N,)."""
+
+    u_nom: np.ndarray
+    rows: QpRows
+    relaxed: np.ndarray
+
+
+class QpRecorder:
+    """A QP solver that passes each call on to ``inner`` and keeps what it was asked (:class:`RecordedQp`)."""
+
+    def __init__(self, inner: QpSolver) -> None:
+        self.inner = inner
+        self.calls: list[RecordedQp] = []
+
+    def solve(self, u_nom: np.ndarray, rows: QpRows) -> QpSolution:
+        sol = self.inner.solve(u_nom, rows)
+        self.calls.append(RecordedQp(u_nom.copy(), rows, sol.infeasible.copy()))
+        return sol
+
+
+def record_qp_calls(scenario: Path, sets: list[str]) -> list[RecordedQp]:
+    """Fly a scenario (``sets``: ``--set`` overrides) in one process with the exact QP and keep every QP call; a
+    JSBSim scenario flies its fleet in the loop (no MAVLink).  The scenario's method must be one of the HOCBF-QP
+    controllers."""
+    s = load_scenario(scenario, sets)
+    ctrl = build_controller(s)
+    if not isinstance(ctrl, FormationController):
+        raise ValueError(f"method {s.method!r} has no HOCBF QP to record")
+    recorder = QpRecorder(ExactQp(ctrl.params.qp))
+    ctrl = FormationController(ctrl.params, ctrl.offset_d_m, solver=recorder)
+    if s.plant == "jsbsim":
+        from sitl.fleet import FleetPlant, build_plants  # JSBSim only where asked for
+
+        with FleetPlant(build_plants(s, range(1, s.n_uav + 1))) as plant:
+            run_scenario(s, plant=plant, controller=ctrl)
+    else:
+        run_scenario(s, controller=ctrl)
+    return recorder.calls
 
 
 @dataclass(frozen=True)

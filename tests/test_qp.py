@@ -153,3 +153,112 @@ def test_exact_slack_matches_osqp_slack_on_random_infeasible_problems():
         agree += 1
     assert agree == n and np.all(np.isfinite(viol))
     assert np.all(np.abs(u[:, 0]) <= 6.0) and np.all(np.abs(u[:, 1]) <= 3.0)
+
+
+def random_relaxed_problems(rng: np.random.Generator, n: int, k: int) -> tuple[np.ndarray, QpRows, QpParams]:
+    """Problems whose collision rows are mostly jointly infeasible, with the degenerate kinds: empty slots (zero
+    rows), violated zero rows, parallel and opposite-parallel rows (a >= x and a <= x - gap), duplicated rows,
+    right-hand sides of exactly 0, rows of very different norms, a speed row that is absent or tightened to the
+    box, asymmetric and pinned boxes, weights and penalties of several sizes."""
+    params = QpParams(a_max_m_s2=6.0, omega_max_rad_s=3.0, slack_penalty=float(rng.choice([1.0, 50.0, 1e4, 1e8])))
+    e = rng.normal(size=(n, k, 2)) * 10.0 ** rng.uniform(-3, 3, (n, k, 1))
+    c = rng.normal(-2.0, 3.0, (n, k))
+    slot = rng.random((n, k))
+    e[slot < 0.15], c[slot < 0.15] = 0.0, 1e30  # empty slots
+    e[slot > 0.97], c[slot > 0.97] = 0.0, -1.0  # a zero row no input meets
+    c[rng.random((n, k)) < 0.05] = 0.0
+    if k >= 2:
+        par = rng.random(n) < 0.3
+        e[par, 1], c[par, 1] = -2.0 * e[par, 0], -2.0 * c[par, 0] - rng.exponential(1.0, par.sum())
+        dup = rng.random(n) < 0.2
+        e[dup, -1], c[dup, -1] = e[dup, 0], c[dup, 0]
+    speed_e = np.column_stack([rng.uniform(-1.25, 1.25, n) * (rng.random(n) > 0.1), np.zeros(n)])
+    speed_c = rng.normal(0.0, 5.0, n)
+    weight = rng.choice([0.5, 1.0, 100.0], (n, k))
+    if rng.random() < 0.5:
+        lo = np.column_stack([rng.uniform(-6, 0, n), rng.uniform(-3, 0, n)])
+        hi = np.column_stack([rng.uniform(0, 6, n), rng.uniform(0, 3, n)])
+        pin = rng.random(n) < 0.1
+        hi[pin] = lo[pin]
+        rows = QpRows(e, c, speed_e, speed_c, weight, box_lo=lo, box_hi=hi)
+    else:
+        rows = QpRows(e, c, speed_e, speed_c, weight)
+    u_nom = rng.normal(0.0, 4.0, (n, 2)) * (rng.random((n, 1)) > 0.1)
+    return u_nom, rows, params
+
+
+def assert_same_bits(a, b) -> None:
+    for field in ("u", "infeasible", "slack_max", "speed_row_tightened", "active_rows"):
+        assert np.asarray(getattr(a, field)).tobytes() == np.asarray(getattr(b, field)).tobytes(), field
+
+
+@pytest.mark.filterwarnings("ignore:divide by zero:RuntimeWarning", "ignore:invalid value:RuntimeWarning")
+def test_per_agent_path_gives_the_batched_bits(monkeypatch):
+    # the batched path has no per-agent shortcut: with it forbidden, a call of few agents must still be solved
+    import controller.qp as qp_mod
+
+    rng = np.random.default_rng(3)
+    problems = [random_relaxed_problems(rng, int(rng.integers(1, 9)), int(rng.choice([1, 2, 3, 5, 8, 9, 17, 130])))
+                for _ in range(150)]
+    problems += [(u, r, PARAMS) for u, r in (random_feasible_problems(rng, 8, K_ROWS) for _ in range(40))]
+    batched = [ExactQp(params, scalar_max_agents=0).solve(u_nom, rows) for u_nom, rows, params in problems]
+
+    def forbidden(*args, **kwargs):
+        raise AssertionError("the batched path ran for a call of few agents")
+
+    monkeypatch.setattr(qp_mod, "relax_batched", forbidden)
+    monkeypatch.setattr(qp_mod, "_enumerate", forbidden)
+    relaxed = infeasible_all = enumerated = 0
+    for (u_nom, rows, params), ref in zip(problems, batched, strict=True):
+        sol = ExactQp(params).solve(u_nom, rows)
+        assert_same_bits(sol, ref)
+        relaxed += int(sol.infeasible.sum())
+        enumerated += int(np.sum(~sol.infeasible & np.any(sol.u != u_nom, axis=1)))
+        infeasible_all += int(sol.infeasible.all())
+    # the sample reaches every path: relaxed agents, whole calls relaxed, agents projected without relaxation
+    assert relaxed > 250 and infeasible_all > 25 and enumerated > 120
+
+
+def test_relaxation_per_agent_and_batched_agree_to_the_bit():
+    from controller.qp import relax_exact, tighten_speed_row
+
+    rng = np.random.default_rng(4)
+    n_checked = 0
+    for _ in range(40):
+        u_nom, rows, params = random_relaxed_problems(rng, 20, int(rng.choice([3, 8, 12])))
+        speed_c, _ = tighten_speed_row(rows, params)
+        box = None if rows.box_lo is None else (rows.box_lo, rows.box_hi)
+        args = (u_nom, rows.collision_e, rows.collision_c, rows.speed_e, speed_c, rows.collision_weight, params, box)
+        u_b, s_b = relax_exact(*args, scalar_max_agents=0)
+        u_s, s_s = relax_exact(*args, scalar_max_agents=20)
+        assert u_b.tobytes() == u_s.tobytes() and s_b.tobytes() == s_s.tobytes()
+        n_checked += u_nom.shape[0]
+    # more agents than SCALAR_MAX_AGENTS take the batched path by default: also the same bits
+    sol = ExactQp(params).solve(u_nom, rows)
+    assert_same_bits(sol, ExactQp(params, scalar_max_agents=0).solve(u_nom, rows))
+    assert n_checked == 800 and sol.infeasible.sum() > 8
+
+
+@pytest.mark.integration  # flies two whole scenarios (about 5 s)
+@pytest.mark.parametrize(("scenario", "sets", "min_relaxed"), [
+    ("paper_5uav.toml", ['method="robust_hocbf"'], 5),
+    # denser than the committed crossing: group B's lines 3 m beside group A's, under the adversary
+    ("crossing_groups.toml", ['disturbance.model="adversarial"', "uav.3.start_ned_m=[7.0, 20.0]",
+                              "uav.3.slot_ned_m=[7.0, -8.0]", "uav.4.start_ned_m=[-3.0, 20.0]",
+                              "uav.4.slot_ned_m=[-3.0, -8.0]", "uav.5.start_ned_m=[-13.0, 20.0]",
+                              "uav.5.slot_ned_m=[-13.0, -8.0]"], 40),
+])
+def test_recorded_calls_give_the_same_bits_on_both_paths(scenario, sets, min_relaxed):
+    from pathlib import Path
+
+    from sitl.builders import controller_params
+    from sitl.scenario import load_scenario
+    from sitl.timing import record_qp_calls
+
+    path = Path(__file__).resolve().parent.parent / "scenarios" / scenario
+    calls = record_qp_calls(path, sets)
+    params = controller_params(load_scenario(path, sets)).qp
+    batched, per_agent = ExactQp(params, scalar_max_agents=0), ExactQp(params)
+    for call in calls:
+        assert_same_bits(per_agent.solve(call.u_nom, call.rows), batched.solve(call.u_nom, call.rows))
+    assert sum(int(c.relaxed.sum()) for c in calls) >= min_relaxed
