@@ -34,6 +34,7 @@ lint: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python bench/controller_step.py
+	$(BIN)/python bench/qp_paths.py
 	$(BIN)/python bench/autopilot_tracking.py
 	$(BIN)/python bench/recording_overhead.py
 	$(BIN)/python bench/sitl_rtf.py
