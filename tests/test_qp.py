@@ -239,7 +239,7 @@ def test_relaxation_per_agent_and_batched_agree_to_the_bit():
     assert n_checked == 800 and sol.infeasible.sum() > 8
 
 
-@pytest.mark.integration  # flies two whole scenarios (about 5 s)
+@pytest.mark.integration  # flies two whole scenarios and solves every call twice (15 s each at a load of 6)
 @pytest.mark.parametrize(("scenario", "sets", "min_relaxed"), [
     ("paper_5uav.toml", ['method="robust_hocbf"'], 5),
     # denser than the committed crossing: group B's lines 3 m beside group A's, under the adversary
