@@ -204,8 +204,9 @@ def _enumerate(u_nom: np.ndarray, g: np.ndarray, h: np.ndarray) -> tuple[np.ndar
 
     # phase 1: projections onto the violated rows' lines
     gv0, gv1, hv = g0[:, :n_viol], g1[:, :n_viol], h[:, :n_viol]
-    t = (gv0 * un0 + gv1 * un1 - hv) / np.where(row_viol[:, :n_viol], norm2[:, :n_viol], 1.0)
-    u, ok = pick(un0 - t * gv0, un1 - t * gv1, row_viol[:, :n_viol], slice(None))
+    with np.errstate(divide="ignore", invalid="ignore"):  # a violated zero row: no candidate (pick drops NaN)
+        t = (gv0 * un0 + gv1 * un1 - hv) / np.where(row_viol[:, :n_viol], norm2[:, :n_viol], 1.0)
+        u, ok = pick(un0 - t * gv0, un1 - t * gv1, row_viol[:, :n_viol], slice(None))
     left = np.flatnonzero(~ok)
     if left.size == 0 or m < 2:
         u[~ok] = np.nan
