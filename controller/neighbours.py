@@ -50,15 +50,11 @@ class Obstacles:
         if n * m < GRID_MIN_PAIRS or not np.all(np.isfinite(self.centre_m)):
             return self.clearance_m(position_m) < radius_m
         cell_m = radius_m + float(self.safe_radius_m.max())
-        both = np.concatenate([self.centre_m, position_m])
-        ids, dist = _grid_candidates(both, cell_m)  # candidates of every point among all of them, and |p - c|
-        ids, dist = ids[m:], dist[m:]  # the agents' rows
-        ok = ids < m  # obstacles only
-        c = np.where(ok, ids, 0)
-        near = ok & (dist - self.safe_radius_m[c] < radius_m)
+        ids, dist = _grid_query(self.centre_m, position_m, cell_m)  # the obstacles near each agent, |p - c|
+        near = dist - self.safe_radius_m[ids] < radius_m  # inf (no candidate) is never near
         out = np.zeros((n, m), dtype=bool)
         rows, slots = np.nonzero(near)
-        out[rows, c[rows, slots]] = True
+        out[rows, ids[rows, slots]] = True
         return out
 
 
@@ -113,29 +109,52 @@ def _gather(position_m: np.ndarray, speed_m_s: np.ndarray, course_rad: np.ndarra
 
 #: Offsets of a cell's 3 x 3 neighbourhood.
 _CELL_OFFSETS = np.array([(di, dj) for di in (-1, 0, 1) for dj in (-1, 0, 1)])
+#: A grid whose bounding box has at most this many cells per point looks cells up in a table of cell starts;
+#: a sparser one (a few UAVs far from the rest) searches the sorted cell keys instead.
+TABLE_CELLS_PER_POINT = 64
 
 
 def _grid_candidates(position_m: np.ndarray, radius_m: float) -> tuple[np.ndarray, np.ndarray]:
     """Candidate ids (N, C) from the 3 x 3 cells around each UAV and their distances (N, C), inf where
     a slot is empty or is the UAV itself."""
-    n = position_m.shape[0]
-    finite = np.all(np.isfinite(position_m), axis=1)
-    cell = np.floor(np.where(finite[:, None], position_m, 0.0) / radius_m).astype(np.int64)
-    base = cell.min(axis=0) - 1
-    cell -= base
-    width = int(cell[:, 1].max()) + 2
-    key = cell[:, 0] * width + cell[:, 1]
-    key[~finite] = -1  # never matches a neighbourhood key (all >= 0)
+    return _grid_query(position_m, position_m, radius_m, exclude_self=True)
+
+
+def _grid_query(points_m: np.ndarray, queries_m: np.ndarray, cell_m: float,
+                exclude_self: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """For each of Q queries (Q, 2), the ids (Q, C) of the P >= 1 points (P, 2) in the 3 x 3 cells of side ``cell_m``
+    around it (grouped by cell, in point order within a cell) and their distances |point - query| (Q, C): inf
+    where a slot is empty, where a point or the query is not finite, and (``exclude_self``, queries are the
+    points) where the point is the query itself."""
+    n_p, n_q = points_m.shape[0], queries_m.shape[0]
+    fin_p = np.all(np.isfinite(points_m), axis=1)
+    fin_q = np.all(np.isfinite(queries_m), axis=1)
+    cell_p = np.floor(np.where(fin_p[:, None], points_m, 0.0) / cell_m).astype(np.int64)
+    cell_q = cell_p if exclude_self else np.floor(np.where(fin_q[:, None], queries_m, 0.0) / cell_m).astype(np.int64)
+    base = np.minimum(cell_p.min(axis=0), cell_q.min(axis=0)) - 1
+    cell_p, cell_q = cell_p - base, cell_q - base
+    width = int(max(cell_p[:, 1].max(), cell_q[:, 1].max())) + 2
+    rows = int(max(cell_p[:, 0].max(), cell_q[:, 0].max())) + 2
+    key = cell_p[:, 0] * width + cell_p[:, 1]
+    key[~fin_p] = -1  # never matches a neighbourhood key (all >= 0)
     order = np.argsort(key, kind="stable")
-    sorted_key = key[order]
-    targets = (cell[:, None, 0] + _CELL_OFFSETS[None, :, 0]) * width + cell[:, None, 1] + _CELL_OFFSETS[None, :, 1]
-    lo = np.searchsorted(sorted_key, targets, side="left")
-    hi = np.searchsorted(sorted_key, targets, side="right")
-    occupancy = int((hi - lo).max())
-    slot = lo[..., None] + np.arange(occupancy)  # (N, 9, occ)
-    ok = slot < hi[..., None]
-    ids = order[np.minimum(slot, n - 1)].reshape(n, -1)
-    ok = ok.reshape(n, -1) & (ids != np.arange(n)[:, None]) & finite[:, None]
-    d = position_m[ids] - position_m[:, None, :]
-    dist = np.where(ok, np.hypot(d[..., 0], d[..., 1]), np.inf)
+    targets = (cell_q[:, None, 0] + _CELL_OFFSETS[None, :, 0]) * width + cell_q[:, None, 1] + _CELL_OFFSETS[None, :, 1]
+    if rows * width <= TABLE_CELLS_PER_POINT * (n_p + n_q):
+        # starts[c + 1]: how many keys are below cell c (the non-finite points' -1 keys first)
+        starts = np.concatenate([[0], np.cumsum(np.bincount(key + 1, minlength=rows * width + 1))])
+        lo, hi = starts[targets + 1], starts[targets + 2]
+    else:
+        sorted_key = key[order]
+        lo = np.searchsorted(sorted_key, targets, side="left")
+        hi = np.searchsorted(sorted_key, targets, side="right")
+    occupancy = int((hi - lo).max(initial=0))
+    slot = lo[..., None] + np.arange(occupancy)  # (Q, 9, occ)
+    ok = (slot < hi[..., None]).reshape(n_q, -1)
+    ids = order[np.minimum(slot, n_p - 1)].reshape(n_q, -1)
+    ok &= fin_q[:, None]
+    if exclude_self:
+        ok &= ids != np.arange(n_q)[:, None]
+    x, y = points_m[:, 0], points_m[:, 1]
+    dist = np.full(ids.shape, np.inf)
+    np.hypot(x[ids] - queries_m[:, None, 0], y[ids] - queries_m[:, None, 1], out=dist, where=ok)
     return ids, dist
