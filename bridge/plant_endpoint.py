@@ -148,6 +148,10 @@ class Link:
     streams: StreamTable
     param_list_at_s: float = -math.inf
     """When this link last got the whole parameter list [s, monotonic]."""
+    heartbeat_at_s: float = -math.inf
+    """When this link last got a HEARTBEAT [s, monotonic] (a ground station's link)."""
+    told: tuple[int, int, int] | None = None
+    """What that HEARTBEAT said: (custom_mode, base_mode, system_status)."""
 
 
 class PlantEndpoint(Closing):
@@ -258,11 +262,35 @@ class PlantEndpoint(Closing):
 
     def _due(self, link: Link, tick: int) -> list[mavlink.MAVLink_message]:
         """What ``link`` gets at ``tick``: its rates' messages and, on the agent's link at a tick before which
-        the operator or the failsafe took the UAV or gave it back, a HEARTBEAT that says so at once."""
+        the operator or the failsafe took the UAV or gave it back, a HEARTBEAT that says so at once; on a
+        ground station's link, a HEARTBEAT by :meth:`_ground_station_heartbeat` as well."""
         due = link.streams.due(tick)
-        if link.agent and tick == self._tell_agent_tick and M.MAVLINK_MSG_ID_HEARTBEAT not in due:
-            due = [*due, M.MAVLINK_MSG_ID_HEARTBEAT]
+        hb = M.MAVLINK_MSG_ID_HEARTBEAT
+        if link.agent:
+            if tick == self._tell_agent_tick and hb not in due:
+                due = [*due, hb]
+        else:
+            state = self._heartbeat_state()
+            if hb not in due and self._ground_station_heartbeat(link, state):
+                due = [*due, hb]
+            if hb in due:
+                link.heartbeat_at_s, link.told = time.monotonic(), state
         return [m for msg_id in due if (m := self._message(msg_id)) is not None]
+
+    def _heartbeat_state(self) -> tuple[int, int, int]:
+        """What a HEARTBEAT says now: (custom_mode, base_mode, system_status)."""
+        return (self.modes.mode, self.modes.base_mode(), self.modes.system_status(self.commands.in_failsafe))
+
+    def _ground_station_heartbeat(self, link: Link, state: tuple[int, int, int]) -> bool:
+        """Is a HEARTBEAT due on a ground station's link between its rate's ticks?  When what it says changed
+        (the mode a ground station set is reported at the next tick, not up to a period later), and when its
+        period has gone by in wall time: a ground station times a vehicle out by wall time (MAVSDK after 3 s
+        without a HEARTBEAT), and a lockstep run may fly slower than real time.  Never on a link that switched
+        its HEARTBEAT off."""
+        every = link.streams.every.get(M.MAVLINK_MSG_ID_HEARTBEAT)
+        if every is None:
+            return False
+        return state != link.told or time.monotonic() - link.heartbeat_at_s >= every * self.clock.dt_s
 
     def _message(self, msg_id: int) -> mavlink.MAVLink_message | None:
         """The message ``msg_id`` built from the latest state (None when it needs data not yet read)."""

@@ -8,7 +8,10 @@ number of ticks at most the control rate.  Two defaults:
   ``aux_every_ticks``, HEARTBEAT at 1 Hz (its lockstep telemetry; nothing else is added to it but one
   HEARTBEAT in the first tick after the operator or the failsafe took the UAV or gave it back,
   :meth:`bridge.plant_endpoint.PlantEndpoint.publish`);
-* a ground station (any other peer, and every peer given at start) gets :data:`GCS_DEFAULT_HZ`.
+* a ground station (any other peer, and every peer given at start) gets :data:`GCS_DEFAULT_HZ`, and a
+  HEARTBEAT besides at the next tick after what it says changed (mode, who flies, failsafe) and whenever its
+  period has gone by in wall time (a lockstep run slower than real time still looks alive to a ground station,
+  which times a vehicle out by wall time; :meth:`bridge.plant_endpoint.PlantEndpoint.publish`).
 
 A ground station changes its own link's rates (ArduPilot's per-channel rates):
 

@@ -9,7 +9,9 @@ from __future__ import annotations
 
 import math
 import os
+import time
 from collections.abc import Iterator
+from types import SimpleNamespace
 
 import pytest
 
@@ -17,6 +19,7 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil
 
 from aircraft.geodesy import LocalTangent
+from bridge import plant_endpoint
 from bridge.commands import CommandLimits
 from bridge.lockstep import WALL, TickClock
 from bridge.mapping import AuxSample, VehicleSample
@@ -32,6 +35,11 @@ CLOCK = TickClock(20, WALL)
 DT = CLOCK.dt_s
 ALT_M = 100.0
 GCS_SYS, GCS_COMP = 255, M.MAV_COMP_ID_MISSIONPLANNER
+HEARTBEAT_TICKS = 50
+"""A ground station's HEARTBEAT period in ticks (1 Hz)."""
+SLOW_TICK_S = 0.6
+"""Wall time of a tick of a run slower than real time [s]."""
+SLOW_TICKS = 10
 
 
 class Sim:
@@ -215,6 +223,28 @@ def test_modes_arming_and_true_acks(sim: Sim) -> None:
     assert sim.command(12345) == M.MAV_RESULT_UNSUPPORTED
     kinds = [text for _, kind, text in sim.ep.events if kind == "operator"]
     assert kinds[0].startswith("mode GUIDED -> FBWA") and any("-> GUIDED" in t and "agent flies" in t for t in kinds)
+
+
+def test_a_ground_station_hears_a_new_mode_at_once_and_a_heartbeat_every_period_of_wall_time(
+        sim: Sim, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A mode change is told in the next tick's HEARTBEAT (not at the next 1 Hz one, tick 50); a run slower than
+    real time still sends one every second of wall time; a link that switched HEARTBEAT off gets none."""
+    assert sim.set_mode(LOITER) == M.MAV_RESULT_ACCEPTED
+    assert sim.take("HEARTBEAT", ticks=2, custom_mode=LOITER) and sim.k < HEARTBEAT_TICKS
+    wall = [time.monotonic()]
+    monkeypatch.setattr(plant_endpoint, "time", SimpleNamespace(monotonic=lambda: wall[0]))
+    sim.inbox.clear()
+    for _ in range(SLOW_TICKS):  # each tick takes 0.6 s of wall time: a HEARTBEAT every second tick
+        wall[0] += SLOW_TICK_S
+        sim.step()
+    assert sim.k < HEARTBEAT_TICKS
+    assert sum(m.get_type() == "HEARTBEAT" for m in sim.inbox) == SLOW_TICKS // 2
+    assert sim.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_HEARTBEAT, -1) == M.MAV_RESULT_ACCEPTED
+    assert sim.set_mode(RTL) == M.MAV_RESULT_ACCEPTED
+    for _ in range(SLOW_TICKS):
+        wall[0] += SLOW_TICK_S
+        sim.step()
+    assert not any(m.get_type() == "HEARTBEAT" for m in sim.inbox)
 
 
 def test_guided_goto_flies_there_and_loiters_and_rtl_returns_home(sim: Sim) -> None:
