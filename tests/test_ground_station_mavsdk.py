@@ -9,6 +9,7 @@ started; goto_location and return_to_launch; the flight mode MAVSDK reports is t
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import math
 import signal
 import subprocess
@@ -37,15 +38,11 @@ LOITER_RAD_M = 80.0
 FRAME_RELATIVE_INT = 6
 NAV_WAYPOINT = 16
 MODE_SETTLE_S = 1.5
+"""Wall time a mode change may take to be reported [s]."""
+MODE_POLL_S = 0.05
 
 
-#: Known defect (open): in a lockstep run the plant flies the mission (its link events show every waypoint
-#: reached) but MAVSDK's position stream stops following it, so the session waits on a stale position and fails.
-LOCKSTEP_POSITION_STALE = pytest.mark.xfail(reason="MAVSDK's position stream goes stale in a lockstep run",
-                                            strict=False)
-
-
-@pytest.fixture(params=["wall", pytest.param("lockstep", marks=LOCKSTEP_POSITION_STALE)])
+@pytest.fixture(params=["wall", "lockstep"])
 def plant_port(request: pytest.FixtureRequest, tmp_path: Path) -> Iterator[int]:
     """The port of a plant endpoint: one wall-clock plant (UAV 1), or UAV 4 of a lockstep jsbsim_5uav run."""
     plant_base, swarm_base = free_bases()
@@ -84,14 +81,35 @@ async def _position_ned(tel: TelemetryAsync) -> tuple[float, float]:
 
 
 async def _wait_near(tel: TelemetryAsync, north: float, east: float, within_m: float) -> None:
+    """Every position MAVSDK reports (each GLOBAL_POSITION_INT, 5 Hz of sim time) until one is within ``within_m``
+    of the point: a lockstep run flies faster than real time, and a poll of the latest position every so often
+    would step over the few seconds of sim time the aircraft spends at a waypoint on its way through."""
+    last: tuple[float, float] | None = None
+    seen = 0
+
+    async def follow() -> None:
+        nonlocal last, seen
+        async with contextlib.aclosing(tel.subscribe_position()) as positions:
+            async for p in positions:
+                last, seen = TANGENT.to_ned_m(p.latitude_deg, p.longitude_deg), seen + 1
+                if math.hypot(last[0] - north, last[1] - east) <= within_m:
+                    return
+
+    try:
+        await asyncio.wait_for(follow(), timeout=FLY_S)
+    except TimeoutError:
+        raise AssertionError(f"not within {within_m} m of ({north:.0f}, {east:.0f}) in {FLY_S:g} s; "
+                             f"{seen} positions reported, the last at {last}") from None
+
+
+async def _wait_mode(tel: TelemetryAsync, mode: FlightMode) -> None:
+    """The flight mode MAVSDK reports is ``mode`` within MODE_SETTLE_S (the plant tells a new mode at its next
+    tick)."""
     loop = asyncio.get_running_loop()
-    deadline = loop.time() + FLY_S
-    while loop.time() < deadline:
-        n, e = await _position_ned(tel)
-        if math.hypot(n - north, e - east) <= within_m:
-            return
-        await asyncio.sleep(0.5)
-    raise AssertionError(f"not within {within_m} m of ({north:.0f}, {east:.0f}); at {await _position_ned(tel)}")
+    deadline = loop.time() + MODE_SETTLE_S
+    while (seen := await tel.flight_mode()) != mode:
+        assert loop.time() < deadline, f"flight mode {seen}, not {mode}, {MODE_SETTLE_S:g} s after it was set"
+        await asyncio.sleep(MODE_POLL_S)
 
 
 async def _session(port: int) -> None:
@@ -122,8 +140,7 @@ async def _session(port: int) -> None:
         assert [(i.seq, i.command, i.x, i.y, i.param2) for i in back[1:]] == \
             [(i.seq, i.command, i.x, i.y, i.param2) for i in plan[1:]]
         await mission.start_mission()
-        await asyncio.sleep(MODE_SETTLE_S)
-        assert await tel.flight_mode() == FlightMode.MISSION
+        await _wait_mode(tel, FlightMode.MISSION)
         await _wait_near(tel, *points[0], RADIUS_M)
         # goto: flies there and loiters (GUIDED, which MAVSDK 4.1 reports as UNKNOWN: it has no GUIDED)
         n1, e1 = await _position_ned(tel)
@@ -132,11 +149,9 @@ async def _session(port: int) -> None:
         await action.goto_location(lat, lon, 100.0, float("nan"))
         await _wait_near(tel, *target, LOITER_RAD_M + NEAR_M)
         await action.hold()  # ArduPlane's LOITER
-        await asyncio.sleep(MODE_SETTLE_S)
-        assert await tel.flight_mode() == FlightMode.HOLD
+        await _wait_mode(tel, FlightMode.HOLD)
         await action.return_to_launch()
-        await asyncio.sleep(MODE_SETTLE_S)
-        assert await tel.flight_mode() == FlightMode.RETURN_TO_LAUNCH
+        await _wait_mode(tel, FlightMode.RETURN_TO_LAUNCH)
         await _wait_near(tel, 0.0, 0.0, LOITER_RAD_M + NEAR_M)
         with pytest.raises(Exception, match="FAILED"):
             await action.disarm()  # in flight
