@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import controller.neighbours as nb
 from aircraft.autopilot import FW110_GAINS, Autopilot, AutopilotInput
 from aircraft.jsbsim_config import JsbsimPlantConfig
 from aircraft.jsbsim_plant import JsbsimPlant
@@ -167,6 +168,26 @@ def test_grid_obstacle_sensing_is_the_dense_clearance_test(seed: int) -> None:
     got = obst.sensed(pos, radius)
     np.testing.assert_array_equal(got, want)
     assert want.sum() > n // 10
+
+
+@pytest.mark.parametrize("lookup", ["table", "search"])
+def test_grid_uav_sensing_is_all_pairs_sensing(lookup: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    """From GRID_MIN_UAVS on, the grid (its cell-start table, or the sorted-key search of a sparse box) senses
+    the same UAVs in the same order at the same distances as all pairs do; a non-finite UAV is never sensed."""
+    rng = np.random.default_rng(3)
+    n, radius = 400, 12.0
+    pos = rng.uniform(-150.0, 150.0, (n, 2))
+    pos[7] = np.nan
+    speed, course = rng.uniform(1.0, 2.0, n), rng.uniform(-np.pi, np.pi, n)
+    if lookup == "search":
+        monkeypatch.setattr(nb, "TABLE_CELLS_PER_POINT", 0)
+    grid = sense_uavs(pos, speed, course, radius)
+    monkeypatch.setattr(nb, "GRID_MIN_UAVS", 10**9)
+    pairs = sense_uavs(pos, speed, course, radius)
+    np.testing.assert_array_equal(grid.ids, pairs.ids)
+    np.testing.assert_array_equal(grid.valid, pairs.valid)
+    np.testing.assert_array_equal(grid.position_m[grid.valid], pairs.position_m[pairs.valid])
+    assert grid.valid.sum() > n and not (grid.ids == 7).any() and not grid.valid[7].any()
 
 
 def test_act_then_advance_is_step() -> None:
