@@ -50,7 +50,8 @@ class Obstacles:
         if n * m < GRID_MIN_PAIRS or not np.all(np.isfinite(self.centre_m)):
             return self.clearance_m(position_m) < radius_m
         cell_m = radius_m + float(self.safe_radius_m.max())
-        ids, dist = _grid_query(self.centre_m, position_m, cell_m)  # the obstacles near each agent, |p - c|
+        # the obstacles near each agent and |p - c| (inf beyond radius + D_sO)
+        ids, dist = _grid_query(self.centre_m, position_m, cell_m, radius_m + self.safe_radius_m)
         near = dist - self.safe_radius_m[ids] < radius_m  # inf (no candidate) is never near
         out = np.zeros((n, m), dtype=bool)
         rows, slots = np.nonzero(near)
@@ -112,20 +113,25 @@ _CELL_OFFSETS = np.array([(di, dj) for di in (-1, 0, 1) for dj in (-1, 0, 1)])
 #: A grid whose bounding box has at most this many cells per point looks cells up in a table of cell starts;
 #: a sparser one (a few UAVs far from the rest) searches the sorted cell keys instead.
 TABLE_CELLS_PER_POINT = 64
+#: A candidate whose squared distance exceeds reach^2 (1 + this) is beyond reach for np.hypot too (their
+#: rounding differs by a few ulp, far less than this).
+REACH_REL_MARGIN = 1e-9
 
 
 def _grid_candidates(position_m: np.ndarray, radius_m: float) -> tuple[np.ndarray, np.ndarray]:
     """Candidate ids (N, C) from the 3 x 3 cells around each UAV and their distances (N, C), inf where
-    a slot is empty or is the UAV itself."""
-    return _grid_query(position_m, position_m, radius_m, exclude_self=True)
+    a slot is empty, is the UAV itself or is beyond ``radius_m``."""
+    return _grid_query(position_m, position_m, radius_m, radius_m, exclude_self=True)
 
 
-def _grid_query(points_m: np.ndarray, queries_m: np.ndarray, cell_m: float,
+def _grid_query(points_m: np.ndarray, queries_m: np.ndarray, cell_m: float, reach_m: float | np.ndarray,
                 exclude_self: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """For each of Q queries (Q, 2), the ids (Q, C) of the P >= 1 points (P, 2) in the 3 x 3 cells of side ``cell_m``
     around it (grouped by cell, in point order within a cell) and their distances |point - query| (Q, C): inf
-    where a slot is empty, where a point or the query is not finite, and (``exclude_self``, queries are the
-    points) where the point is the query itself."""
+    where a slot is empty, where a point or the query is not finite, (``exclude_self``, queries are the points)
+    where the point is the query itself, and where the point is clearly beyond ``reach_m`` of the query (a
+    float, or an array (P,) per point).  The distances within reach are np.hypot's, bit for bit; the squared
+    distance only decides which ones need it (np.hypot is most of the cost), with ``REACH_REL_MARGIN`` to spare."""
     n_p, n_q = points_m.shape[0], queries_m.shape[0]
     fin_p = np.all(np.isfinite(points_m), axis=1)
     fin_q = np.all(np.isfinite(queries_m), axis=1)
@@ -154,7 +160,11 @@ def _grid_query(points_m: np.ndarray, queries_m: np.ndarray, cell_m: float,
     ok &= fin_q[:, None]
     if exclude_self:
         ok &= ids != np.arange(n_q)[:, None]
-    x, y = points_m[:, 0], points_m[:, 1]
+    dx = points_m[:, 0][ids] - queries_m[:, None, 0]
+    dy = points_m[:, 1][ids] - queries_m[:, None, 1]
+    reach = np.asarray(reach_m, dtype=float)
+    reach2 = reach * reach * (1.0 + REACH_REL_MARGIN)
+    ok &= dx * dx + dy * dy <= (reach2[ids] if reach.ndim else reach2)
     dist = np.full(ids.shape, np.inf)
-    np.hypot(x[ids] - queries_m[:, None, 0], y[ids] - queries_m[:, None, 1], out=dist, where=ok)
+    np.hypot(dx, dy, out=dist, where=ok)
     return ids, dist
