@@ -227,6 +227,12 @@ def _enumerate(u_nom: np.ndarray, g: np.ndarray, h: np.ndarray) -> tuple[np.ndar
     return u, ok
 
 
+def _meets(c0: float, c1: float, tests: list[tuple[float, float, float]]) -> bool:
+    """Whether the point (c0, c1) meets every row (g0, g1, bound) of ``tests``: g0 c0 + g1 c1 <= bound (a NaN
+    point meets none)."""
+    return all(c0 * x + c1 * y <= bound for x, y, bound in tests)
+
+
 def _enumerate_one(un0: float, un1: float, g: list[list[float]], h: list[float]) -> tuple[float, float, bool]:
     """:func:`_enumerate` of one agent in Python floats: u_nom (un0, un1), rows g (M, 2), h (M,); returns u (NaN
     where the polygon is empty) and whether it is not.
@@ -255,14 +261,9 @@ def _enumerate_one(un0: float, un1: float, g: list[list[float]], h: list[float])
             continue
         t = (g0 * un0 + g1 * un1 - hk) / norm2
         c0, c1 = un0 - t * g0, un1 - t * g1
-        d0, d1 = c0 - un0, c1 - un1
-        dist = d0 * d0 + d1 * d1
-        if dist < best:
-            for x, y, bound in tests:
-                if not c0 * x + c1 * y <= bound:
-                    break
-            else:
-                best, u0, u1 = dist, c0, c1
+        dist = (c0 - un0) * (c0 - un0) + (c1 - un1) * (c1 - un1)
+        if dist < best and _meets(c0, c1, tests):
+            best, u0, u1 = dist, c0, c1
     if best < np.inf:
         return u0, u1, True
     # phase 2: vertices of a violated row with any later row
@@ -272,14 +273,9 @@ def _enumerate_one(un0: float, un1: float, g: list[list[float]], h: list[float])
             if not abs(det) > PARALLEL_TOL * math.sqrt(na * nb):
                 continue
             c0, c1 = (ha * b1 - hb * a1) / det, (a0 * hb - b0 * ha) / det
-            d0, d1 = c0 - un0, c1 - un1
-            dist = d0 * d0 + d1 * d1
-            if dist < best:
-                for x, y, bound in tests:
-                    if not c0 * x + c1 * y <= bound:
-                        break
-                else:
-                    best, u0, u1 = dist, c0, c1
+            dist = (c0 - un0) * (c0 - un0) + (c1 - un1) * (c1 - un1)
+            if dist < best and _meets(c0, c1, tests):
+                best, u0, u1 = dist, c0, c1
     if best < np.inf:
         return u0, u1, True
     return np.nan, np.nan, False
