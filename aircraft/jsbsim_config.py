@@ -23,6 +23,10 @@ severe. The severity index (probability of exceedance, 0 = off) matters above 10
 AUTOPILOT_GAINS: dict[str, AutopilotGains] = {"fw110": FW110_GAINS}
 """Default autopilot gains per aircraft model name."""
 
+AUTOPILOT_KINDS = ("python", "fcs")
+"""Where the inner loop runs: ``python`` (:class:`aircraft.autopilot.Autopilot`, between JSBSim steps) or ``fcs``
+(the same loops as a JSBSim ``<system>`` run by JSBSim's flight control system, :mod:`aircraft.fcs_autopilot`)."""
+
 
 @dataclass(frozen=True)
 class EnvelopeLimits:
@@ -74,6 +78,8 @@ class JsbsimPlantConfig:
     """Ground elevation at home above sea level [m]; altitudes are above it."""
     gains: AutopilotGains | None = None
     """None = :data:`AUTOPILOT_GAINS` of ``aircraft``."""
+    autopilot: str = "python"
+    """One of :data:`AUTOPILOT_KINDS`: the Python inner loop or the same loops in JSBSim's FCS."""
     envelope: EnvelopeLimits = field(default_factory=EnvelopeLimits)
 
     def __post_init__(self) -> None:
@@ -89,6 +95,8 @@ class JsbsimPlantConfig:
             raise ValueError(f"turbulence must be one of {sorted(TURBULENCE_TYPES)}, not {self.turbulence!r}")
         if self.turbulence_severity not in MILSPEC_W20_BY_SEVERITY_KT:
             raise ValueError("turbulence_severity must be an integer 0..7")
+        if self.autopilot not in AUTOPILOT_KINDS:
+            raise ValueError(f"autopilot must be one of {list(AUTOPILOT_KINDS)}, not {self.autopilot!r}")
         if self.physics_dt_s <= 0.0 or self.autopilot_rate_hz <= 0.0:
             raise ValueError("physics_dt_s and autopilot_rate_hz must be positive")
         ratio = 1.0 / (self.autopilot_rate_hz * self.physics_dt_s)

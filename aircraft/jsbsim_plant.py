@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import logging
 import math
+import tempfile
 import xml.etree.ElementTree as ET
 from collections.abc import Callable
 from pathlib import Path
@@ -28,6 +29,7 @@ import numpy as np
 
 from aircraft.autopilot import Autopilot, AutopilotGains, AutopilotInput, SurfaceCommands
 from aircraft.base import PlanarState, Plant, PlantError, PlantEvent, PlantTelemetry
+from aircraft.fcs_autopilot import FcsAutopilot, install_model
 from aircraft.geodesy import LocalTangent
 from aircraft.jsbsim_config import (
     AUTOPILOT_GAINS,
@@ -194,12 +196,20 @@ class JsbsimPlant(Plant):
         self._alive = np.ones(self._n, dtype=bool)
         self._closed = False
         self._fdms: list[jsbsim.FGFDMExec] = []
-        self._autopilots: list[Autopilot] = []
+        self._autopilots: list[Autopilot | FcsAutopilot] = []
         self._io: list[_FdmIo] = []
+        self._fcs = config.autopilot == "fcs"
         seeds = config.instance_seeds()
         try:
-            for i in range(self._n):
-                self._fdms.append(self._build(i, root, model_path, seeds[i], gains))
+            if self._fcs:
+                # the model with the generated autopilot system, in a folder that lives while the models load
+                with tempfile.TemporaryDirectory(prefix="fcs_autopilot_") as tmp:
+                    install_model(root, config.aircraft, Path(tmp), gains, self._ap_every)
+                    for i in range(self._n):
+                        self._fdms.append(self._build(i, Path(tmp), model_path, seeds[i], gains))
+            else:
+                for i in range(self._n):
+                    self._fdms.append(self._build(i, root, model_path, seeds[i], gains))
         except BaseException:
             self.close()
             raise
@@ -207,10 +217,11 @@ class JsbsimPlant(Plant):
         self._disturbance = (np.full(self._n, np.nan), np.full(self._n, np.nan))
         self._telemetry: PlantTelemetry | None = None
         log.info(
-            "JSBSim plant: %d x %s, physics dt %.4f s, autopilot %.0f Hz, turbulence %s",
+            "JSBSim plant: %d x %s, physics dt %.4f s, %s autopilot %.0f Hz, turbulence %s",
             self._n,
             config.aircraft,
             self._dt,
+            config.autopilot,
             config.autopilot_rate_hz,
             config.turbulence,
         )
@@ -233,6 +244,7 @@ class JsbsimPlant(Plant):
 
         # initial ground velocity, air velocity and attitude (level, trimmed, no sideslip)
         ap = Autopilot(gains, self._ap_every * self._dt)
+        fcs_ap = FcsAutopilot(fdm, gains, ap.dt_s, cfg.home_alt_m) if self._fcs else None
         v_n = cfg.speed_m_s[i] * math.cos(cfg.course_rad[i])
         v_e = cfg.speed_m_s[i] * math.sin(cfg.course_rad[i])
         air_n, air_e, air_d = v_n - cfg.wind_north_m_s, v_e - cfg.wind_east_m_s, -cfg.wind_down_m_s
@@ -266,7 +278,12 @@ class JsbsimPlant(Plant):
         self._write(fdm, trim, throttle_scale=THROTTLE_RAMP_FLOOR)
         if not fdm.run_ic():
             raise PlantError(f"UAV {i}: JSBSim run_ic failed")
-        for k in range(round(PROPELLER_SPINUP_S / self._dt)):
+        spinup_steps = round(PROPELLER_SPINUP_S / self._dt)
+        for k in range(spinup_steps):
+            if fcs_ap is not None and k == spinup_steps - (self._ap_every - 1):
+                # JSBSim runs an execrate-N channel on the N-th frame it is on for: switched on N - 1 frames
+                # early (it computes nothing in them), it runs on the flight's first frame as the Python loop
+                fcs_ap.engage(True)
             frac = min(1.0, k * self._dt / THROTTLE_RAMP_S)
             fdm["fcs/throttle-cmd-norm"] = trim.throttle * max(THROTTLE_RAMP_FLOOR, frac * frac)
             fdm.run()
@@ -286,8 +303,13 @@ class JsbsimPlant(Plant):
         if kind:
             fdm["atmosphere/turbulence/milspec/windspeed_at_20ft_AGL-fps"] = cfg.w20_m_s() / M_PER_FT
             fdm["atmosphere/turbulence/milspec/severity"] = cfg.turbulence_severity
-        ap.reset(self._measure(fdm), altitude_ref_m=self._alt_ref[i])
-        self._autopilots.append(ap)
+        if fcs_ap is None:
+            ap.reset(self._measure(fdm), altitude_ref_m=self._alt_ref[i])
+            self._autopilots.append(ap)
+        else:
+            fcs_ap.reset(self._measure(fdm), self._alt_ref[i], cfg.wind_north_m_s, cfg.wind_east_m_s)
+            fcs_ap.engage(True)
+            self._autopilots.append(fcs_ap)
         self._io.append(_FdmIo(fdm))
         return fdm
 
@@ -334,8 +356,10 @@ class JsbsimPlant(Plant):
         return self._dt
 
     @property
-    def autopilots(self) -> tuple[Autopilot, ...]:
-        """The autopilot of every UAV (read their ``status`` for internal references)."""
+    def autopilots(self) -> tuple[Autopilot | FcsAutopilot, ...]:
+        """The autopilot of every UAV (read their ``status`` for internal references): an
+        :class:`~aircraft.autopilot.Autopilot`, or with ``autopilot = "fcs"`` an
+        :class:`~aircraft.fcs_autopilot.FcsAutopilot`."""
         return tuple(self._autopilots)
 
     def state(self) -> PlanarState:
@@ -367,6 +391,13 @@ class JsbsimPlant(Plant):
         hypot, atan2 = math.hypot, math.atan2
         for i, fdm in enumerate(self._fdms):
             if not self._alive[i]:
+                continue
+            if self._fcs:
+                # the loop runs inside JSBSim; it only needs this step's command
+                self._autopilots[i].command(a_list[i], om_list[i])
+                run = fdm.run
+                for _ in range(n_steps):
+                    run()
                 continue
             update = self._autopilots[i].update_values
             io = self._io[i]

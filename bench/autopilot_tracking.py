@@ -5,12 +5,19 @@ Run from the repository root:
     .venv/bin/python bench/autopilot_tracking.py                # tracking, real-time factors, dt
     .venv/bin/python bench/autopilot_tracking.py --random-full  # + 10 random 60 s sequences
     .venv/bin/python bench/autopilot_tracking.py --trim-tables  # regenerate the trim tables
+    .venv/bin/python bench/autopilot_tracking.py --autopilot fcs  # the same with the loops in JSBSim's FCS
+    .venv/bin/python bench/autopilot_tracking.py --compare      # Python and FCS autopilots side by side
 
 Tracking errors are the paper's disturbance as the plant measures it over each control step (50 Hz):
 da = v' - a_cmd [m/s^2] (v = ground speed) and dw = course' - omega_cmd [rad/s]. They are reported over
 all samples and over "settled" samples (at least 1 s after a command step). da_max / dw_max are the p99
 over all samples of the step and sinusoid runs of one air condition (calm, or light turbulence =
 MIL-F-8785C, severity 2, 15 kt at 20 ft); the maximum is printed beside them.
+
+``--compare`` flies every check with both inner loops (``[jsbsim] autopilot = "python"`` and ``"fcs"``, see
+``aircraft/fcs_autopilot.py``), prints them side by side with the targets of issue 4's acceptance points and the
+disturbance bounds the JSBSim scenarios assume, and times the plants alternately (best of ``--repeats``; wall
+and process CPU time, the latter less disturbed by other jobs on the machine).
 """
 
 from __future__ import annotations
@@ -26,7 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
-from aircraft.jsbsim_config import JsbsimPlantConfig
+from aircraft.jsbsim_config import AUTOPILOT_KINDS, JsbsimPlantConfig
 from aircraft.jsbsim_plant import JsbsimPlant
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -44,6 +51,18 @@ SPEED_GUARD_M_S = 1.0
 LIGHT_TURBULENCE = {"turbulence": "milspec", "turbulence_severity": 2}
 TRIM_PROP_IXX_SLUG_FT2 = 0.1
 """Propeller inertia of the trim-only copy of the model (the real one does not trim, data sheet 4)."""
+
+# targets of issue 4's acceptance points (docs/aircraft.md)
+CRUISE_ALT_TOL_M, CRUISE_SPEED_TOL_M_S, CRUISE_DRIFT_TOL_DEG = 2.0, 0.5, 2.0
+TURN_SETTLE_MAX_S, TURN_ALT_TOL_M, TURN_SIDESLIP_MAX_DEG = 2.0, 5.0, 3.0
+ACCEL_MEAN_ERROR_MAX_M_S2 = 0.2
+RANDOM_ALT_LOSS_MAX_M = 10.0
+DISTURBANCE_BOUNDS = {"calm": (0.18, 0.276), "light": (0.79, 0.292)}
+"""(da_max [m/s^2], dw_max [rad/s]) of the JSBSim scenarios' [disturbance_bounds] (jsbsim_5uav.toml calm,
+jsbsim_5uav_turbulence.toml light): an inner loop must keep its p99 within them (at the printed precision,
+2 and 3 decimals, which is how the bounds were taken from this bench)."""
+TIMING_SIM_S = 20.0
+"""Simulated length of one timed flight of --compare [s]."""
 
 Command = Callable[[float], tuple[float, float]]
 
@@ -175,31 +194,62 @@ def tracking(label: str, **config: object) -> tuple[float, float, float, float]:
     return res
 
 
-def acceptance() -> None:
-    """Figures of acceptance points 1-3 of issue 4 (calm air)."""
+TURN_CASES = ((20.0, 0.3), (20.0, -0.3), (14.0, 0.3), (28.0, 0.35))
+"""(initial speed [m/s], omega [rad/s]) flown for acceptance point 2; its targets are set at TURN_TARGET_SPEED_M_S
+(the other two cases are printed for the envelope's ends)."""
+TURN_TARGET_SPEED_M_S = 20.0
+
+
+@dataclass(frozen=True)
+class Target:
+    """One acceptance figure: its value, the bound it must stay within and whether it does."""
+
+    label: str
+    value: float
+    limit: float
+    unit: str
+
+    @property
+    def met(self) -> bool:
+        return bool(self.value <= self.limit)
+
+
+def acceptance(**config: object) -> list[Target]:
+    """Figures of acceptance points 1-3 of issue 4 (calm air); prints them and returns them with their targets."""
     print("== acceptance 1-3 (calm air) ==")
-    r = fly(lambda t: (0.0, 0.0), 60.0)
+    out: list[Target] = []
+    r = fly(lambda t: (0.0, 0.0), 60.0, **config)
+    alt, spd, drift = (float(np.abs(r.alt_dev).max()), float(np.abs(r.speed - CRUISE_SPEED_M_S).max()),
+                       math.degrees(float(np.abs(r.course).max())))
     print(
-        f"  1 cruise 60 s at 20 m/s, 100 m: altitude within {np.abs(r.alt_dev).max():.3f} m, speed within "
-        f"{np.abs(r.speed - CRUISE_SPEED_M_S).max():.3f} m/s, "
-        f"course drift {math.degrees(np.abs(r.course).max()):.3f} deg"
+        f"  1 cruise 60 s at 20 m/s, 100 m: altitude within {alt:.3f} m, speed within {spd:.3f} m/s, "
+        f"course drift {drift:.3f} deg"
     )
-    for v0, om in ((20.0, 0.3), (20.0, -0.3), (14.0, 0.3), (28.0, 0.35)):
-        r = fly(lambda t, om=om: (0.0, om), 12.0, speed_m_s=v0)
+    out += [Target("1 cruise altitude", alt, CRUISE_ALT_TOL_M, "m"),
+            Target("1 cruise speed", spd, CRUISE_SPEED_TOL_M_S, "m/s"),
+            Target("1 cruise course drift", drift, CRUISE_DRIFT_TOL_DEG, "deg")]
+    for v0, om in TURN_CASES:
+        r = fly(lambda t, om=om: (0.0, om), 12.0, speed_m_s=v0, **config)
         bad = np.flatnonzero(np.abs(r.dw) > 0.1 * abs(om))
         settle = (
             r.t[bad[-1] + 1] if bad.size and bad[-1] + 1 < r.t.size else (r.t[0] if not bad.size else np.inf)
         )
+        alt, beta = float(np.abs(r.alt_dev).max()), math.degrees(float(np.abs(r.beta).max()))
         print(
             f"  2 omega {om:+.2f} rad/s at {v0:.0f} m/s: course rate within 10 % after {settle:.2f} s, "
-            f"altitude within {np.abs(r.alt_dev).max():.2f} m, "
-            f"sideslip max {math.degrees(np.abs(r.beta).max()):.2f} deg"
+            f"altitude within {alt:.2f} m, sideslip max {beta:.2f} deg"
         )
+        if v0 != TURN_TARGET_SPEED_M_S:
+            continue
+        case = f"2 omega {om:+.2f} at {v0:.0f} m/s"
+        out += [Target(f"{case}: settle", float(settle), TURN_SETTLE_MAX_S, "s"),
+                Target(f"{case}: altitude", alt, TURN_ALT_TOL_M, "m"),
+                Target(f"{case}: sideslip", beta, TURN_SIDESLIP_MAX_DEG, "deg")]
 
     def accel_cmd(t: float) -> tuple[float, float]:
         return (1.0 if t < 10.0 else -0.8), 0.0
 
-    r = fly(accel_cmd, 22.5, speed_m_s=16.0, step_times=(10.0,))
+    r = fly(accel_cmd, 22.5, speed_m_s=16.0, step_times=(10.0,), **config)
     up = (r.t > 1.0) & (r.t <= 10.0)
     down = r.t > 11.0
     print(
@@ -207,33 +257,48 @@ def acceptance() -> None:
         f"mean error after the first second {np.mean(r.da[up]):+.3f} / {np.mean(r.da[down]):+.3f} m/s^2 "
         f"(mean |error| {np.mean(np.abs(r.da[up])):.3f} / {np.mean(np.abs(r.da[down])):.3f})"
     )
+    out += [Target("3 a = +1: |mean error|", abs(float(np.mean(r.da[up]))), ACCEL_MEAN_ERROR_MAX_M_S2, "m/s^2"),
+            Target("3 a = -0.8: |mean error|", abs(float(np.mean(r.da[down]))), ACCEL_MEAN_ERROR_MAX_M_S2, "m/s^2")]
+    return out
 
 
-def real_time_factor(n_uav: int, duration_s: float = 60.0) -> float:
+def real_time_factor(n_uav: int, duration_s: float = 60.0, autopilot: str = "python") -> float:
     """Simulated / wall time of n_uav aircraft with autopilots, stepped at the control rate (no telemetry)."""
+    return timed_plant(n_uav, duration_s, autopilot)[0]
+
+
+def timed_plant(n_uav: int, duration_s: float, autopilot: str, physics_only: bool = False) -> tuple[float, float]:
+    """(wall, process-CPU) real-time factors of n_uav aircraft under the sinusoid command, stepped at the control
+    rate and read each step (no telemetry). ``physics_only``: JSBSim alone (no autopilot, no state read), the
+    limit of the plant."""
     cfg = JsbsimPlantConfig(
         north_m=tuple(100.0 * i for i in range(n_uav)),
         east_m=(0.0,) * n_uav,
         course_rad=(0.0,) * n_uav,
         speed_m_s=(CRUISE_SPEED_M_S,) * n_uav,
+        autopilot=autopilot,
     )
     n = round(duration_s / CONTROL_DT_S)
     with JsbsimPlant(cfg) as plant:
-        t0 = time.perf_counter()
-        for k in range(n):
-            a, om = sine_command(k * CONTROL_DT_S)
-            plant.step(np.full(n_uav, a), np.full(n_uav, om), CONTROL_DT_S)
-            plant.state()
-        return duration_s / (time.perf_counter() - t0)
+        t0, c0 = time.perf_counter(), time.process_time()
+        if physics_only:
+            plant.run_physics_only(round(duration_s / plant.physics_dt_s))
+        else:
+            for k in range(n):
+                a, om = sine_command(k * CONTROL_DT_S)
+                plant.step(np.full(n_uav, a), np.full(n_uav, om), CONTROL_DT_S)
+                plant.state()
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    return duration_s / wall, duration_s / cpu
 
 
-def dt_choice() -> None:
+def dt_choice(**config: object) -> None:
     """The same 60 s sinusoid manoeuvre at the default physics step and at 1 kHz."""
     default_dt = JsbsimPlantConfig.__dataclass_fields__["physics_dt_s"].default
-    ref = fly(sine_command, 60.0, physics_dt_s=0.001)
+    ref = fly(sine_command, 60.0, physics_dt_s=0.001, **config)
     print("\n== physics step (60 s sinusoid manoeuvre vs the same at 1 ms) ==")
     for dt in sorted({0.002, default_dt, 0.005}):
-        r = fly(sine_command, 60.0, physics_dt_s=dt)
+        r = fly(sine_command, 60.0, physics_dt_s=dt, **config)
         d = np.hypot(r.north - ref.north, r.east - ref.east)
         mark = "  <- default" if dt == default_dt else ""
         print(f"  dt {dt * 1e3:.1f} ms: max position difference {d.max():.3f} m, final {d[-1]:.3f} m{mark}")
@@ -260,16 +325,23 @@ def random_command(seed: int, duration_s: float) -> Command:
     return cmd
 
 
-def random_sequences(duration_s: float, count: int = 10) -> None:
-    """Acceptance point 4 at full length: no stall, no altitude loss > 10 m, no NaN."""
+def random_sequences(duration_s: float, count: int = 10, **config: object) -> tuple[float, int, bool]:
+    """Acceptance point 4 at full length: no stall, no altitude loss > 10 m, no NaN. Returns the worst altitude
+    loss [m], the number of events and whether any state was NaN."""
     print(f"\n== {count} random command sequences of {duration_s:.0f} s (light turbulence) ==")
+    worst, n_events, any_nan = 0.0, 0, False
     for seed in range(count):
-        r = fly(random_command(seed, duration_s), duration_s, seed=seed, **LIGHT_TURBULENCE)
+        r = fly(random_command(seed, duration_s), duration_s, seed=seed, **LIGHT_TURBULENCE, **config)
+        nan = bool(np.isnan(r.speed).any())
         print(
             f"  seed {seed}: min altitude deviation {r.alt_dev.min():6.2f} m, speed {r.speed.min():.1f}.."
-            f"{r.speed.max():.1f} m/s, NaN {bool(np.isnan(r.speed).any())}, "
+            f"{r.speed.max():.1f} m/s, NaN {nan}, "
             f"events {[e.kind for e in r.events]}"
         )
+        worst = max(worst, -float(np.nanmin(r.alt_dev)))
+        n_events += len(r.events)
+        any_nan = any_nan or nan
+    return worst, n_events, any_nan
 
 
 def trim_tables() -> None:
@@ -320,20 +392,114 @@ def trim_tables() -> None:
             print(v, tuple(round(r["throttle"], 4) if r else None for r in row), "(None: trim saturated)")
 
 
+def _within(value: float, bound: float, decimals: int) -> bool:
+    """value <= bound at the precision the bound was printed with."""
+    return round(value, decimals) <= bound
+
+
+def compare(repeats: int, random_count: int) -> None:
+    """Both inner loops side by side: acceptance targets, tracking figures, random sequences, real-time factors;
+    ends with whether the FCS loop matches (every target met, p99 within the scenarios' bounds) and is faster."""
+    kinds = AUTOPILOT_KINDS
+    targets: dict[str, list[Target]] = {}
+    track: dict[str, dict[str, tuple[float, float, float, float]]] = {}
+    rand: dict[str, tuple[float, int, bool]] = {}
+    for kind in kinds:
+        print(f"\n######## autopilot = {kind!r} ########")
+        targets[kind] = acceptance(autopilot=kind)
+        track[kind] = {
+            "calm": tracking(f"calm air ({kind})", autopilot=kind),
+            "light": tracking(f"light turbulence ({kind})", seed=1, autopilot=kind, **LIGHT_TURBULENCE),
+        }
+        rand[kind] = random_sequences(60.0, random_count, autopilot=kind)
+
+    print("\n######## side by side ########")
+    print(f"  {'acceptance figure':42s} {'target':>10s} {'python':>9s} {'fcs':>9s}")
+    rows = zip(*(targets[k] for k in kinds), strict=True)
+    for row in rows:
+        vals = "".join(f" {t.value:8.3f}{'' if t.met else '!'}" for t in row)
+        print(f"  {row[0].label:42s} {'<= ' + format(row[0].limit, 'g') + ' ' + row[0].unit:>10s}{vals}")
+    print(f"  {'tracking (p99 over step + sinusoid; max)':42s} {'bound':>10s} {'python':>16s} {'fcs':>16s}")
+    ok_bounds = {k: True for k in kinds}
+    for air, (da_b, dw_b) in DISTURBANCE_BOUNDS.items():
+        for name, idx, bound, dec in (("da_max [m/s^2]", 0, da_b, 2), ("dw_max [rad/s]", 2, dw_b, 3)):
+            cells = []
+            for k in kinds:
+                p99, mx = track[k][air][idx], track[k][air][idx + 1]
+                inside = _within(p99, bound, dec)
+                ok_bounds[k] = ok_bounds[k] and inside
+                cells.append(f"{p99:7.3f} ({mx:5.3f}){'' if inside else '!'}")
+            print(f"  {air + ' ' + name:42s} {'<= ' + format(bound, 'g'):>10s} " + " ".join(f"{c:>16s}" for c in cells))
+    for k in kinds:
+        worst, n_ev, nan = rand[k]
+        print(f"  random sequences ({k}): worst altitude loss {worst:.2f} m (<= {RANDOM_ALT_LOSS_MAX_M:g}), "
+              f"{n_ev} events, NaN {nan}")
+
+    ok = {k: all(t.met for t in targets[k]) and ok_bounds[k] and rand[k][1] == 0 and not rand[k][2]
+          and rand[k][0] <= RANDOM_ALT_LOSS_MAX_M for k in kinds}
+    best = timing(repeats)
+    faster = all(best[("fcs", n)][1] > best[("python", n)][1] for n in (1, 5))
+    print(f"\n  acceptance and bounds met: {ok}; fcs faster (CPU, 1 and 5 aircraft): {faster}")
+    print(f"  => {'the FCS autopilot matches and is faster' if ok['fcs'] and faster else 'keep the Python autopilot'}")
+
+
+def timing(repeats: int) -> dict[tuple[str, int], tuple[float, float]]:
+    """Real-time factors of JSBSim alone and of the plant with each inner loop, 1 and 5 aircraft, best of
+    ``repeats`` alternated flights; prints them and returns {(kind, n): (wall, cpu)}."""
+    kinds = AUTOPILOT_KINDS
+    print(f"\n== real-time factor, best of {repeats} alternated {TIMING_SIM_S:.0f} s flights "
+          "(wall / process CPU; sinusoid command, control 50 Hz, autopilot 100 Hz) ==")
+    best: dict[tuple[str, int], tuple[float, float]] = {}
+    for r in range(repeats):
+        for n in (1, 5):
+            order = [*kinds, "jsbsim only"] if r % 2 == 0 else ["jsbsim only", *reversed(kinds)]
+            for kind in order:
+                if kind == "jsbsim only":
+                    f = timed_plant(n, TIMING_SIM_S, "python", physics_only=True)
+                else:
+                    f = timed_plant(n, TIMING_SIM_S, kind)
+                old = best.get((kind, n), (0.0, 0.0))
+                best[(kind, n)] = (max(old[0], f[0]), max(old[1], f[1]))
+    for n in (1, 5):
+        cells = "   ".join(f"{kind}: {best[(kind, n)][0]:5.0f}x / {best[(kind, n)][1]:5.0f}x"
+                           for kind in ("jsbsim only", *kinds))
+        print(f"  {n} aircraft: {cells}")
+    frames_per_s = 1.0 / JsbsimPlantConfig.__dataclass_fields__["physics_dt_s"].default
+    for n in (1, 5):
+        us = {kind: 1e6 / (best[(kind, n)][1] * frames_per_s * n) for kind in ("jsbsim only", *kinds)}
+        print(f"  {n} aircraft, CPU per aircraft and physics step: " + ", ".join(
+            f"{kind} {v:.1f} us" for kind, v in us.items()))
+    return best
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     parser.add_argument("--trim-tables", action="store_true", help="regenerate the trim tables and exit")
     parser.add_argument("--random-full", action="store_true", help="also run 10 random 60 s sequences")
+    parser.add_argument("--autopilot", choices=AUTOPILOT_KINDS, default="python",
+                        help="which inner loop flies (default python)")
+    parser.add_argument("--compare", action="store_true", help="both inner loops side by side")
+    parser.add_argument("--timing", action="store_true", help="only the real-time factors of --compare")
+    parser.add_argument("--repeats", type=int, default=3, help="timed flights per plant in --compare")
+    parser.add_argument("--random-count", type=int, default=10, help="random sequences per loop in --compare")
     args = parser.parse_args()
     if args.trim_tables:
         trim_tables()
         return
+    if args.compare:
+        compare(args.repeats, args.random_count)
+        return
+    if args.timing:
+        timing(args.repeats)
+        return
 
-    acceptance()
-    calm = tracking("calm air")
-    light = tracking("light turbulence (MIL-F-8785C, severity 2, W20 15 kt)", seed=1, **LIGHT_TURBULENCE)
+    ap = args.autopilot
+    acceptance(autopilot=ap)
+    calm = tracking("calm air", autopilot=ap)
+    light = tracking("light turbulence (MIL-F-8785C, severity 2, W20 15 kt)", seed=1, autopilot=ap,
+                     **LIGHT_TURBULENCE)
     print("\n== disturbance bounds for the HOCBF (p99 over all samples; max in brackets) ==")
     print(f"  calm:  da_max {calm[0]:.2f} m/s^2 ({calm[1]:.2f}), dw_max {calm[2]:.3f} rad/s ({calm[3]:.3f})")
     print(
@@ -342,10 +508,10 @@ def main() -> None:
 
     print("\n== real-time factor (60 s, autopilot 100 Hz, control 50 Hz) ==")
     for n in (1, 5):
-        print(f"  {n} aircraft: {real_time_factor(n):.0f}x real time")
-    dt_choice()
+        print(f"  {n} aircraft: {real_time_factor(n, autopilot=ap):.0f}x real time")
+    dt_choice(autopilot=ap)
     if args.random_full:
-        random_sequences(60.0)
+        random_sequences(60.0, autopilot=ap)
 
 
 if __name__ == "__main__":

@@ -120,11 +120,12 @@ ObserverSpec = table_of(ObserverParams, "ObserverSpec", "Gains of the leader obs
 #: ``[jsbsim]``: the JSBSim plant of every UAV, the scenario-wide part of ``aircraft.jsbsim_config.JsbsimPlantConfig``
 #: (which holds the per-UAV starts, gains and envelope too; ``sitl.fleet.jsbsim_config`` maps one onto the other):
 #: model, physics step [s], autopilot rate [Hz], altitude held above home [m] (one for all), steady wind [m/s NED],
-#: turbulence kind and MIL-F-8785C severity, home point.
+#: turbulence kind and MIL-F-8785C severity, home point, where the inner loop runs (``autopilot``: ``python`` or
+#: ``fcs``, the same loops in JSBSim's flight control system).
 JsbsimSpec = table_of(
     JsbsimPlantConfig, "JsbsimSpec", "The JSBSim plant of every UAV.",
     keep=("aircraft", "physics_dt_s", "autopilot_rate_hz", "wind_north_m_s", "wind_east_m_s", "turbulence",
-          "turbulence_severity", "home_lat_deg", "home_lon_deg", "home_alt_m"),
+          "turbulence_severity", "home_lat_deg", "home_lon_deg", "home_alt_m", "autopilot"),
     extra=(("altitude_m", float, JsbsimPlantConfig.__dataclass_fields__["altitude_m"].default),))
 
 

@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from aircraft.jsbsim_config import AUTOPILOT_KINDS
 from bridge.guard import SigningError
 from controller.config import ConfigError
 from controller.graph import GraphError
@@ -226,6 +227,7 @@ def _validate_jsbsim_mavlink(s: Scenario) -> None:
         raise ScenarioError(f"swarm_link.loss_prob: must be in [0, 1), got {s.swarm_link.loss_prob}")
     j = s.jsbsim
     _one_of(j.turbulence, TURBULENCE_KINDS, "jsbsim.turbulence")
+    _one_of(j.autopilot, AUTOPILOT_KINDS, "jsbsim.autopilot")
     if s.plant == "jsbsim":
         _check_aircraft(j.aircraft)
     for name in ("physics_dt_s", "autopilot_rate_hz", "altitude_m"):
