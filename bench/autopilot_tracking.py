@@ -16,8 +16,9 @@ MIL-F-8785C, severity 2, 15 kt at 20 ft); the maximum is printed beside them.
 
 ``--compare`` flies every check with both inner loops (``[jsbsim] autopilot = "python"`` and ``"fcs"``, see
 ``aircraft/fcs_autopilot.py``), prints them side by side with the targets of issue 4's acceptance points and the
-disturbance bounds the JSBSim scenarios assume, and times the plants alternately (best of ``--repeats``; wall
-and process CPU time, the latter less disturbed by other jobs on the machine).
+disturbance bounds the JSBSim scenarios assume, and times the plants: JSBSim alone and the plant with each loop,
+flown side by side in one process, each control step taken by each in turn and timed on its own (wall and
+process CPU time), so that a busy machine slows all of them alike. ``--timing`` prints only the timing.
 """
 
 from __future__ import annotations
@@ -61,8 +62,12 @@ DISTURBANCE_BOUNDS = {"calm": (0.18, 0.276), "light": (0.79, 0.292)}
 """(da_max [m/s^2], dw_max [rad/s]) of the JSBSim scenarios' [disturbance_bounds] (jsbsim_5uav.toml calm,
 jsbsim_5uav_turbulence.toml light): an inner loop must keep its p99 within them (at the printed precision,
 2 and 3 decimals, which is how the bounds were taken from this bench)."""
-TIMING_SIM_S = 20.0
-"""Simulated length of one timed flight of --compare [s]."""
+TIMING_SIM_S = 60.0
+"""Simulated length of one timed round of --compare / --timing [s]."""
+TIMING_TURN_S = 1.0
+"""The plants of a timed round take turns every this much simulated time [s]: long enough that each runs
+from a warm cache (stepping three fleets step by step in turn doubled every cost), short enough that a change
+of the machine's load hits all of them alike."""
 
 Command = Callable[[float], tuple[float, float]]
 
@@ -264,32 +269,14 @@ def acceptance(**config: object) -> list[Target]:
 
 def real_time_factor(n_uav: int, duration_s: float = 60.0, autopilot: str = "python") -> float:
     """Simulated / wall time of n_uav aircraft with autopilots, stepped at the control rate (no telemetry)."""
-    return timed_plant(n_uav, duration_s, autopilot)[0]
-
-
-def timed_plant(n_uav: int, duration_s: float, autopilot: str, physics_only: bool = False) -> tuple[float, float]:
-    """(wall, process-CPU) real-time factors of n_uav aircraft under the sinusoid command, stepped at the control
-    rate and read each step (no telemetry). ``physics_only``: JSBSim alone (no autopilot, no state read), the
-    limit of the plant."""
-    cfg = JsbsimPlantConfig(
-        north_m=tuple(100.0 * i for i in range(n_uav)),
-        east_m=(0.0,) * n_uav,
-        course_rad=(0.0,) * n_uav,
-        speed_m_s=(CRUISE_SPEED_M_S,) * n_uav,
-        autopilot=autopilot,
-    )
     n = round(duration_s / CONTROL_DT_S)
-    with JsbsimPlant(cfg) as plant:
-        t0, c0 = time.perf_counter(), time.process_time()
-        if physics_only:
-            plant.run_physics_only(round(duration_s / plant.physics_dt_s))
-        else:
-            for k in range(n):
-                a, om = sine_command(k * CONTROL_DT_S)
-                plant.step(np.full(n_uav, a), np.full(n_uav, om), CONTROL_DT_S)
-                plant.state()
-        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
-    return duration_s / wall, duration_s / cpu
+    with JsbsimPlant(_fleet_config(n_uav, autopilot)) as plant:
+        t0 = time.perf_counter()
+        for k in range(n):
+            a, om = sine_command(k * CONTROL_DT_S)
+            plant.step(np.full(n_uav, a), np.full(n_uav, om), CONTROL_DT_S)
+            plant.state()
+        return duration_s / (time.perf_counter() - t0)
 
 
 def dt_choice(**config: object) -> None:
@@ -437,39 +424,80 @@ def compare(repeats: int, random_count: int) -> None:
 
     ok = {k: all(t.met for t in targets[k]) and ok_bounds[k] and rand[k][1] == 0 and not rand[k][2]
           and rand[k][0] <= RANDOM_ALT_LOSS_MAX_M for k in kinds}
-    best = timing(repeats)
-    faster = all(best[("fcs", n)][1] > best[("python", n)][1] for n in (1, 5))
-    print(f"\n  acceptance and bounds met: {ok}; fcs faster (CPU, 1 and 5 aircraft): {faster}")
-    print(f"  => {'the FCS autopilot matches and is faster' if ok['fcs'] and faster else 'keep the Python autopilot'}")
+    ratio = timing(repeats)
+    print(f"\n  acceptance targets and disturbance bounds met: {ok}")
+    print("  fcs / python CPU real-time factor (median): "
+          + ", ".join(f"{n} aircraft {r:.3f}" for n, r in ratio.items())
+          + " (the rounds above show how far one run is from another)")
 
 
-def timing(repeats: int) -> dict[tuple[str, int], tuple[float, float]]:
-    """Real-time factors of JSBSim alone and of the plant with each inner loop, 1 and 5 aircraft, best of
-    ``repeats`` alternated flights; prints them and returns {(kind, n): (wall, cpu)}."""
-    kinds = AUTOPILOT_KINDS
-    print(f"\n== real-time factor, best of {repeats} alternated {TIMING_SIM_S:.0f} s flights "
-          "(wall / process CPU; sinusoid command, control 50 Hz, autopilot 100 Hz) ==")
-    best: dict[tuple[str, int], tuple[float, float]] = {}
-    for r in range(repeats):
-        for n in (1, 5):
-            order = [*kinds, "jsbsim only"] if r % 2 == 0 else ["jsbsim only", *reversed(kinds)]
-            for kind in order:
-                if kind == "jsbsim only":
-                    f = timed_plant(n, TIMING_SIM_S, "python", physics_only=True)
+def _fleet_config(n_uav: int, autopilot: str) -> JsbsimPlantConfig:
+    return JsbsimPlantConfig(
+        north_m=tuple(100.0 * i for i in range(n_uav)),
+        east_m=(0.0,) * n_uav,
+        course_rad=(0.0,) * n_uav,
+        speed_m_s=(CRUISE_SPEED_M_S,) * n_uav,
+        autopilot=autopilot,
+    )
+
+
+JSBSIM_ONLY = "jsbsim only"
+"""Timed row: JSBSim's run() alone (no autopilot, surfaces held, no state read), the limit of the plant."""
+FCS_CHANNEL_ONLY = "jsbsim + fcs channel"
+"""Timed row: JSBSim's run() with the FCS autopilot's channel running (commands held, no plant step): less
+``jsbsim only``, the channel's own cost; the ``fcs`` plant less this row, the plant's per-step bookkeeping."""
+
+
+def interleaved(n_uav: int, duration_s: float) -> dict[str, tuple[float, float]]:
+    """(wall, process-CPU) real-time factors of JSBSim alone, of JSBSim with the FCS channel, and of the plant
+    with each inner loop, flown side by side in one process: the plants take turns of TIMING_TURN_S (the order
+    alternating), each turn timed on its own, so a change of the machine's load hits all of them alike."""
+    kinds = (JSBSIM_ONLY, FCS_CHANNEL_ONLY, *AUTOPILOT_KINDS)
+    model = {JSBSIM_ONLY: "python", FCS_CHANNEL_ONLY: "fcs"}
+    plants = {kind: JsbsimPlant(_fleet_config(n_uav, model.get(kind, kind))) for kind in kinds}
+    wall = dict.fromkeys(kinds, 0.0)
+    cpu = dict.fromkeys(kinds, 0.0)
+    try:
+        frames = round(TIMING_TURN_S / plants["python"].physics_dt_s)
+        per_turn = round(TIMING_TURN_S / CONTROL_DT_S)
+        for turn in range(round(duration_s / TIMING_TURN_S)):
+            for kind in (kinds if turn % 2 == 0 else kinds[::-1]):
+                plant = plants[kind]
+                t0, c0 = time.perf_counter(), time.process_time()
+                if kind in model:
+                    plant.run_physics_only(frames)
                 else:
-                    f = timed_plant(n, TIMING_SIM_S, kind)
-                old = best.get((kind, n), (0.0, 0.0))
-                best[(kind, n)] = (max(old[0], f[0]), max(old[1], f[1]))
-    for n in (1, 5):
-        cells = "   ".join(f"{kind}: {best[(kind, n)][0]:5.0f}x / {best[(kind, n)][1]:5.0f}x"
-                           for kind in ("jsbsim only", *kinds))
-        print(f"  {n} aircraft: {cells}")
+                    for k in range(turn * per_turn, (turn + 1) * per_turn):
+                        a, om = sine_command(k * CONTROL_DT_S)
+                        plant.step(np.full(n_uav, a), np.full(n_uav, om), CONTROL_DT_S)
+                        plant.state()
+                wall[kind] += time.perf_counter() - t0
+                cpu[kind] += time.process_time() - c0
+    finally:
+        for plant in plants.values():
+            plant.close()
+    return {kind: (duration_s / wall[kind], duration_s / cpu[kind]) for kind in kinds}
+
+
+def timing(repeats: int) -> dict[int, float]:
+    """:func:`interleaved` for 1 and 5 aircraft, ``repeats`` rounds; prints every round's real-time factors and
+    the FCS / Python ratio of process-CPU real-time factors, and returns {n: median ratio}."""
+    print(f"\n== real-time factor: {repeats} rounds of {TIMING_SIM_S:.0f} s, the plants in {TIMING_TURN_S:g} s turns "
+          "(wall / process CPU; sinusoid command, control 50 Hz, autopilot 100 Hz, physics 2.5 ms) ==")
     frames_per_s = 1.0 / JsbsimPlantConfig.__dataclass_fields__["physics_dt_s"].default
+    out = {}
     for n in (1, 5):
-        us = {kind: 1e6 / (best[(kind, n)][1] * frames_per_s * n) for kind in ("jsbsim only", *kinds)}
-        print(f"  {n} aircraft, CPU per aircraft and physics step: " + ", ".join(
-            f"{kind} {v:.1f} us" for kind, v in us.items()))
-    return best
+        ratios = []
+        for r in range(repeats):
+            f = interleaved(n, TIMING_SIM_S)
+            ratios.append(f["fcs"][1] / f["python"][1])
+            cells = "  ".join(f"{kind}: {w:4.0f}x / {c:4.0f}x ({1e6 / (c * frames_per_s * n):4.1f} us)"
+                              for kind, (w, c) in f.items())
+            print(f"  {n} aircraft, round {r}: {cells}  fcs / python (CPU) {ratios[-1]:.3f}")
+        out[n] = float(np.median(ratios))
+        print(f"  {n} aircraft: fcs / python CPU real-time factor, median {out[n]:.3f} "
+              f"(range {min(ratios):.3f}..{max(ratios):.3f}); in brackets: CPU per aircraft and physics step")
+    return out
 
 
 def main() -> None:
@@ -482,7 +510,8 @@ def main() -> None:
                         help="which inner loop flies (default python)")
     parser.add_argument("--compare", action="store_true", help="both inner loops side by side")
     parser.add_argument("--timing", action="store_true", help="only the real-time factors of --compare")
-    parser.add_argument("--repeats", type=int, default=3, help="timed flights per plant in --compare")
+    parser.add_argument("--repeats", type=int, default=3,
+                        help="timed rounds per fleet size in --compare / --timing (default 3)")
     parser.add_argument("--random-count", type=int, default=10, help="random sequences per loop in --compare")
     args = parser.parse_args()
     if args.trim_tables:

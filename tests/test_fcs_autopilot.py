@@ -73,16 +73,17 @@ def test_unknown_autopilot_kind_is_refused() -> None:
 
 # ---- timing and wiring ----------------------------------------------------------------------------
 @pytest.mark.jsbsim
-def test_channel_runs_on_the_first_frame_then_every_autopilot_period() -> None:
-    with JsbsimPlant(one_uav()) as plant:
+@pytest.mark.parametrize(("physics_dt_s", "every"), [(0.0025, AP_EVERY), (0.002, 5), (0.01, 1)])
+def test_channel_runs_on_the_first_frame_then_every_autopilot_period(physics_dt_s: float, every: int) -> None:
+    with JsbsimPlant(one_uav(physics_dt_s=physics_dt_s)) as plant:
         ap = plant.autopilots[0]
-        assert ap.ticks == 0
-        plant.run_physics_only(1)
-        assert ap.ticks == 1  # as the Python loop, which runs before the flight's first frame
-        plant.run_physics_only(AP_EVERY - 1)
-        assert ap.ticks == 1
-        plant.run_physics_only(1)
-        assert ap.ticks == 2
+        assert ap.ticks == 0  # nothing ran during the spin-up or the initial condition
+        flown = 0
+        for frames in (1, every - 1, 1, 3 * every):
+            plant.run_physics_only(frames)
+            flown += frames
+            # on frames 1, 1 + every, 1 + 2 every, ...: the Python loop's ticks, which come before those frames
+            assert ap.ticks == (flown - 1) // every + 1
 
 
 @pytest.mark.jsbsim
