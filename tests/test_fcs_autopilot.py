@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 import xml.etree.ElementTree as ET
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -18,6 +19,11 @@ from aircraft.autopilot import FW110_GAINS
 from aircraft.fcs_autopilot import SCALAR_FIELDS, system_xml
 from aircraft.jsbsim_config import JsbsimPlantConfig
 from aircraft.jsbsim_plant import JsbsimPlant
+from sitl.fleet import jsbsim_config
+from sitl.scenario import load_scenario
+from sitl.schema import ScenarioError
+
+SCENARIOS = Path(__file__).resolve().parent.parent / "scenarios"
 
 DT_S = 0.02
 CRUISE_V = 20.0
@@ -69,6 +75,14 @@ def test_unknown_autopilot_kind_is_refused() -> None:
     with pytest.raises(ValueError, match="autopilot must be one of"):
         JsbsimPlantConfig(north_m=(0.0,), east_m=(0.0,), course_rad=(0.0,), speed_m_s=(CRUISE_V,),
                           autopilot="simulink")
+    with pytest.raises(ScenarioError, match=r"jsbsim\.autopilot"):
+        load_scenario(SCENARIOS / "jsbsim_5uav.toml", ['jsbsim.autopilot="simulink"'])
+
+
+def test_scenario_key_reaches_the_plant_config() -> None:
+    s = load_scenario(SCENARIOS / "jsbsim_5uav.toml", ['jsbsim.autopilot="fcs"'])
+    assert jsbsim_config(s, 1).autopilot == "fcs"
+    assert jsbsim_config(load_scenario(SCENARIOS / "jsbsim_5uav.toml"), 1).autopilot == "python"
 
 
 # ---- timing and wiring ----------------------------------------------------------------------------
