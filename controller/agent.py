@@ -251,7 +251,7 @@ class FormationController:
         sensed, obstacles = meas.sensed, meas.obstacles
         if self.params.law == "lookahead":
             nom = lookahead_step(pos, spd, crs, self.offset_d_m, state.estimate, state.phi, self.params.lookahead,
-                                 obstacles)
+                                 obstacles, sensed)
         else:
             nom = nominal_step(pos, spd, crs, self.offset_d_m, state.estimate, state.phi, dt_s,
                                self.params.nominal)

@@ -40,15 +40,21 @@ tracks).  Flying at it head-on is the worst case of the obstacle row (psi_bar = 
 h = 2.14 v / k4, where omega_max cannot turn away in time), so the law steers round it itself.  For the nearest
 obstacle within ``bypass_range_m`` of clearance whose cone, of half-angle asin((D_sO + bypass_margin_m) / r) seen
 from the UAV at distance r, holds the desired course theta0 + psi_d or the own course, the desired course becomes
-the cone's edge on the side the own course leans to (the side the obstacle row turns to as well; dead ahead: the
-right), and the psi_d-rate feedforward is left out meanwhile.
+the cone's edge on the side the own course leans to (the side the obstacle row turns to as well), and the
+psi_d-rate feedforward and the 1/cos(psi) speed compensation are left out meanwhile (the latter would speed the
+UAV up into its turn round the kept circle, whose rate v / (D_sO + bypass_margin_m) the speed sets).  Dead ahead
+(within ``DEAD_AHEAD_RAD`` of the own course), where the own course and the row have no side, the side is the one
+whose straight leg to the cone's edge passes farther from the sensed UAVs (each flying straight on; the right on a
+tie or with none sensed): two UAVs that share a track, with neighbours on either side, then part to the free sides
+instead of both pushing into the same neighbour.  Once the UAV turns, the own course leans to the side it chose.
 
 Linearised about the slot (leader straight, psi small, inner loops ideal) the feedforward terms make both loops
 first-order cascades with real poles: lateral -k_course and -1/T_L, longitudinal -k_speed and -k_along (the
 passing shift couples the lateral error into the speed loop one way only, so it moves no pole); the
 inner-loop lag and the control tick add poles that ``lateral_loop`` and ``longitudinal_loop`` include (the
 analysis and the gains are in ``docs/formation-law.md``).  Every term is continuous (no sign function, so
-commands do not chatter) but the bypass's choice of side, which acts only with an obstacle in the cone.
+commands do not chatter) but the bypass's switches (side, feedforward, speed compensation), which act only with
+an obstacle in the cone.
 
 Units: positions [m], speeds [m/s], angles [rad], rates [1/s]; arrays have N rows (one per follower).
 """
@@ -62,7 +68,7 @@ import numpy as np
 
 from controller.config import ConfigError, check_fields
 from controller.geometry import wrap_angle
-from controller.neighbours import Obstacles
+from controller.neighbours import Obstacles, SensedUavs
 from controller.nominal import NominalOutput
 from controller.observer import LeaderEstimate
 
@@ -70,6 +76,15 @@ from controller.observer import LeaderEstimate
 LAWS = ("paper", "lookahead")
 #: The least catch-up room [m/s] a speed estimate outside the bounds leaves (keeps g's tanh finite).
 MIN_ROOM_M_S = 1e-3
+#: An obstacle within this angle [rad] of the own course is dead ahead: the own course does not choose a side
+#: there, so the bypass takes the side whose leg is clearer of the sensed UAVs.
+DEAD_AHEAD_RAD = 0.035
+#: The least speed [m/s] the time to a bypass point is computed with (a speed near zero leaves it finite).
+MIN_SPEED_M_S = 1.0
+#: The shortest leg [m] to a bypass point (a point at the UAV leaves its direction finite).
+MIN_LEG_M = 1e-6
+#: The least squared relative speed [m^2/s^2] of a closest approach (equal velocities: the gap stays as it is).
+MIN_REL_SPEED2_M2_S2 = 1e-12
 
 
 @dataclass(frozen=True)
@@ -127,10 +142,39 @@ def _closing_speed(e_al: np.ndarray, v0: np.ndarray, p: LookaheadParams) -> tupl
     return room * th, p.k_along_1_s * (1.0 - th * th)
 
 
-def _bypass(position_m: np.ndarray, course_rad: np.ndarray, course_d: np.ndarray, obstacles: Obstacles,
-            p: LookaheadParams) -> tuple[np.ndarray, np.ndarray]:
+def _leg_clearance(position_m: np.ndarray, speed_m_s: np.ndarray, target_m: np.ndarray,
+                   sensed: SensedUavs | None) -> np.ndarray:
+    """The closest approach [m] (N, M) to any sensed UAV of a straight leg flown at the own speed from each UAV
+    (N, 2) to each of its M points ``target_m`` (N, M, 2), the sensed UAVs flying straight on (inf: none sensed)."""
+    n, m = target_m.shape[:2]
+    if sensed is None or sensed.speed_m_s.shape[1] == 0:
+        return np.full((n, m), np.inf)
+    ok = sensed.valid & np.isfinite(sensed.speed_m_s + sensed.course_rad) & np.isfinite(
+        sensed.position_m[..., 0] + sensed.position_m[..., 1])  # (N, K)
+    leg = target_m - position_m[:, None]  # (N, M, 2)
+    speed = np.maximum(speed_m_s, MIN_SPEED_M_S)[:, None]
+    length = np.maximum(np.hypot(leg[..., 0], leg[..., 1]), MIN_LEG_M)
+    t_leg = length / speed  # (N, M) [s]
+    vel = leg * (speed / length)[..., None]  # own velocity along the leg
+    q = np.where(ok[..., None], sensed.position_m, 0.0)
+    vq = np.where(ok, sensed.speed_m_s, 0.0)[..., None] * np.stack(
+        [np.cos(np.where(ok, sensed.course_rad, 0.0)), np.sin(np.where(ok, sensed.course_rad, 0.0))], axis=-1)
+    r0 = position_m[:, None, None] - q[:, None]  # (N, 1, K, 2): own minus other
+    w = vel[:, :, None] - vq[:, None]  # (N, M, K, 2): relative velocity
+    ww = np.maximum((w * w).sum(axis=-1), MIN_REL_SPEED2_M2_S2)
+    tau = np.clip(-(r0 * w).sum(axis=-1) / ww, 0.0, t_leg[..., None])
+    gap = r0 + w * tau[..., None]
+    dist = np.where(ok[:, None], np.hypot(gap[..., 0], gap[..., 1]), np.inf)
+    return dist.min(axis=-1)
+
+
+def _bypass(position_m: np.ndarray, speed_m_s: np.ndarray, course_rad: np.ndarray, course_d: np.ndarray,
+            obstacles: Obstacles, p: LookaheadParams, sensed: SensedUavs | None = None
+            ) -> tuple[np.ndarray, np.ndarray]:
     """The desired course (N,) [rad] turned to the edge of the nearest obstacle cone that it or the own course
-    points into, on the side the own course leans to, and the (N,) flags of the UAVs that bypass."""
+    points into, on the side the own course leans to; an obstacle dead ahead (``DEAD_AHEAD_RAD``) is passed on
+    the side whose straight leg to the cone's edge keeps farther from the ``sensed`` UAVs (right on a tie or
+    with none sensed).  Also the (N,) flags of the UAVs that bypass."""
     n = course_d.shape[0]
     if obstacles.m == 0 or p.bypass_range_m <= 0:
         return course_d, np.zeros(n, dtype=bool)
@@ -144,8 +188,16 @@ def _bypass(position_m: np.ndarray, course_rad: np.ndarray, course_d: np.ndarray
     near = dist - obstacles.safe_radius_m[None] < p.bypass_range_m
     blocking = near & ((np.abs(off_d) < half) | (np.abs(off) < half))
     # the side the obstacle row turns to as well: obstacle right of the own course (off > 0) -> pass it on the
-    # left; left of it or dead ahead -> on the right
-    edge = np.where(off > 0, bearing - half, bearing + half)
+    # left; left of it -> on the right
+    lean = off
+    ahead = blocking & (np.abs(off) < DEAD_AHEAD_RAD)
+    if ahead.any():  # dead ahead the row has no side of its own: the side clearer of the other UAVs
+        normal = np.stack([-np.sin(bearing), np.cos(bearing)], axis=-1)  # right of the line of sight
+        side = obstacles.centre_m[None] + keep[..., None] * normal
+        right = _leg_clearance(position_m, speed_m_s, side, sensed)
+        left = _leg_clearance(position_m, speed_m_s, obstacles.centre_m[None] - keep[..., None] * normal, sensed)
+        lean = np.where(ahead, np.where(left > right, 1.0, -1.0), off)
+    edge = np.where(lean > 0, bearing - half, bearing + half)
     nearest = np.argmin(np.where(blocking, dist, np.inf), axis=1)
     avoid = blocking.any(axis=1)
     return np.where(avoid, edge[np.arange(n), nearest], course_d), avoid
@@ -160,9 +212,11 @@ def lookahead_step(
     phi: np.ndarray,
     params: LookaheadParams,
     obstacles: Obstacles | None = None,
+    sensed: SensedUavs | None = None,
 ) -> NominalOutput:
     """Nominal commands of N followers: position (N, 2), speed (N,), course (N,), offsets d (N, 2); the static
-    ``obstacles`` are bypassed (None: none).
+    ``obstacles`` are bypassed (None: none), an obstacle dead ahead on the side clearer of the ``sensed`` UAVs
+    (None: none sensed).
 
     ``phi`` (the paper's filter state) is passed through unchanged; ``body_error`` is the paper's (x_e, y_e,
     theta_e) in the UAV's own frame, so logs compare across laws."""
@@ -186,7 +240,7 @@ def lookahead_step(
     dpsi_d = scale / (look_s * (1.0 + ratio * ratio))
     course_d = est.course_rad + psi_d
     if obstacles is not None:
-        course_d, avoid = _bypass(position_m, course_rad, course_d, obstacles, p)
+        course_d, avoid = _bypass(position_m, speed_m_s, course_rad, course_d, obstacles, p, sensed)
     else:
         avoid = np.zeros(course_d.shape[0], dtype=bool)
     ff = np.where(avoid, 0.0, dpsi_d * e_ct_dot)
@@ -194,7 +248,8 @@ def lookahead_step(
     # longitudinal: closing speed on the along-track error shifted by the passing rule, speed up to the bounds
     e_p = e_al + (p.pass_m / chi) * psi_d
     g, dg = _closing_speed(e_p, v0, p)
-    want = (v0 + w0 * e_ct + g) / np.maximum(cpsi, p.cos_floor)
+    # no 1/cos compensation while bypassing: it would speed the UAV up into its turn round the obstacle
+    want = (v0 + w0 * e_ct + g) / np.where(avoid, 1.0, np.maximum(cpsi, p.cos_floor))
     v_d = np.clip(want, p.v_low_m_s, p.v_high_m_s)
     free = want == v_d
     accel = est.accel_m_s2 + np.where(free, dg * e_al_dot, 0.0) + p.k_speed_1_s * (v_d - speed_m_s)

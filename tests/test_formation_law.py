@@ -20,6 +20,7 @@ from controller.formation_law import (
     longitudinal_loop,
     lookahead_step,
 )
+from controller.neighbours import SensedUavs
 from controller.observer import LeaderEstimate
 from sitl.builders import controller_params
 from sitl.scenario import load_scenario, scenario_from_table
@@ -207,3 +208,54 @@ def test_obstacle_on_the_slot_track_is_bypassed_on_one_side() -> None:
     assert np.array_equal(lookahead_step(pos, v, crs, d, est, np.zeros(1), PARAMS, far).u_nom, free)
     assert np.array_equal(free, np.zeros((1, 2)))
 
+
+
+def _sensed(position: list[tuple[float, float]], course: float = 0.0) -> SensedUavs:
+    """One agent's sensed UAVs at ``position`` [m], all flying at V0 on ``course`` [rad]."""
+    k = len(position)
+    return SensedUavs(np.array([position], dtype=float), np.full((1, k), V0), np.full((1, k), course),
+                      np.ones((1, k), dtype=bool), np.arange(k)[None])
+
+
+def test_obstacle_dead_ahead_is_passed_on_the_side_clear_of_the_sensed_uavs() -> None:
+    """Dead ahead, the bypass takes the side whose leg keeps farther from the sensed UAVs: a neighbour abeam on the
+    left sends the UAV right, one abeam on the right sends it left; jsbsim_5uav's follower 5 on the north-east leg
+    (follower 1 abeam on the left, follower 2 on the same track 85 m ahead) goes right, its leader 2 (follower 4
+    abeam on the right, follower 1 85 m behind on the left) goes left.  Beyond the dead-ahead band the own course
+    decides as before, whatever the neighbours."""
+    from controller.formation_law import DEAD_AHEAD_RAD
+    from controller.neighbours import Obstacles
+
+    d = np.zeros((1, 2))
+    est = dataclasses.replace(leader(1, course=0.0), position_m=np.array([[1000.0, 0.0]]))
+    pos, v, crs = np.array([[1000.0, 0.0]]), np.array([V0]), np.zeros(1)
+    ahead = Obstacles(np.array([[1150.0, 0.0]]), np.array([35.0]))
+
+    def omega(obst: Obstacles, sensed: SensedUavs | None) -> float:
+        return float(lookahead_step(pos, v, crs, d, est, np.zeros(1), PARAMS, obst, sensed).u_nom[0, 1])
+
+    assert omega(ahead, None) > 0  # none sensed: the right, as before
+    assert omega(ahead, _sensed([(1000.0, -85.0)])) > 0
+    assert omega(ahead, _sensed([(1000.0, 85.0)])) < 0
+    assert omega(ahead, _sensed([(1000.0, -85.0), (1085.0, 0.0)])) > 0  # follower 5
+    assert omega(ahead, _sensed([(1000.0, 85.0), (915.0, -85.0)])) < 0  # follower 2
+    # the obstacle a little left of the own course, beyond the band: the lean says the right, a neighbour there
+    # does not change it
+    beside = Obstacles(np.array([[1150.0, -150.0 * math.tan(3.0 * DEAD_AHEAD_RAD)]]), np.array([35.0]))
+    assert omega(beside, _sensed([(1000.0, 85.0)])) > 0
+    assert omega(beside, None) == omega(beside, _sensed([(1000.0, 85.0)]))
+
+
+def test_no_speed_up_into_the_turn_round_an_obstacle() -> None:
+    """Off the leader's course the law speeds up by 1/cos(psi) to keep its along-track progress, but not while it
+    bypasses an obstacle: there the desired speed is the leader's."""
+    from controller.neighbours import Obstacles
+
+    d, psi = np.zeros((1, 2)), 0.8
+    est = leader(1, course=0.0)
+    pos, v, crs = np.zeros((1, 2)), np.array([V0]), np.array([psi])
+    free = lookahead_step(pos, v, crs, d, est, np.zeros(1), PARAMS).u_nom[0, 0]
+    assert free == pytest.approx(PARAMS.k_speed_1_s * (PARAMS.v_high_m_s - V0))  # 1/cos(0.8): clipped at v_high
+    ahead = Obstacles(np.array([[100.0 * math.cos(psi), 100.0 * math.sin(psi)]]), np.array([35.0]))
+    bypass = lookahead_step(pos, v, crs, d, est, np.zeros(1), PARAMS, ahead).u_nom[0, 0]
+    assert bypass == pytest.approx(PARAMS.k_along_1_s * (V0 - V0 * math.cos(psi)))  # v_d = v0: only g' e_al'

@@ -4,9 +4,9 @@ a point 350 m to the right of its track, across the formation's side, and gives 
 While the operator flies it, the plant flies the operator's path and not the agent's commands (which still
 release the lockstep ticks) and UAV 3's swarm packets say it does not fly the formation (the others' rows take
 it as a non-cooperative body); both hand-overs and both changes of the flag are events of the summary; there
-is no collision; the other four UAVs keep their slots (UAVs 1 and 4 within 5 m 30 s after the take-over; 2 and
-5 meet the scenario's obstacles then) and all four are within 5 m at the end; UAV 3 rejoins its slot after it
-is given back.
+is no collision; the other four UAVs keep their slots (all four within 5 m 30 s after the take-over, 2 and 5
+having passed the north-east leg's obstacle meanwhile, and at the end); UAV 3 rejoins its slot after it is given
+back.
 """
 
 from __future__ import annotations
@@ -36,8 +36,8 @@ UAV = 3
 AHEAD_M, RIGHT_M = 150.0, 350.0
 """Where the operator sends UAV 3, from where it is at the take-over, along and to the right of its course."""
 SLOT_TOL_M = 5.0
-KEEP_SLOT = (1, 4)
-"""The UAVs whose tracks no obstacle crosses around the take-over (2 and 5 avoid the scenario's obstacles)."""
+BACK_IN_SLOT_S = 30.0
+"""The other four UAVs are within SLOT_TOL_M of their slots this long [s] after the take-over."""
 FORMATION_MODE = 15
 FLAG_LAG_S = 0.1
 """The agent hears who flies its UAV in the HEARTBEAT its plant adds to the first tick after a hand-over."""
@@ -122,9 +122,9 @@ def test_an_operator_takes_uav_3_out_of_the_formation_and_gives_it_back(tmp_path
     slot = np.array([u.slot_ned_m for u in s.uav])
     err = np.hypot(*(plant["position_m"][: k + 1] - (lead[:, None, :] + slot[None])).transpose(2, 0, 1))
     ids = list(plant["uav_ids"])
-    later = take + round(30.0 / dt)
-    assert all(err[later, ids.index(i)] < SLOT_TOL_M for i in KEEP_SLOT), err[later]
+    later = take + round(BACK_IN_SLOT_S / dt)
     others = [ids.index(i) for i in ids if i != UAV]
+    assert (err[later, others] < SLOT_TOL_M).all(), err[later]
     assert (err[k, others] < SLOT_TOL_M).all(), err[k]
     away = err[back, col]
     assert away > 100.0  # it was taken far out ...
