@@ -44,9 +44,10 @@ the cone's edge on the side the own course leans to (the side the obstacle row t
 psi_d-rate feedforward and the 1/cos(psi) speed compensation are left out meanwhile (the latter would speed the
 UAV up into its turn round the kept circle, whose rate v / (D_sO + bypass_margin_m) the speed sets).  Dead ahead
 (within ``DEAD_AHEAD_RAD`` of the own course), where the own course and the row have no side, the side is the one
-whose straight leg to the cone's edge passes farther from the sensed UAVs (each flying straight on; the right on a
-tie or with none sensed): two UAVs that share a track, with neighbours on either side, then part to the free sides
-instead of both pushing into the same neighbour.  Once the UAV turns, the own course leans to the side it chose.
+whose straight leg to the point the kept radius beside the obstacle passes farther from the sensed UAVs (each
+flying straight on; the right on a tie or with none sensed): two UAVs that share a track, with neighbours on
+either side, then part to the free sides instead of both pushing into the same neighbour.  Once the UAV turns,
+the own course leans to the side it chose.
 
 Linearised about the slot (leader straight, psi small, inner loops ideal) the feedforward terms make both loops
 first-order cascades with real poles: lateral -k_course and -1/T_L, longitudinal -k_speed and -k_along (the
@@ -143,29 +144,27 @@ def _closing_speed(e_al: np.ndarray, v0: np.ndarray, p: LookaheadParams) -> tupl
 
 
 def _leg_clearance(position_m: np.ndarray, speed_m_s: np.ndarray, target_m: np.ndarray,
-                   sensed: SensedUavs | None) -> np.ndarray:
-    """The closest approach [m] (N, M) to any sensed UAV of a straight leg flown at the own speed from each UAV
-    (N, 2) to each of its M points ``target_m`` (N, M, 2), the sensed UAVs flying straight on (inf: none sensed)."""
-    n, m = target_m.shape[:2]
+                   sensed: SensedUavs | None, rows: np.ndarray) -> np.ndarray:
+    """The closest approach [m] (R,) to any UAV its agent senses of a straight leg flown at the own speed from each
+    of R UAVs (``rows`` of the N: position (R, 2), speed (R,)) to its point ``target_m`` (R, 2), the sensed UAVs
+    flying straight on (inf: none sensed)."""
     if sensed is None or sensed.speed_m_s.shape[1] == 0:
-        return np.full((n, m), np.inf)
-    ok = sensed.valid & np.isfinite(sensed.speed_m_s + sensed.course_rad) & np.isfinite(
-        sensed.position_m[..., 0] + sensed.position_m[..., 1])  # (N, K)
-    leg = target_m - position_m[:, None]  # (N, M, 2)
-    speed = np.maximum(speed_m_s, MIN_SPEED_M_S)[:, None]
-    length = np.maximum(np.hypot(leg[..., 0], leg[..., 1]), MIN_LEG_M)
-    t_leg = length / speed  # (N, M) [s]
-    vel = leg * (speed / length)[..., None]  # own velocity along the leg
-    q = np.where(ok[..., None], sensed.position_m, 0.0)
-    vq = np.where(ok, sensed.speed_m_s, 0.0)[..., None] * np.stack(
-        [np.cos(np.where(ok, sensed.course_rad, 0.0)), np.sin(np.where(ok, sensed.course_rad, 0.0))], axis=-1)
-    r0 = position_m[:, None, None] - q[:, None]  # (N, 1, K, 2): own minus other
-    w = vel[:, :, None] - vq[:, None]  # (N, M, K, 2): relative velocity
+        return np.full(rows.shape[0], np.inf)
+    pos_o, v_o, th_o = sensed.position_m[rows], sensed.speed_m_s[rows], sensed.course_rad[rows]  # (R, K)
+    ok = sensed.valid[rows] & np.isfinite(v_o + th_o) & np.isfinite(pos_o[..., 0] + pos_o[..., 1])
+    leg = target_m - position_m  # (R, 2)
+    speed = np.maximum(speed_m_s, MIN_SPEED_M_S)
+    length = np.maximum(np.hypot(leg[:, 0], leg[:, 1]), MIN_LEG_M)
+    t_leg = length / speed  # [s]
+    vel = leg * (speed / length)[:, None]  # own velocity along the leg
+    th_o = np.where(ok, th_o, 0.0)
+    vel_o = np.where(ok, v_o, 0.0)[..., None] * np.stack([np.cos(th_o), np.sin(th_o)], axis=-1)  # (R, K, 2)
+    r0 = position_m[:, None] - np.where(ok[..., None], pos_o, 0.0)  # own minus other
+    w = vel[:, None] - vel_o  # relative velocity
     ww = np.maximum((w * w).sum(axis=-1), MIN_REL_SPEED2_M2_S2)
-    tau = np.clip(-(r0 * w).sum(axis=-1) / ww, 0.0, t_leg[..., None])
+    tau = np.clip(-(r0 * w).sum(axis=-1) / ww, 0.0, t_leg[:, None])
     gap = r0 + w * tau[..., None]
-    dist = np.where(ok[:, None], np.hypot(gap[..., 0], gap[..., 1]), np.inf)
-    return dist.min(axis=-1)
+    return np.where(ok, np.hypot(gap[..., 0], gap[..., 1]), np.inf).min(axis=-1)
 
 
 def _bypass(position_m: np.ndarray, speed_m_s: np.ndarray, course_rad: np.ndarray, course_d: np.ndarray,
@@ -173,8 +172,8 @@ def _bypass(position_m: np.ndarray, speed_m_s: np.ndarray, course_rad: np.ndarra
             ) -> tuple[np.ndarray, np.ndarray]:
     """The desired course (N,) [rad] turned to the edge of the nearest obstacle cone that it or the own course
     points into, on the side the own course leans to; an obstacle dead ahead (``DEAD_AHEAD_RAD``) is passed on
-    the side whose straight leg to the cone's edge keeps farther from the ``sensed`` UAVs (right on a tie or
-    with none sensed).  Also the (N,) flags of the UAVs that bypass."""
+    the side whose straight leg to the point the kept radius beside the obstacle keeps farther from the
+    ``sensed`` UAVs (right on a tie or with none sensed).  Also the (N,) flags of the UAVs that bypass."""
     n = course_d.shape[0]
     if obstacles.m == 0 or p.bypass_range_m <= 0:
         return course_d, np.zeros(n, dtype=bool)
@@ -187,20 +186,26 @@ def _bypass(position_m: np.ndarray, speed_m_s: np.ndarray, course_rad: np.ndarra
     half = np.arcsin(keep / np.maximum(dist, keep))  # pi/2 inside the kept circle
     near = dist - obstacles.safe_radius_m[None] < p.bypass_range_m
     blocking = near & ((np.abs(off_d) < half) | (np.abs(off) < half))
+    nearest = np.argmin(np.where(blocking, dist, np.inf), axis=1)
+    avoid = blocking.any(axis=1)
+    each = np.arange(n)
+    bearing, half, off = bearing[each, nearest], half[each, nearest], off[each, nearest]  # the nearest one's (N,)
     # the side the obstacle row turns to as well: obstacle right of the own course (off > 0) -> pass it on the
     # left; left of it -> on the right
     lean = off
-    ahead = blocking & (np.abs(off) < DEAD_AHEAD_RAD)
-    if ahead.any():  # dead ahead the row has no side of its own: the side clearer of the other UAVs
-        normal = np.stack([-np.sin(bearing), np.cos(bearing)], axis=-1)  # right of the line of sight
-        side = obstacles.centre_m[None] + keep[..., None] * normal
-        right = _leg_clearance(position_m, speed_m_s, side, sensed)
-        left = _leg_clearance(position_m, speed_m_s, obstacles.centre_m[None] - keep[..., None] * normal, sensed)
-        lean = np.where(ahead, np.where(left > right, 1.0, -1.0), off)
+    rows = np.flatnonzero(avoid & (np.abs(off) < DEAD_AHEAD_RAD))
+    if rows.size:  # dead ahead the row has no side of its own: the side clearer of the other UAVs
+        b = bearing[rows]
+        beside = (obstacles.safe_radius_m[nearest[rows]] + p.bypass_margin_m)[:, None] * np.stack(
+            [-np.sin(b), np.cos(b)], axis=-1)  # the kept radius to the right of the line of sight
+        centre = obstacles.centre_m[nearest[rows]]
+        pos, spd = position_m[rows], speed_m_s[rows]
+        right = _leg_clearance(pos, spd, centre + beside, sensed, rows)
+        left = _leg_clearance(pos, spd, centre - beside, sensed, rows)
+        lean = lean.copy()
+        lean[rows] = np.where(left > right, 1.0, -1.0)
     edge = np.where(lean > 0, bearing - half, bearing + half)
-    nearest = np.argmin(np.where(blocking, dist, np.inf), axis=1)
-    avoid = blocking.any(axis=1)
-    return np.where(avoid, edge[np.arange(n), nearest], course_d), avoid
+    return np.where(avoid, edge, course_d), avoid
 
 
 def lookahead_step(
