@@ -36,6 +36,16 @@ INTEGRATION_MODULES = frozenset({
 INTEGRATION_FIXTURES = frozenset({"paper_run", "mpc_crossing"})
 #: Markers that make a test an integration test wherever it is.
 INTEGRATION_MARKERS = ("integration", "slow", "jsbsim")
+#: Tests that mostly wait on a wall-clock plant (a ground station beside it): under ``make test``'s pytest-xdist
+#: workers they form one group, run one after another on one worker while the other runs the CPU-bound rest.
+WALL_CLOCK_TESTS = frozenset({
+    "test_ground_station_docs.py::test_the_commands_of_the_page_work_as_written",
+    "test_ground_station_mavproxy.py::test_mavproxy_flies_a_wall_clock_plant_like_an_arduplane",
+    "test_ground_station_mavsdk.py::test_mavsdk_connects_reads_and_flies_a_plant[wall]",
+    "test_mavlink_mavproxy.py::test_mavproxy_sees_a_fixed_wing_and_its_speed_command_is_acked_and_flown",
+    "test_mavlink_sequence.py::test_mavproxy_link_reports_no_loss",
+})
+WALL_CLOCK_GROUP = "wall_clock"
 
 
 def _is_integration(item: pytest.Item) -> bool:
@@ -53,6 +63,8 @@ def _is_integration(item: pytest.Item) -> bool:
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
     for item in items:
         item.add_marker(pytest.mark.integration if _is_integration(item) else pytest.mark.unit)
+        if item.nodeid.split("/")[-1] in WALL_CLOCK_TESTS:
+            item.add_marker(pytest.mark.xdist_group(WALL_CLOCK_GROUP))
 
 
 @pytest.fixture(scope="session")
