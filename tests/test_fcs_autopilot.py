@@ -1,8 +1,8 @@
 """The inner loop run by JSBSim's flight control system (``[jsbsim] autopilot = "fcs"``,
 ``aircraft/fcs_autopilot.py``): the generated system, the channel's timing, and that it flies.
 
-The flight tests hold the targets of acceptance points 2 and 3 of issue 4 (``tests/test_jsbsim_plant.py``
-holds them for the Python loop) and compare the two loops on the same commands.
+``tests/test_jsbsim_plant.py`` holds both loops to the targets of acceptance points 2 and 3 of issue 4 (a turn
+and speed steps); here the two loops are compared on the same commands.
 """
 
 from __future__ import annotations
@@ -14,6 +14,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from test_jsbsim_plant import CRUISE_H, CRUISE_V, fly
+from test_jsbsim_plant import one_uav as plant_one_uav
 
 from aircraft.autopilot import FW110_GAINS
 from aircraft.fcs_autopilot import SCALAR_FIELDS, system_xml
@@ -25,32 +27,13 @@ from sitl.schema import ScenarioError
 
 SCENARIOS = Path(__file__).resolve().parent.parent / "scenarios"
 
-DT_S = 0.02
-CRUISE_V = 20.0
-CRUISE_H = 100.0
 AP_EVERY = 4
 """Physics steps per autopilot tick at the defaults (2.5 ms, 100 Hz)."""
 
 
 def one_uav(speed: float = CRUISE_V, **kw: object) -> JsbsimPlantConfig:
-    return JsbsimPlantConfig(north_m=(0.0,), east_m=(0.0,), course_rad=(0.0,), speed_m_s=(speed,),
-                             altitude_m=CRUISE_H, autopilot="fcs", **kw)
-
-
-def fly(plant: JsbsimPlant, a: float, omega: float, duration_s: float) -> dict[str, np.ndarray]:
-    """Hold (a, omega) for duration_s; per-step records of shape (steps,)."""
-    keys = ("t", "speed", "alt", "beta", "roll", "da", "dw", "north", "east")
-    rec: dict[str, list[float]] = {k: [] for k in keys}
-    for _ in range(round(duration_s / DT_S)):
-        plant.step(np.array([a]), np.array([omega]), DT_S)
-        s = plant.state()
-        tel = plant.telemetry()
-        for key, value in (("t", plant.time_s), ("speed", s.speed_m_s[0]), ("alt", tel.extras["altitude_m"][0]),
-                           ("beta", tel.extras["sideslip_rad"][0]), ("roll", tel.extras["roll_rad"][0]),
-                           ("da", tel.disturbance_a_m_s2[0]), ("dw", tel.disturbance_omega_rad_s[0]),
-                           ("north", s.north_m[0]), ("east", s.east_m[0])):
-            rec[key].append(value)
-    return {k: np.asarray(v) for k, v in rec.items()}
+    """One fw110 in cruise flown by the FCS loop."""
+    return plant_one_uav(speed, autopilot="fcs", **kw)
 
 
 # ---- the generated system -------------------------------------------------------------------------
@@ -113,34 +96,6 @@ def test_gain_change_reaches_the_loop_and_tables_cannot_change() -> None:
 
 
 # ---- it flies -----------------------------------------------------------------------------------------
-@pytest.mark.jsbsim
-@pytest.mark.slow
-@pytest.mark.parametrize("omega", [0.3, -0.3])
-def test_fcs_autopilot_tracks_an_omega_step(omega: float) -> None:
-    with JsbsimPlant(one_uav()) as plant:
-        r = fly(plant, 0.0, omega, 12.0)
-        events = plant.events()
-    course_rate = r["dw"] + omega
-    late = r["t"] >= 2.0
-    assert np.all(np.abs(course_rate[late] - omega) <= 0.1 * abs(omega))
-    assert np.abs(r["alt"] - CRUISE_H).max() < 5.0
-    assert np.degrees(np.abs(r["beta"]).max()) < 3.0
-    assert events == []
-
-
-@pytest.mark.jsbsim
-@pytest.mark.slow
-def test_fcs_autopilot_tracks_acceleration_steps() -> None:
-    with JsbsimPlant(one_uav(speed=16.0)) as plant:
-        up = fly(plant, 1.0, 0.0, 10.0)
-        down = fly(plant, -0.8, 0.0, 12.5)
-    for r, t0 in ((up, 0.0), (down, 10.0)):
-        after = r["t"] > t0 + 1.0
-        assert abs(np.mean(r["da"][after])) < 0.2
-    assert up["speed"][-1] == pytest.approx(26.0, abs=0.3)
-    assert down["speed"][-1] == pytest.approx(16.0, abs=0.5)
-
-
 @pytest.mark.jsbsim
 @pytest.mark.slow
 def test_fcs_and_python_loops_fly_the_same_path() -> None:

@@ -74,22 +74,30 @@ def test_start_in_trim_without_kick() -> None:
 
 
 # ---- acceptance 2: coordinated turn -------------------------------------------------------------
+#: The inner loops a plant can fly (``[jsbsim] autopilot``): each must meet acceptance points 2 and 3.
+AUTOPILOTS = ("python", "fcs")
+
+
 @pytest.mark.jsbsim
+@pytest.mark.parametrize("autopilot", AUTOPILOTS)
 @pytest.mark.parametrize("omega", [0.3, -0.3])
-def test_turn_rate_tracking(omega: float) -> None:
-    with JsbsimPlant(one_uav()) as plant:
+def test_turn_rate_tracking(omega: float, autopilot: str) -> None:
+    with JsbsimPlant(one_uav(autopilot=autopilot)) as plant:
         r = fly(plant, 0.0, omega, 12.0)
+        events = plant.events()
     course_rate = r["dw"] + omega
     late = r["t"] >= 2.0
     assert np.all(np.abs(course_rate[late] - omega) <= 0.1 * abs(omega))
     assert np.abs(r["alt"] - CRUISE_H).max() < 5.0
     assert np.degrees(np.abs(r["beta"]).max()) < 3.0
+    assert events == []
 
 
 # ---- acceptance 3: longitudinal acceleration ----------------------------------------------------
 @pytest.mark.jsbsim
-def test_acceleration_tracking_between_16_and_26() -> None:
-    with JsbsimPlant(one_uav(speed=16.0)) as plant:
+@pytest.mark.parametrize("autopilot", AUTOPILOTS)
+def test_acceleration_tracking_between_16_and_26(autopilot: str) -> None:
+    with JsbsimPlant(one_uav(speed=16.0, autopilot=autopilot)) as plant:
         up = fly(plant, 1.0, 0.0, 10.0)
         down = fly(plant, -0.8, 0.0, 12.5)
     for r, t0 in ((up, 0.0), (down, 10.0)):
