@@ -106,6 +106,15 @@ def wait_for(cond: Callable[[], bool], timeout_s: float, period_s: float = 0.05)
     return cond()
 
 
+def flown_ticks(progress: Path) -> int:
+    """Ticks a plant has flown so far, from its progress file (``parts/progress_<uav>.txt``; 0 before it is
+    written, or when it is caught while being replaced)."""
+    try:
+        return int(progress.read_text().split()[0])
+    except (OSError, ValueError, IndexError):
+        return 0
+
+
 def load_parts(out: Path) -> dict[str, dict[str, np.ndarray]]:
     parts = {}
     for path in sorted((out / "parts").glob("*.npz")):

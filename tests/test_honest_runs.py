@@ -16,7 +16,17 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from _mavlink_util import ROOT, SCENARIO, free_bases, port_free, port_sets, processes_with, sitl_argv, wait_for
+from _mavlink_util import (
+    ROOT,
+    SCENARIO,
+    flown_ticks,
+    free_bases,
+    port_free,
+    port_sets,
+    processes_with,
+    sitl_argv,
+    wait_for,
+)
 from test_recorder import _event_texts, _store, _verify
 
 from sitl.safety import pairwise_separation
@@ -61,8 +71,12 @@ def _positions(out: Path) -> np.ndarray:
         return data["position_m"]
 
 
-def _assert_nothing_left(out: Path, summary: dict) -> None:
+def _assert_no_process_left(out: Path) -> None:
     assert wait_for(lambda: not processes_with(str(out)), 10.0), "a process of the run is still alive"
+
+
+def _assert_nothing_left(out: Path, summary: dict) -> None:
+    _assert_no_process_left(out)
     base = summary["plant_base_port"]
     assert all(port_free(base + i) for i in range(1, summary["n_uav"] + 1)), "a port of the run is still bound"
 
@@ -89,12 +103,8 @@ def _assert_start_of(out: Path, summary: dict, solo: np.ndarray) -> None:
 
 
 def _flown_ticks(out: Path) -> int:
-    """Ticks UAV 1's plant has flown so far (its progress file; 0 before it starts)."""
-    progress = out / "parts" / "progress_1.txt"
-    try:
-        return int(progress.read_text().split()[0])
-    except (FileNotFoundError, IndexError, ValueError):  # not written yet, or caught while being replaced
-        return 0
+    """Ticks UAV 1's plant of the run in ``out`` has flown so far."""
+    return flown_ticks(out / "parts" / "progress_1.txt")
 
 
 @pytest.mark.parametrize("after_ticks", [60, 300])
@@ -133,7 +143,7 @@ def test_ctrl_c_while_starting_is_one_line_and_no_made_up_data(tmp_path: Path, s
             assert not (tmp_path / "runlog.npz").exists()
         else:
             _assert_start_of(tmp_path, summary, solo)
-    _assert_nothing_left(tmp_path, {"plant_base_port": 0, "n_uav": 0})
+    _assert_no_process_left(tmp_path)
 
 
 def _child(out: Path, kind: str) -> int:

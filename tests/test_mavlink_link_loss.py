@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from _hostile import PORT_BASES, two_uav_scenario
-from _mavlink_util import ROOT, port_free, processes_with, sitl_argv, wait_for, wait_released
+from _mavlink_util import ROOT, flown_ticks, port_free, processes_with, sitl_argv, wait_for, wait_released
 
 from bridge.agent_link import AgentLink, ProfileSettings
 from bridge.commands import FAILSAFE, FAILSAFE_AFTER_S, LINK_REGAINED, CommandLimits, CommandState
@@ -105,13 +105,6 @@ SILENT_WALL_S = 1.5
 PROC_TIMEOUT_S = 120.0
 
 
-def _ticks(progress: Path) -> int:
-    try:
-        return int(progress.read_text().split()[0])
-    except (OSError, ValueError, IndexError):
-        return 0
-
-
 @pytest.mark.jsbsim
 @pytest.mark.slow
 def test_agent_stopped_resumed_killed_and_restarted(tmp_path: Path) -> None:
@@ -130,17 +123,17 @@ def test_agent_stopped_resumed_killed_and_restarted(tmp_path: Path) -> None:
     first = agent("agent_a")
     second = None
     try:
-        assert wait_for(lambda: _ticks(progress) >= STOP_AT_TICKS, 60.0)
+        assert wait_for(lambda: flown_ticks(progress) >= STOP_AT_TICKS, 60.0)
         first.send_signal(signal.SIGSTOP)  # silent
-        stopped_at = _ticks(progress)
-        assert wait_for(lambda: _ticks(progress) > stopped_at + 10, 10.0), "the plant hung on a silent agent"
+        stopped_at = flown_ticks(progress)
+        assert wait_for(lambda: flown_ticks(progress) > stopped_at + 10, 10.0), "the plant hung on a silent agent"
         first.send_signal(signal.SIGCONT)  # back: it joins the plant's tick
-        resumed_at = _ticks(progress)
-        assert wait_for(lambda: _ticks(progress) >= resumed_at + FLY_TICKS, 30.0)
+        resumed_at = flown_ticks(progress)
+        assert wait_for(lambda: flown_ticks(progress) >= resumed_at + FLY_TICKS, 30.0)
         first.kill()
         first.wait()
-        killed_at = _ticks(progress)
-        assert wait_for(lambda: _ticks(progress) > killed_at + 10, 10.0), "the plant hung on a dead agent"
+        killed_at = flown_ticks(progress)
+        assert wait_for(lambda: flown_ticks(progress) > killed_at + 10, 10.0), "the plant hung on a dead agent"
         second = agent("agent_b")
         assert plant.wait(timeout=PROC_TIMEOUT_S) == 0, plant.stderr.read() if plant.stderr else ""
         assert second.wait(timeout=PROC_TIMEOUT_S) == 0

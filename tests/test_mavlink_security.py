@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from _hostile import PORT_BASES, HostileSender, socket_drops, two_uav_scenario
-from _mavlink_util import ROOT, load_parts, port_free, processes_with, sitl_argv, wait_for
+from _mavlink_util import ROOT, flown_ticks, load_parts, port_free, processes_with, sitl_argv, wait_for
 
 pytestmark = [pytest.mark.jsbsim, pytest.mark.slow]
 
@@ -54,7 +54,7 @@ def _fly(out: Path, scenario: Path, base: int, attack: Callable[[subprocess.Pope
             progress = out / "parts" / "progress_1.txt"
 
             def flying() -> bool:
-                return progress.is_file() and int(progress.read_text().split()[0]) >= START_TICKS
+                return flown_ticks(progress) >= START_TICKS
 
             assert wait_for(flying, START_TIMEOUT_S), "the run did not start flying"
             attack(proc)
