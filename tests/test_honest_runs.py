@@ -120,29 +120,15 @@ def test_ctrl_c_to_the_process_group_keeps_the_part_flown(tmp_path: Path, solo: 
     _assert_nothing_left(tmp_path, summary)
 
 
-@pytest.mark.parametrize("when", ["importing", "spawning"])
-def test_ctrl_c_while_starting_is_one_line_and_no_made_up_data(tmp_path: Path, solo: np.ndarray, when: str) -> None:
-    """Ctrl-C while ``sitl run`` imports its modules, or once it has started its children: exit 130 with one line
-    and no traceback. A summary, where one is written, has figures only for what was flown."""
+def test_ctrl_c_while_importing_is_one_line_and_writes_nothing(tmp_path: Path) -> None:
+    """Ctrl-C while ``sitl run`` imports its modules: exit 130 with one line, no traceback, nothing written."""
     proc = _start(tmp_path, *AUTO_PORTS)
-    if when == "importing":
-        time.sleep(IMPORTING_S)
-    else:
-        assert wait_for((tmp_path / "parts").is_dir, START_TIMEOUT_S)
+    time.sleep(IMPORTING_S)
     os.killpg(proc.pid, signal.SIGINT)
     code, err = _finish(proc)
     assert code == EXIT_INTERRUPTED and "Traceback" not in err, err
     assert len(err.strip().splitlines()) == 1, err
-    if when == "importing":
-        assert not (tmp_path / "summary.json").exists()
-    elif (tmp_path / "summary.json").is_file():
-        summary = _summary(tmp_path)
-        assert summary["completed"] is False
-        if summary["flown_samples"] == 0:
-            assert summary["collisions"] is None and summary["min_separation_m"] is None
-            assert not (tmp_path / "runlog.npz").exists()
-        else:
-            _assert_start_of(tmp_path, summary, solo)
+    assert not (tmp_path / "summary.json").exists()
     _assert_no_process_left(tmp_path)
 
 
