@@ -103,10 +103,23 @@ class MavproxySession:
         self.send(line)
         return self.expect(pattern, timeout_s)
 
+    def poll(self, line: str, pattern: str, timeout_s: float = 10.0, period_s: float = 0.5) -> re.Match[str]:
+        """Send ``line`` every ``period_s`` until an output line matches ``pattern``: a ``status`` query prints
+        nothing until MAVProxy has received the message once, so one query right after the link is up can miss."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            self.send(line)
+            try:
+                return self.expect(pattern, min(period_s, max(deadline - time.monotonic(), 0.0)))
+            except AssertionError:
+                if time.monotonic() >= deadline:
+                    raise AssertionError(f"no {pattern!r} for {line!r} within {timeout_s} s; last output:\n"
+                                         + "\n".join(self.seen[-40:])) from None
+
     def position_ned(self) -> tuple[float, float]:
         """The vehicle's position from GLOBAL_POSITION_INT, in jsbsim_5uav's local frame [m]."""
-        m = self.command("status GLOBAL_POSITION_INT", r"GLOBAL_POSITION_INT \{time_boot_ms : \d+, lat : (-?\d+), "
-                         r"lon : (-?\d+)")
+        m = self.poll("status GLOBAL_POSITION_INT", r"GLOBAL_POSITION_INT \{time_boot_ms : \d+, lat : (-?\d+), "
+                      r"lon : (-?\d+)")
         return TANGENT.to_ned_m(int(m.group(1)) / 1e7, int(m.group(2)) / 1e7)
 
     def wait_near(self, north: float, east: float, within_m: float, timeout_s: float,

@@ -5,7 +5,6 @@ MAVProxy must detect a fixed-wing vehicle, receive its position, and have a DO_C
 
 from __future__ import annotations
 
-import re
 import subprocess
 import time
 from pathlib import Path
@@ -40,24 +39,20 @@ def test_mavproxy_sees_a_fixed_wing_and_its_speed_command_is_acked_and_flown(tmp
     gcs = MavproxySession(plant_base + 1, tmp_path, modules="cmdlong")
     try:
         gcs.expect("Detected vehicle 1:1", CONNECT_S)
-        for line in ("status HEARTBEAT", "status GLOBAL_POSITION_INT", "long DO_CHANGE_SPEED 0 22 -1"):
-            gcs.send(line)
-        gcs.expect("DO_CHANGE_SPEED: ACCEPTED", SETTLE_S)
+        hb = gcs.poll("status HEARTBEAT", r"HEARTBEAT \{type : (\d+)", SETTLE_S)
+        pos = gcs.poll("status GLOBAL_POSITION_INT", r"GLOBAL_POSITION_INT \{time_boot_ms : \d+, lat : (\d+), "
+                       r"lon : (\d+)", SETTLE_S)
+        gcs.command("long DO_CHANGE_SPEED 0 22 -1", "DO_CHANGE_SPEED: ACCEPTED", SETTLE_S)
         time.sleep(2 * SETTLE_S)
-        gcs.send("status VFR_HUD")
-        gcs.expect("VFR_HUD", SETTLE_S)
+        hud = gcs.poll("status VFR_HUD", r"VFR_HUD \{airspeed : [\d.]+, groundspeed : ([\d.]+)", SETTLE_S)
     finally:
         out = gcs.close()
         plant.terminate()
         plant.wait(timeout=30)
-    assert "Detected vehicle 1:1" in out, out
-    hb = re.search(r"HEARTBEAT \{type : (\d+)", out)
-    assert hb and int(hb.group(1)) == MAV_TYPE_FIXED_WING, out
-    pos = re.search(r"GLOBAL_POSITION_INT \{time_boot_ms : \d+, lat : (\d+), lon : (\d+)", out)
-    assert pos and abs(int(pos.group(1)) / 1e7 - 47.3977) < 0.01 and abs(int(pos.group(2)) / 1e7 - 8.5456) < 0.01
+    assert int(hb.group(1)) == MAV_TYPE_FIXED_WING, out
+    assert abs(int(pos.group(1)) / 1e7 - 47.3977) < 0.01 and abs(int(pos.group(2)) / 1e7 - 8.5456) < 0.01, out
     assert "Got COMMAND_ACK: DO_CHANGE_SPEED: ACCEPTED" in out, out
-    hud = re.search(r"VFR_HUD \{airspeed : [\d.]+, groundspeed : ([\d.]+)", out)
-    assert hud and float(hud.group(1)) > TARGET_SPEED_M_S - 0.3, out
+    assert float(hud.group(1)) > TARGET_SPEED_M_S - 0.3, out
     # the plant's own record: it flew from 19 m/s up to the commanded 22 m/s and held it
     assert wait_for(part.is_file, 10.0)
     with np.load(part) as p:
