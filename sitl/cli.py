@@ -2,11 +2,14 @@
 first instant, before the command line's modules (numpy, JSBSim, pymavlink, ...) are imported.
 
 Exit codes: 0 when the command completed, 2 with one line on stderr for bad input, 3 when a child process of a
-MAVLink run failed, 130 when interrupted (a run's part flown is still summarised; ``sitl.commands``).
+MAVLink run failed, 130 when interrupted (a run's part flown is still summarised; ``sitl.commands``). Once the
+command has returned, its outputs are complete: a Ctrl-C while the interpreter shuts down is ignored, so it can
+neither print a traceback nor turn a completed run's exit code into an interrupted one.
 """
 
 from __future__ import annotations
 
+import signal
 import sys
 
 EXIT_BAD_INPUT = 2
@@ -20,7 +23,10 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         sys.stderr.write("interrupted while starting: nothing was flown or written\n")
         return EXIT_INTERRUPTED
-    return run_command(argv)
+    try:
+        return run_command(argv)
+    finally:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 if __name__ == "__main__":

@@ -11,6 +11,7 @@ import json
 import os
 import signal
 import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -210,3 +211,15 @@ def test_two_runs_on_free_blocks_fly_side_by_side_as_alone(tmp_path: Path, solo_
         np.testing.assert_array_equal(_positions(out), solo_short)
         assert _summary(out)["rejected_packets_total"] == 0
     assert _summary(runs[0][2])["plant_base_port"] != _summary(runs[1][2])["plant_base_port"]
+
+
+def test_ctrl_c_after_the_command_returned_is_ignored(tmp_path: Path) -> None:
+    """A SIGINT once the command has returned (the interpreter shutting down after a completed run) changes
+    neither the exit code nor stderr: it is sent here right after ``main`` returns, deterministically."""
+    out = tmp_path / "grid.toml"
+    script = ("import os, signal, sys\nfrom sitl.cli import main\n"
+              f"code = main(['generate', 'scenarios/paper_5uav.toml', '--uavs', '9', '--out', {str(out)!r}])\n"
+              "os.kill(os.getpid(), signal.SIGINT)\nsys.exit(code)\n")
+    proc = subprocess.run([sys.executable, "-c", script], cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0 and proc.stderr == "", proc.stderr
+    assert out.is_file()
