@@ -37,6 +37,10 @@ pytestmark = [pytest.mark.jsbsim, pytest.mark.slow]
 AUTO_PORTS = ("--set", "mavlink.plant_base_port=0", "--set", "mavlink.swarm_base_port=0")
 #: Sim time of the runs started side by side [s].
 PAIR_S = 15.0
+#: Sim time of the solo run the interrupted runs are compared with [s]; they are cut after 60-300 ticks (1-6 s).
+SOLO_S = 40.0
+#: The tests that compare with the solo run share one pytest-xdist worker, so that it is flown once.
+SOLO_GROUP = pytest.mark.xdist_group("honest_runs_solo")
 RUN_TIMEOUT_S = 240.0
 #: How long a run may take to start flying [s of wall time].
 START_TIMEOUT_S = 60.0
@@ -84,9 +88,9 @@ def _assert_nothing_left(out: Path, summary: dict) -> None:
 
 @pytest.fixture(scope="module")
 def solo(tmp_path_factory: pytest.TempPathFactory) -> np.ndarray:
-    """Positions (T+1, N, 2) of a whole solo run."""
+    """Positions (T+1, N, 2) of a solo run of ``SOLO_S``: the interrupted runs stop within its first seconds."""
     out = tmp_path_factory.mktemp("solo")
-    code, err = _finish(_start(out, *AUTO_PORTS))
+    code, err = _finish(_start(out, "--set", f"duration_s={SOLO_S}", *AUTO_PORTS))
     assert code == 0, err
     return _positions(out)
 
@@ -108,6 +112,7 @@ def _flown_ticks(out: Path) -> int:
     return flown_ticks(out / "parts" / "progress_1.txt")
 
 
+@SOLO_GROUP
 @pytest.mark.parametrize("after_ticks", [60, 300])
 def test_ctrl_c_to_the_process_group_keeps_the_part_flown(tmp_path: Path, solo: np.ndarray, after_ticks: int) -> None:
     proc = _start(tmp_path, *AUTO_PORTS)
@@ -140,6 +145,7 @@ def _child(out: Path, kind: str) -> int:
     return pids[0]
 
 
+@SOLO_GROUP
 @pytest.mark.parametrize("kind", ["agent", "plant"])
 def test_a_child_killed_mid_run_leaves_a_summary_that_names_it(tmp_path: Path, solo: np.ndarray, kind: str) -> None:
     proc = _start(tmp_path, *AUTO_PORTS)
