@@ -304,7 +304,7 @@ def render_markdown(result: dict[str, Any], command: str | None = None) -> str:
             cells.append("—" if not st.get("samples") else
                          f"{st['p99']:.3f} / {st['p99_9']:.3f} / {st['max']:.3f} vs {st['bound']:.3f} "
                          f"({100 * st['fraction_over']:.2f} % over)")
-        verdict = "holds" if r["residual_holds"] else "EXCEEDED"
+        verdict = {True: "holds", False: "EXCEEDED", None: "no samples"}[r["residual_holds"]]
         lines.append(f"| {r['label']} | {r['residual']} | {cells[0]} | {cells[1]} | {verdict} |")
     lines += [
         "",

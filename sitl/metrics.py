@@ -179,7 +179,8 @@ def residual_report(s: Scenario, log: RunLog) -> dict[str, Any]:
     For the paper's methods the residual is the plant's tracking residual d = (v' - a_cmd, course' - omega_cmd)
     against ``[disturbance_bounds]``; for ``dob_hocbf`` it is the observer's estimation error e = d - d_hat against
     the error bound the rows used at each tick.  The assumption holds when at most RESIDUAL_OVER_FRACTION of the
-    samples is over the bound and none over RESIDUAL_OVER_FACTOR times it."""
+    samples is over the bound and none over RESIDUAL_OVER_FACTOR times it; with no sample at all (nothing flown)
+    ``residual_holds`` is None: there is nothing to say it holds on."""
     k = log.ticks_done
     d = np.stack([log.disturbance_a[:k], log.disturbance_omega[:k]], axis=-1)  # (T, N, 2)
     observer = s.method == DOB_METHOD and log.d_hat_a is not None and log.e_bound_a is not None
@@ -204,10 +205,15 @@ def residual_report(s: Scenario, log: RunLog) -> dict[str, Any]:
                 failed.append(f"uav {row['uav']} {c}: {100 * st['fraction_over']:.2f} % of samples over "
                               f"{st['bound']:.3g}, max {st['max']:.3g}{times}")
     kind = "observer error e = d - d_hat" if observer else "tracking residual d = (v' - a_cmd, course' - omega_cmd)"
-    note = ("EXCEEDED: " + "; ".join(failed) + " (the rows' guarantee does not cover these samples)" if failed
-            else f"holds: <= {100 * RESIDUAL_OVER_FRACTION:g} % of samples over the bound, none over "
-                 f"{RESIDUAL_OVER_FACTOR:g}x")
-    return {"residual": kind, "residual_holds": not failed, "residual_note": note, "residual_all": overall,
+    holds: bool | None = not failed
+    if failed:
+        note = "EXCEEDED: " + "; ".join(failed) + " (the rows' guarantee does not cover these samples)"
+    elif not any(st.get("samples", 0) for st in overall.values()):
+        holds, note = None, "no samples: no tick was flown to check it on"
+    else:
+        note = (f"holds: <= {100 * RESIDUAL_OVER_FRACTION:g} % of samples over the bound, none over "
+                f"{RESIDUAL_OVER_FACTOR:g}x")
+    return {"residual": kind, "residual_holds": holds, "residual_note": note, "residual_all": overall,
             "residual_per_uav": per_uav}
 
 

@@ -278,6 +278,9 @@ def test_residual_report_says_exceeded_when_the_assumed_bound_fails():
     assert failed["residual_per_uav"][2]["a_m_s2"]["max_over_bound"] == pytest.approx(1.6, rel=1e-3)
     lines = dict(residual_rows(failed))
     assert lines["residual assumption"].startswith("EXCEEDED")
+    log.ticks_done = 0  # nothing flown (a child that died at its start): no verdict either way
+    unflown = residual_report(s, log)
+    assert unflown["residual_holds"] is None and unflown["residual_note"].startswith("no samples")
     assert "uav 3 p99 / p99.9 / max" in " ".join(k.strip() for k in lines)
 
 
