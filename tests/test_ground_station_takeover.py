@@ -30,7 +30,8 @@ from sitl.scenario import load_scenario
 
 pytestmark = [pytest.mark.jsbsim, pytest.mark.slow]
 
-DURATION_S = 220.0
+DURATION_S = 130.0
+"""The scenario's own length [s]: UAV 3 is back within SLOT_TOL_M of its slot from about 104 s on."""
 T_TAKE_S, T_BACK_S = 40.0, 55.0
 UAV = 3
 AHEAD_M, RIGHT_M = 150.0, 350.0
