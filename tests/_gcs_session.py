@@ -116,22 +116,28 @@ class MavproxySession:
                     raise AssertionError(f"no {pattern!r} for {line!r} within {timeout_s} s; last output:\n"
                                          + "\n".join(self.seen[-40:])) from None
 
+    def position_sample(self) -> tuple[float, float, float]:
+        """The vehicle's sim time [s] and position from GLOBAL_POSITION_INT, in jsbsim_5uav's local frame [m]."""
+        m = self.poll("status GLOBAL_POSITION_INT", r"GLOBAL_POSITION_INT \{time_boot_ms : (\d+), lat : (-?\d+), "
+                      r"lon : (-?\d+)")
+        return (int(m.group(1)) / 1000.0, *TANGENT.to_ned_m(int(m.group(2)) / 1e7, int(m.group(3)) / 1e7))
+
     def position_ned(self) -> tuple[float, float]:
         """The vehicle's position from GLOBAL_POSITION_INT, in jsbsim_5uav's local frame [m]."""
-        m = self.poll("status GLOBAL_POSITION_INT", r"GLOBAL_POSITION_INT \{time_boot_ms : \d+, lat : (-?\d+), "
-                      r"lon : (-?\d+)")
-        return TANGENT.to_ned_m(int(m.group(1)) / 1e7, int(m.group(2)) / 1e7)
+        return self.position_sample()[1:]
 
     def wait_near(self, north: float, east: float, within_m: float, timeout_s: float,
                   hold_s: float = 0.0) -> None:
-        """Poll the position until it stays within ``within_m`` of the point for ``hold_s`` [s of wall time]."""
+        """Poll the position until it stays within ``within_m`` of the point for ``hold_s`` [s of the vehicle's
+        sim time, so that a lockstep run, faster than real time, holds as long as a wall-clock one]; give up
+        after ``timeout_s`` [s of wall time]."""
         deadline = time.monotonic() + timeout_s
         since: float | None = None
         while time.monotonic() < deadline:
-            n, e = self.position_ned()
+            t_s, n, e = self.position_sample()
             if math.hypot(n - north, e - east) <= within_m:
-                since = since if since is not None else time.monotonic()
-                if time.monotonic() - since >= hold_s:
+                since = since if since is not None else t_s
+                if t_s - since >= hold_s:
                     return
             else:
                 since = None
