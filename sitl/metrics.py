@@ -173,6 +173,29 @@ def _residual_channel(x: np.ndarray, bound: np.ndarray) -> dict[str, Any]:
             "max_over_bound": None if ratio is None else float(ratio.max())}
 
 
+def _residual_columns(x: np.ndarray, bound: np.ndarray) -> list[dict[str, Any]]:
+    """:func:`_residual_channel` of each column of x (T, N) against bound (T, N): the columns without a
+    non-finite sample in one batch (the same numbers: numpy's percentile along an axis sorts and interpolates
+    each column as it does a 1-D array), the others one by one."""
+    whole = np.all(np.isfinite(x), axis=0) & (x.shape[0] > 0)
+    out: list[dict[str, Any]] = [{} for _ in range(x.shape[1])]
+    if whole.any():
+        ax, b = np.abs(x[:, whole]), bound[:, whole]
+        p99, p999 = np.percentile(ax, RESIDUAL_PERCENTILES, axis=0)
+        positive = np.all(b > 0, axis=0)
+        ratio = (ax / np.where(positive, b, 1.0)).max(axis=0)
+        over = np.mean(ax > b + BOUND_TOL, axis=0)
+        cols = zip(np.flatnonzero(whole), p99, p999, ax.max(axis=0), b.min(axis=0), b.max(axis=0), over, positive,
+                   ratio, strict=True)
+        for i, q99, q999, top, b_lo, b_hi, frac, pos, r in cols:
+            out[i] = {"samples": int(x.shape[0]), "p99": float(q99), "p99_9": float(q999), "max": float(top),
+                      "bound": float(b_lo), "bound_max": float(b_hi), "fraction_over": float(frac),
+                      "max_over_bound": float(r) if pos else None}
+    for i in np.flatnonzero(~whole):
+        out[i] = _residual_channel(x[:, i], bound[:, i])
+    return out
+
+
 def residual_report(s: Scenario, log: RunLog) -> dict[str, Any]:
     """The residual the method's rows assume bounded, measured per UAV against that bound.
 
@@ -191,8 +214,8 @@ def residual_report(s: Scenario, log: RunLog) -> dict[str, Any]:
         hp = hocbf_params(s, robust=s.method != "hocbf_nonrobust")
         bound = np.broadcast_to(np.array([hp.da_max_m_s2, hp.dw_max_rad_s]), d.shape)
     names = ("a_m_s2", "omega_rad_s")
-    per_uav = [{"uav": i + 1, **{names[c]: _residual_channel(d[:, i, c], bound[:, i, c]) for c in (0, 1)}}
-               for i in range(d.shape[1])]
+    columns = [_residual_columns(d[..., c], bound[..., c]) for c in (0, 1)]
+    per_uav = [{"uav": i + 1, **{names[c]: columns[c][i] for c in (0, 1)}} for i in range(d.shape[1])]
     overall = {names[c]: _residual_channel(d[..., c], bound[..., c]) for c in (0, 1)}
     failed = []
     for row in per_uav:

@@ -115,3 +115,17 @@ def test_the_controller_keeps_radius_plus_margin_clear(margin_scenario):
     # the obstacles are met: some UAV passes within a metre of the safe circle
     assert clear.min() < 1.0
     assert summarize(s, log)["min_obstacle_clearance_m"] == pytest.approx(float(clear.min()), abs=1e-12)
+
+
+def test_residual_columns_in_one_batch_give_the_numbers_of_one_column_at_a_time():
+    from sitl.metrics import _residual_channel, _residual_columns
+
+    rng = np.random.default_rng(7)
+    x = rng.normal(0.0, 0.3, (400, 5))
+    bound = np.full_like(x, 0.5)
+    bound[:, 3] = 0.0  # a zero bound (non-robust rows): no ratio
+    x[17, 1] = np.nan  # a column with a gap goes one by one
+    x[:, 4] = np.nan  # and one with no finite sample
+    got = _residual_columns(x, bound)
+    assert got == [_residual_channel(x[:, i], bound[:, i]) for i in range(5)]
+    assert got[3]["max_over_bound"] is None and got[4] == {"samples": 0} and got[1]["samples"] == 399
