@@ -5,7 +5,9 @@ again later without its scenario file.  Written whole through a temporary file (
 
 from __future__ import annotations
 
+import time
 import zipfile
+import zlib
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import IO, Any
@@ -29,6 +31,9 @@ _SCALARS = ("wall_time_s", "ticks_done", "states_missing")
 EXACT = frozenset({"time_s", "position_m"})
 #: zlib level of a bulk npz: the fastest (most of what it saves is runs of zeros).
 BULK_DEFLATE_LEVEL = 1
+#: A bulk npz stores an array as it is when a deflated probe of its first PROBE_BYTES keeps over this fraction.
+STORE_ABOVE_RATIO = 0.8
+PROBE_BYTES = 1 << 18
 
 
 @dataclass(frozen=True, eq=False)
@@ -106,12 +111,27 @@ def save_run_npz(path: Path, ctx: RunContext, log: RunLog) -> Path:
 
 
 def _write_npz(fh: IO[bytes], arrays: dict[str, np.ndarray], level: int) -> None:
-    """An .npz (a zip of .npy files, as ``np.load`` reads it), deflated at ``level`` (0: stored)."""
+    """An .npz (a zip of .npy files, as ``np.load`` reads it), deflated at ``level`` (0: stored).  An array whose
+    first bytes deflate to more than :data:`STORE_ABOVE_RATIO` of their size (float noise: positions, courses,
+    commands) is stored as it is: deflating it would cost most of the write and save little."""
     method = zipfile.ZIP_DEFLATED if level else zipfile.ZIP_STORED
     with zipfile.ZipFile(fh, "w", method, compresslevel=level or None) as z:
         for name, value in arrays.items():
-            with z.open(f"{name}.npy", "w", force_zip64=True) as f:
-                np.lib.format.write_array(f, np.asanyarray(value), allow_pickle=False)
+            value = np.asanyarray(value)
+            entry: str | zipfile.ZipInfo = f"{name}.npy"
+            if level and _incompressible(value, level):
+                entry = zipfile.ZipInfo(f"{name}.npy", date_time=time.localtime()[:6])  # as zipfile dates its own
+                entry.compress_type = zipfile.ZIP_STORED
+            with z.open(entry, "w", force_zip64=True) as f:
+                np.lib.format.write_array(f, value, allow_pickle=False)
+
+
+def _incompressible(value: np.ndarray, level: int) -> bool:
+    """True when a deflated probe of the array's first :data:`PROBE_BYTES` keeps over STORE_ABOVE_RATIO of them."""
+    if value.dtype.hasobject or value.nbytes < PROBE_BYTES:
+        return False
+    probe = np.ascontiguousarray(value).reshape(-1).view(np.uint8)[:PROBE_BYTES].tobytes()
+    return len(zlib.compress(probe, level)) > STORE_ABOVE_RATIO * len(probe)
 
 
 def load_run_npz(path: Path) -> tuple[RunContext, RunLog]:

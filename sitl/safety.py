@@ -186,6 +186,9 @@ class ObstacleEpisode:
 
 #: Obstacle clearances are computed this many (sample, UAV, obstacle) triples at a time (bounds the memory).
 CLEARANCE_BLOCK = 1 << 22
+#: Above this many obstacles a k-d tree of their centres picks the TREE_NEAREST nearest for each sample.
+TREE_MIN_OBSTACLES = 8
+TREE_NEAREST = 2
 
 
 def obstacle_trace(position_m: np.ndarray, centres_m: np.ndarray, safe_radius_m: np.ndarray,
@@ -194,6 +197,8 @@ def obstacle_trace(position_m: np.ndarray, centres_m: np.ndarray, safe_radius_m:
     of a UAV inside an obstacle's safe radius, for positions (T, N, 2), in blocks of samples."""
     t_n, n = position_m.shape[:2]
     m = safe_radius_m.shape[0]
+    if m > TREE_MIN_OBSTACLES and np.all(np.isfinite(position_m)):
+        return _obstacle_trace_tree(position_m, centres_m, safe_radius_m)
     nearest = np.full((t_n, n), np.inf)
     inside: list[tuple[np.ndarray, ...]] = []
     step = max(1, CLEARANCE_BLOCK // max(n * m, 1))
@@ -202,6 +207,41 @@ def obstacle_trace(position_m: np.ndarray, centres_m: np.ndarray, safe_radius_m:
         nearest[lo:lo + step] = c.min(axis=2)
         k, i, j = np.nonzero(c < 0)
         inside.append((k + lo, i, j, c[k, i, j]))
+    return nearest, _obstacle_episodes(inside)
+
+
+def _obstacle_trace_tree(position_m: np.ndarray, centres_m: np.ndarray, safe_radius_m: np.ndarray,
+                         ) -> tuple[np.ndarray, list[ObstacleEpisode]]:
+    """:func:`obstacle_trace` of many obstacles, with a k-d tree of their centres: the clearance (as
+    :func:`obstacle_clearance` takes it) of each sample's TREE_NEAREST nearest centres.  Another obstacle, at
+    least as far as the last of them, can neither be nearer (its clearance is at least that distance less the
+    largest safe radius) nor be entered (that needs a distance below the largest safe radius); the samples where
+    the tree cannot rule that out get every obstacle's clearance."""
+    from scipy.spatial import cKDTree  # only large scenarios take this path
+
+    t_n, n = position_m.shape[:2]
+    flat = position_m.reshape(-1, 2)
+    dist, idx = cKDTree(centres_m).query(flat, k=TREE_NEAREST)
+    d = flat[:, None, :] - centres_m[idx]
+    c = np.hypot(d[..., 0], d[..., 1]) - safe_radius_m[idx]
+    best = c.min(axis=1)
+    r_max = float(safe_radius_m.max())
+    slack = TREE_RADIUS_SLACK * (dist[:, -1] + r_max)
+    unsure = (dist[:, -1] - r_max - slack <= best) | (dist[:, -1] - slack <= r_max)
+    p, q = np.nonzero(c < 0)
+    keep = ~unsure[p]
+    inside = [(p[keep] // n, p[keep] % n, idx[p[keep], q[keep]], c[p[keep], q[keep]])]
+    rows = np.flatnonzero(unsure)
+    if rows.size:
+        full = obstacle_clearance(flat[rows][None], centres_m, safe_radius_m)[0]
+        best[rows] = full.min(axis=1)
+        a, j = np.nonzero(full < 0)
+        inside.append((rows[a] // n, rows[a] % n, j, full[a, j]))
+    return best.reshape(t_n, n), _obstacle_episodes(inside)
+
+
+def _obstacle_episodes(inside: list[tuple[np.ndarray, ...]]) -> list[ObstacleEpisode]:
+    """The episodes of (sample, UAV, obstacle, clearance) entries inside a safe radius, in any order."""
     episodes: list[ObstacleEpisode] = []
     k, i, j, v = (np.concatenate(a) for a in zip(*inside, strict=True)) if inside else (np.zeros(0, int),) * 4
     if k.size:
@@ -214,7 +254,7 @@ def obstacle_trace(position_m: np.ndarray, centres_m: np.ndarray, safe_radius_m:
         episodes = [ObstacleEpisode(int(i[a]), int(j[a]), int(k[a]), int(k[b - 1]) + 1, float(v[a:b].min()))
                     for a, b in zip(starts, stops, strict=True)]
         episodes.sort(key=lambda e: (e.start, e.i, e.j))
-    return nearest, episodes
+    return episodes
 
 
 @dataclass(frozen=True)
