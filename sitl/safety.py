@@ -194,7 +194,8 @@ TREE_NEAREST = 2
 def obstacle_trace(position_m: np.ndarray, centres_m: np.ndarray, safe_radius_m: np.ndarray,
                    ) -> tuple[np.ndarray, list[ObstacleEpisode]]:
     """The clearance of each UAV from the nearest obstacle, (T, N) (+inf without obstacles), and every episode
-    of a UAV inside an obstacle's safe radius, for positions (T, N, 2), in blocks of samples."""
+    of a UAV inside an obstacle's safe radius, for positions (T, N, 2): in blocks of samples, or with a k-d tree
+    of the centres above TREE_MIN_OBSTACLES obstacles (the same numbers)."""
     t_n, n = position_m.shape[:2]
     m = safe_radius_m.shape[0]
     if m > TREE_MIN_OBSTACLES and np.all(np.isfinite(position_m)):
