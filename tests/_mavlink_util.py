@@ -63,8 +63,10 @@ def sitl_argv(*args: str) -> list[str]:
     return [sys.executable, "-m", "sitl.cli", *args]
 
 
-def run_sitl(*args: str, timeout_s: float = 180.0) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(sitl_argv(*args), cwd=ROOT, capture_output=True, text=True, timeout=timeout_s, check=False)
+def run_sitl(*args: str, timeout_s: float = 180.0,
+             env: dict[str, str] | None = None) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(sitl_argv(*args), cwd=ROOT, capture_output=True, text=True, timeout=timeout_s, check=False,
+                          env=env)
 
 
 def processes_with(token: str) -> list[int]:

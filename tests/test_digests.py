@@ -3,12 +3,18 @@
 A change that is meant to keep every number (a refactor, a faster path) must leave these digests as they are; a
 change that is meant to alter a trajectory updates ``digests.json`` (``python tests/test_digests.py --update``)
 and says why in its commit.
+
+The runs are flown with numpy's AVX-512 code paths switched off (``NPY_DISABLE_CPU_FEATURES``): where a CPU has
+AVX-512, numpy computes float64 sin, cos, exp, ... with its own vector code, whose last bits differ from those of
+the C library it uses elsewhere, so the same tree gave other digests on a machine without AVX-512.  With them off,
+every x86-64 machine of AVX2 or less computes the same bits.
 """
 
 from __future__ import annotations
 
 import hashlib
 import json
+import os
 import sys
 from pathlib import Path
 
@@ -38,10 +44,15 @@ def digest(runlog: Path) -> str:
     return h.hexdigest()
 
 
+#: numpy's CPU-dispatch groups that hold its AVX-512 code paths (the names of numpy 2.4's `show_runtime`).
+AVX512_FEATURES = "X86_V4 AVX512_ICL AVX512_SPR"
+
+
 def fly(case: str, out: Path) -> str:
     path, extra = CASES[case]
     ports = port_sets(*free_bases()) if "jsbsim" in case else []
-    proc = run_sitl("run", str(ROOT / path), "--out", str(out), "--quiet", *extra, *ports)
+    env = {**os.environ, "NPY_DISABLE_CPU_FEATURES": AVX512_FEATURES}
+    proc = run_sitl("run", str(ROOT / path), "--out", str(out), "--quiet", *extra, *ports, env=env)
     assert proc.returncode == 0, proc.stderr
     return digest(out / "runlog.npz")
 
