@@ -44,8 +44,11 @@ SOLO_GROUP = pytest.mark.xdist_group("honest_runs_solo")
 RUN_TIMEOUT_S = 240.0
 #: How long a run may take to start flying [s of wall time].
 START_TIMEOUT_S = 60.0
-#: Ctrl-C this soon after the start reaches ``sitl run`` while it imports its modules [s].
-IMPORTING_S = 0.2
+#: Ctrl-C this soon after the start reaches ``sitl run`` while it imports its modules [s]: the interpreter starts in
+#: about 0.04 s and the modules take about 0.4 s more on the 2-core machine, so these hold from half to twice its
+#: speed.  (Before the entry point noted the signal, some instants in this window gave a numpy ImportError
+#: traceback, and some the one line but exit -2.)
+IMPORTING_S = (0.1, 0.15, 0.2)
 EXIT_BAD_INPUT, EXIT_CHILD_DIED, EXIT_INTERRUPTED = 2, 3, 130
 #: Plant extras a JSBSim recording must show.
 EXTRAS = ("altitude_m", "roll_rad", "airspeed_m_s", "throttle", "failsafe")
@@ -126,10 +129,11 @@ def test_ctrl_c_to_the_process_group_keeps_the_part_flown(tmp_path: Path, solo: 
     _assert_nothing_left(tmp_path, summary)
 
 
-def test_ctrl_c_while_importing_is_one_line_and_writes_nothing(tmp_path: Path) -> None:
+@pytest.mark.parametrize("after_s", IMPORTING_S)
+def test_ctrl_c_while_importing_is_one_line_and_writes_nothing(tmp_path: Path, after_s: float) -> None:
     """Ctrl-C while ``sitl run`` imports its modules: exit 130 with one line, no traceback, nothing written."""
     proc = _start(tmp_path, *AUTO_PORTS)
-    time.sleep(IMPORTING_S)
+    time.sleep(after_s)
     os.killpg(proc.pid, signal.SIGINT)
     code, err = _finish(proc)
     assert code == EXIT_INTERRUPTED and "Traceback" not in err, err
