@@ -22,12 +22,16 @@ def main(argv: list[str] | None = None) -> int:
     # A Ctrl-C while the modules import is noted, not raised: raised inside an extension module's initialisation
     # it turned into that module's ImportError (a traceback), or left the interpreter to end by SIGINT after the
     # one line below (exit -2 instead of 130).
+    # A process started with SIGINT ignored (a shell's background job) keeps ignoring it.
     interrupted: list[int] = []
-    previous = signal.signal(signal.SIGINT, lambda signum, _frame: interrupted.append(signum))
+    previous = signal.getsignal(signal.SIGINT)
+    if previous is not signal.SIG_IGN:
+        signal.signal(signal.SIGINT, lambda signum, _frame: interrupted.append(signum))
     try:
         from sitl.commands import main as run_command
     finally:
-        signal.signal(signal.SIGINT, previous)
+        if previous is not signal.SIG_IGN:
+            signal.signal(signal.SIGINT, signal.default_int_handler if previous is None else previous)
     if interrupted:
         sys.stderr.write("interrupted while starting: nothing was flown or written\n")
         return EXIT_INTERRUPTED
