@@ -158,39 +158,39 @@ RESIDUAL_OVER_FACTOR = 1.5
 RESIDUAL_PERCENTILES = (99.0, 99.9)
 
 
+def _residual_stats(ax: np.ndarray, b: np.ndarray) -> list[dict[str, Any]]:
+    """Statistics of each column of |x| (S, M) (S > 0 finite samples) against its bound (S, M); ``bound`` in a
+    result is the tightest bound used (an observer's steady bound), ``bound_max`` the loosest (its start-up).
+    Numpy's percentile along an axis sorts and interpolates each column as it does a 1-D array, so a column gives
+    the same numbers in a batch as alone."""
+    p99, p999 = np.percentile(ax, RESIDUAL_PERCENTILES, axis=0)
+    positive = np.all(b > 0, axis=0)  # a zero bound (non-robust rows) has no ratio
+    ratio = (ax / np.where(positive, b, 1.0)).max(axis=0)
+    over = np.mean(ax > b + BOUND_TOL, axis=0)
+    cols = zip(p99, p999, ax.max(axis=0), b.min(axis=0), b.max(axis=0), over, positive, ratio, strict=True)
+    return [{"samples": int(ax.shape[0]), "p99": float(q99), "p99_9": float(q999), "max": float(top),
+             "bound": float(b_lo), "bound_max": float(b_hi), "fraction_over": float(frac),
+             "max_over_bound": float(r) if pos else None}
+            for q99, q999, top, b_lo, b_hi, frac, pos, r in cols]
+
+
 def _residual_channel(x: np.ndarray, bound: np.ndarray) -> dict[str, Any]:
-    """Statistics of |x| against ``bound`` (same shape) over the finite samples; ``bound`` in the result is the
-    tightest bound used (an observer's steady bound), ``bound_max`` the loosest (its start-up)."""
+    """:func:`_residual_stats` of |x| against ``bound`` (same shape, any) over the finite samples of x."""
     ok = np.isfinite(x)
-    ax, b = np.abs(x[ok]), bound[ok]
-    if ax.size == 0:
+    if not ok.any():
         return {"samples": 0}
-    p99, p999 = (float(np.percentile(ax, q)) for q in RESIDUAL_PERCENTILES)
-    ratio = ax / b if np.all(b > 0) else None  # a zero bound (non-robust rows) has no ratio
-    return {"samples": int(ax.size), "p99": p99, "p99_9": p999, "max": float(ax.max()),
-            "bound": float(b.min()), "bound_max": float(b.max()),
-            "fraction_over": float(np.mean(ax > b + BOUND_TOL)),
-            "max_over_bound": None if ratio is None else float(ratio.max())}
+    return _residual_stats(np.abs(x[ok])[:, None], bound[ok][:, None])[0]
 
 
 def _residual_columns(x: np.ndarray, bound: np.ndarray) -> list[dict[str, Any]]:
     """:func:`_residual_channel` of each column of x (T, N) against bound (T, N): the columns without a
-    non-finite sample in one batch (the same numbers: numpy's percentile along an axis sorts and interpolates
-    each column as it does a 1-D array), the others one by one."""
+    non-finite sample in one batch, the others one by one."""
     whole = np.all(np.isfinite(x), axis=0) & (x.shape[0] > 0)
     out: list[dict[str, Any]] = [{} for _ in range(x.shape[1])]
     if whole.any():
-        ax, b = np.abs(x[:, whole]), bound[:, whole]
-        p99, p999 = np.percentile(ax, RESIDUAL_PERCENTILES, axis=0)
-        positive = np.all(b > 0, axis=0)
-        ratio = (ax / np.where(positive, b, 1.0)).max(axis=0)
-        over = np.mean(ax > b + BOUND_TOL, axis=0)
-        cols = zip(np.flatnonzero(whole), p99, p999, ax.max(axis=0), b.min(axis=0), b.max(axis=0), over, positive,
-                   ratio, strict=True)
-        for i, q99, q999, top, b_lo, b_hi, frac, pos, r in cols:
-            out[i] = {"samples": int(x.shape[0]), "p99": float(q99), "p99_9": float(q999), "max": float(top),
-                      "bound": float(b_lo), "bound_max": float(b_hi), "fraction_over": float(frac),
-                      "max_over_bound": float(r) if pos else None}
+        for i, stats in zip(np.flatnonzero(whole), _residual_stats(np.abs(x[:, whole]), bound[:, whole]),
+                            strict=True):
+            out[i] = stats
     for i in np.flatnonzero(~whole):
         out[i] = _residual_channel(x[:, i], bound[:, i])
     return out

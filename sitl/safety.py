@@ -154,8 +154,8 @@ def _separation_events_tree(position_m: np.ndarray, d_s_m: float) -> tuple[np.nd
     return min_sep, episodes.close(t_n)
 
 
-#: The k-d tree's pair radius is widened by this fraction (its own distances may differ from np.hypot's by an
-#: ulp); the exact test against D_s follows.
+#: A k-d tree's distances may differ from np.hypot's by an ulp, so its radii and bounds are widened by this
+#: fraction (the pair radius of the separation check, the bounds of the obstacle trace); exact tests follow.
 TREE_RADIUS_SLACK = 1e-9
 
 

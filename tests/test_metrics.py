@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from conftest import SCENARIOS
 
-from sitl.metrics import summarize
+from sitl.metrics import BOUND_TOL, summarize
 from sitl.run import RunLog, run_scenario
 from sitl.safety import obstacle_clearance, pairwise_separation, separation_events, separation_stats
 from sitl.scenario import load_scenario
@@ -117,6 +117,18 @@ def test_the_controller_keeps_radius_plus_margin_clear(margin_scenario):
     assert summarize(s, log)["min_obstacle_clearance_m"] == pytest.approx(float(clear.min()), abs=1e-12)
 
 
+def _one_column(x: np.ndarray, bound: np.ndarray) -> dict:
+    """The residual statistics of one column, written out with 1-D numpy calls."""
+    ok = np.isfinite(x)
+    ax, b = np.abs(x[ok]), bound[ok]
+    if ax.size == 0:
+        return {"samples": 0}
+    return {"samples": int(ax.size), "p99": float(np.percentile(ax, 99.0)), "p99_9": float(np.percentile(ax, 99.9)),
+            "max": float(ax.max()), "bound": float(b.min()), "bound_max": float(b.max()),
+            "fraction_over": float(np.mean(ax > b + BOUND_TOL)),
+            "max_over_bound": float((ax / b).max()) if np.all(b > 0) else None}
+
+
 def test_residual_columns_in_one_batch_give_the_numbers_of_one_column_at_a_time():
     from sitl.metrics import _residual_channel, _residual_columns
 
@@ -127,5 +139,7 @@ def test_residual_columns_in_one_batch_give_the_numbers_of_one_column_at_a_time(
     x[17, 1] = np.nan  # a column with a gap goes one by one
     x[:, 4] = np.nan  # and one with no finite sample
     got = _residual_columns(x, bound)
-    assert got == [_residual_channel(x[:, i], bound[:, i]) for i in range(5)]
+    want = [_one_column(x[:, i], bound[:, i]) for i in range(5)]
+    assert got == want
+    assert _residual_channel(x[:, :3], bound[:, :3]) == _one_column(x[:, :3], bound[:, :3])  # all samples pooled
     assert got[3]["max_over_bound"] is None and got[4] == {"samples": 0} and got[1]["samples"] == 399
