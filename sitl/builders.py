@@ -15,9 +15,8 @@ Every method uses the scenario's observer, offsets and actuator box, so a compar
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import replace
-from typing import TYPE_CHECKING, TypeVar
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -40,35 +39,18 @@ from controller.observer import ObserverParams
 from controller.potential_field import PotentialFieldController, PotentialFieldParams
 from controller.qp import QpParams
 from controller.staleness import StalenessParams
+from sitl.schema import params_from_spec
 from sitl.tables import AUTO_LAW, DOB_METHOD, METHODS
 
 if TYPE_CHECKING:
     from sitl.scenario import Scenario
 
-T = TypeVar("T")
-
-
-def params_from_spec(cls: type[T], spec: object, **extra: object) -> T:
-    """``cls`` built from the fields of ``spec`` that it shares by name, plus ``extra``."""
-    shared = {f.name: getattr(spec, f.name) for f in dataclasses.fields(cls) if hasattr(spec, f.name)}
-    return cls(**{**shared, **extra})
-
-
 # ---- the controller's parameters ------------------------------------------------------------------------------
 def hocbf_params(s: Scenario, robust: bool = True) -> HocbfParams:
     """The rows' parameters; ``robust`` False zeroes the disturbance bounds (method ``hocbf_nonrobust``)."""
     db = s.disturbance_bounds
-    return HocbfParams(
-        d_s_m=s.safety.d_s_m,
-        k4=s.hocbf.k4,
-        k5=s.hocbf.k5,
-        k6=s.hocbf.k6,
-        v_min_m_s=s.bounds.v_min_m_s,
-        v_max_m_s=s.bounds.v_max_m_s,
-        da_max_m_s2=db.da_max_m_s2 if robust else 0.0,
-        dw_max_rad_s=db.dw_max_rad_s if robust else 0.0,
-        k4_obstacle=s.hocbf.k4_obstacle,
-    )
+    return params_from_spec(HocbfParams, s.safety, s.hocbf, s.bounds, da_max_m_s2=db.da_max_m_s2 if robust else 0.0,
+                            dw_max_rad_s=db.dw_max_rad_s if robust else 0.0)
 
 
 def dob_params(s: Scenario) -> DobParams | None:

@@ -15,8 +15,8 @@ import numpy as np
 from aircraft.base import PlanarState, Plant, PlantEvent, PlantTelemetry
 from aircraft.jsbsim_config import JsbsimPlantConfig
 from aircraft.jsbsim_plant import JsbsimPlant
-from sitl.builders import params_from_spec
 from sitl.scenario import Scenario
+from sitl.schema import params_from_spec
 
 
 def uav_seed(s: Scenario, uav_id: int) -> int:

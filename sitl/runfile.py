@@ -18,6 +18,7 @@ from sitl.entities import BULK_MIN_UAVS
 from sitl.outputs import write_atomic
 from sitl.runlog import RunLog
 from sitl.scenario import Scenario
+from sitl.schema import params_from_spec
 
 #: File names a run writes next to summary.json.
 RECORDING_NAME = "recording.rrd"
@@ -65,18 +66,15 @@ class RunContext:
     @staticmethod
     def from_scenario(s: Scenario, method: str | None = None, plant: str | None = None) -> RunContext:
         obst = s.obstacles()
-        return RunContext(
+        return params_from_spec(
+            RunContext,
+            s.safety,
+            s.bounds,
+            s.disturbance_bounds,
             scenario=s.name,
             method=method or s.method,
             plant=plant or s.plant,
             uav_ids=tuple(u.id for u in s.uav),
-            d_s_m=s.safety.d_s_m,
-            v_min_m_s=s.bounds.v_min_m_s,
-            v_max_m_s=s.bounds.v_max_m_s,
-            a_max_m_s2=s.bounds.a_max_m_s2,
-            omega_max_rad_s=s.bounds.omega_max_rad_s,
-            da_max_m_s2=s.disturbance_bounds.da_max_m_s2,
-            dw_max_rad_s=s.disturbance_bounds.dw_max_rad_s,
             observer_tol=s.observer.converged_tol,
             transient_s=s.transient_s,
             n_ticks=s.n_ticks,

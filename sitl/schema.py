@@ -110,6 +110,19 @@ def load_table(cls: type[T], table: dict[str, Any], path: str = "") -> T:
         raise ScenarioError(f"{path or 'scenario'}: {exc}") from exc
 
 
+def params_from_spec(cls: type[T], *specs: object, **extra: object) -> T:
+    """``cls`` built from the fields of ``specs`` that it shares by name, plus ``extra``; a name that two specs
+    share is an error (which one is meant would be unclear)."""
+    shared: dict[str, object] = {}
+    for f in dataclasses.fields(cls):
+        found = [spec for spec in specs if hasattr(spec, f.name)]
+        if len(found) > 1:
+            raise TypeError(f"{cls.__name__}.{f.name} is on {len(found)} of the specs given")
+        if found:
+            shared[f.name] = getattr(found[0], f.name)
+    return cls(**{**shared, **extra})
+
+
 def _join(path: str, name: str) -> str:
     return f"{path}.{name}" if path else name
 
