@@ -120,6 +120,16 @@ class GainsHolder(Protocol):
     gains: Any
 
 
+#: Ranges of the gains of an attitude PID loop (roll, pitch) a ground station may set: kp, ki, kd.
+PID_GAIN_RANGES = {"kp": (0.0, 10.0), "ki": (0.0, 5.0), "kd": (0.0, 2.0)}
+
+
+def _pid_params(name: str, loop: str) -> dict[str, tuple[str, float, float, float]]:
+    """The parameters AP_<name>_KP, _KI, _KD of the PID loop whose gains are the fields ``<loop>_kp`` ... of
+    AutopilotGains, in :data:`PID_GAIN_RANGES`."""
+    return {f"AP_{name}_{gain.upper()}": (f"{loop}_{gain}", 1.0, lo, hi) for gain, (lo, hi) in PID_GAIN_RANGES.items()}
+
+
 #: Autopilot gains exposed as parameters: name -> (field of AutopilotGains, unit scale to the wire, min, max).
 #: ArduPlane names where one means the same thing; AP_* are this project's (ArduPlane's loops differ).
 AUTOPILOT_PARAMS: dict[str, tuple[str, float, float, float]] = {
@@ -127,12 +137,8 @@ AUTOPILOT_PARAMS: dict[str, tuple[str, float, float, float]] = {
     "PTCH_LIM_MAX_DEG": ("pitch_max_rad", math.degrees(1.0), 5.0, 30.0),
     "PTCH_LIM_MIN_DEG": ("pitch_min_rad", math.degrees(1.0), -30.0, -5.0),
     "TECS_CLMB_MAX": ("climb_rate_max_m_s", 1.0, 0.5, 8.0),
-    "AP_ROLL_KP": ("roll_kp", 1.0, 0.0, 10.0),
-    "AP_ROLL_KI": ("roll_ki", 1.0, 0.0, 5.0),
-    "AP_ROLL_KD": ("roll_kd", 1.0, 0.0, 2.0),
-    "AP_PTCH_KP": ("pitch_kp", 1.0, 0.0, 10.0),
-    "AP_PTCH_KI": ("pitch_ki", 1.0, 0.0, 5.0),
-    "AP_PTCH_KD": ("pitch_kd", 1.0, 0.0, 2.0),
+    **_pid_params("ROLL", "roll"),
+    **_pid_params("PTCH", "pitch"),
     "AP_ALT_KP": ("altitude_kp_1_s", 1.0, 0.05, 2.0),
     "AP_THR_KP": ("throttle_kp", 1.0, 0.0, 1.0),
     "AP_THR_KI": ("throttle_ki", 1.0, 0.0, 1.0),
