@@ -15,12 +15,12 @@ with the run's safety figures (min separation against D_s, obstacle clearance). 
 
 from __future__ import annotations
 
-import argparse
 import os
 import sys
 from pathlib import Path
 
 import numpy as np
+from rtf_args import parse_groupings, rtf_parser
 
 from sitl.scenario import load_scenario
 from sitl.timing import median_rtf, time_bare_fleet, time_mavlink
@@ -54,12 +54,7 @@ def _safety(summary: dict, d_s_m: float) -> str:
 
 
 def main() -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--scenario", default=str(ROOT / "scenarios" / "jsbsim_20uav.toml"))
-    parser.add_argument("--duration", type=float, help="override duration_s [s] (default: the scenario's)")
-    parser.add_argument("--repeats", type=int, default=1)
-    parser.add_argument("--groupings", default="", help="plants x agents per process, e.g. 20x20,10x20 "
-                        "(default: the scenario's)")
+    parser = rtf_parser(__doc__.splitlines()[0], str(ROOT / "scenarios" / "jsbsim_20uav.toml"), "20x20,10x20")
     parser.add_argument("--bare", action="store_true", help="also run the bare in-process loop")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                         help="override a scenario field, e.g. --set control_dt_s=0.04")
@@ -67,8 +62,7 @@ def main() -> int:
     sets = [*args.set, *([f"duration_s={args.duration}"] if args.duration else [])]
     scenario = Path(args.scenario)
     s = load_scenario(scenario, sets)
-    groupings = [tuple(int(x) for x in g.split("x")) for g in args.groupings.split(",") if g] or [
-        (s.mavlink.plants_per_process, s.mavlink.agents_per_process)]
+    groupings = parse_groupings(args.groupings, s)
     print(f"# {s.name}: {s.n_uav} UAVs, {s.duration_s:.0f} s sim, control {1 / s.control_dt_s:.0f} Hz, "
           f"JSBSim dt {s.jsbsim.physics_dt_s * 1e3:.1f} ms, autopilot {s.jsbsim.autopilot_rate_hz:.0f} Hz, "
           f"aux telemetry every {s.mavlink.aux_every_ticks} ticks, {os.cpu_count()} CPUs, "

@@ -15,12 +15,12 @@ wall time of the plants' tick loop).  Targets (issue 5): mavlink >= 10x real tim
 
 from __future__ import annotations
 
-import argparse
 import os
 import sys
 from pathlib import Path
 
 import numpy as np
+from rtf_args import parse_groupings, rtf_parser
 
 from sitl.scenario import load_scenario
 from sitl.timing import median_rtf, time_bare_fleet, time_jsbsim_only, time_mavlink, time_plant_only
@@ -45,20 +45,14 @@ def mavlink(scenario: Path, sets: list[str], grouping: tuple[int, int]) -> tuple
 
 
 def main() -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--scenario", default=str(ROOT / "scenarios" / "jsbsim_5uav.toml"))
-    parser.add_argument("--duration", type=float, help="override duration_s [s] (default: the scenario's)")
-    parser.add_argument("--repeats", type=int, default=1)
-    parser.add_argument("--groupings", default="", help="plants x agents per process, e.g. 1x1,5x5 "
-                        "(default: the scenario's)")
+    parser = rtf_parser(__doc__.splitlines()[0], str(ROOT / "scenarios" / "jsbsim_5uav.toml"), "1x1,5x5")
     parser.add_argument("--variant", action="append", default=[], metavar="KEY=VALUE",
                         help="one more MAVLink row per use, with this --set (first grouping); repeatable")
     args = parser.parse_args()
     sets = [f"duration_s={args.duration}"] if args.duration else []
     scenario = Path(args.scenario)
     s = load_scenario(scenario, sets)
-    groupings = [tuple(int(x) for x in g.split("x")) for g in args.groupings.split(",") if g] or [
-        (s.mavlink.plants_per_process, s.mavlink.agents_per_process)]
+    groupings = parse_groupings(args.groupings, s)
     # a row: label, grouping, extra --set items
     rows = [(f"{g[0]}x{g[1]}", g, []) for g in groupings]
     rows += [(f"{groupings[0][0]}x{groupings[0][1]} {v}", groupings[0], [v]) for v in args.variant]
