@@ -8,7 +8,8 @@ import socket
 import subprocess
 import sys
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -97,6 +98,18 @@ def children_of(pid: int) -> list[int]:
         if ppid == pid:
             out.append(int(entry.name))
     return out
+
+
+@contextmanager
+def reaped(proc: subprocess.Popen[str]) -> Iterator[subprocess.Popen[str]]:
+    """``proc`` for the block; killed and waited for if it still runs when the block ends (a timeout, a failed
+    assertion), so that no test leaves a run behind."""
+    try:
+        yield proc
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
 
 
 def wait_for(cond: Callable[[], bool], timeout_s: float, period_s: float = 0.05) -> bool:

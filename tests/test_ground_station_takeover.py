@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from _gcs_session import TANGENT, operator_key_file
-from _mavlink_util import ROOT, SCENARIO, free_bases, load_parts, port_sets, sitl_argv
+from _mavlink_util import ROOT, SCENARIO, free_bases, load_parts, port_sets, reaped, sitl_argv
 
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil
@@ -86,13 +86,9 @@ def test_an_operator_takes_uav_3_out_of_the_formation_and_gives_it_back(tmp_path
                   "--set", f"duration_s={DURATION_S}", *port_sets(plant_base, swarm_base),
                   "--set", f'mavlink.signing_key_file="{key_file}"'),
         cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-    try:
+    with reaped(run):
         _operator(plant_base + UAV, run, key)
         _, err = run.communicate(timeout=RUN_TIMEOUT_S)
-    finally:
-        if run.poll() is None:
-            run.kill()
-            run.wait()
     assert run.returncode == 0, err
     summary = json.loads((out / "summary.json").read_text())
     assert summary["completed"] and summary["collisions"] == 0, summary

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from _hostile import PORT_BASES, HostileSender, socket_drops, two_uav_scenario
-from _mavlink_util import ROOT, flown_ticks, load_parts, port_free, processes_with, sitl_argv, wait_for
+from _mavlink_util import ROOT, flown_ticks, load_parts, port_free, processes_with, reaped, sitl_argv, wait_for
 
 pytestmark = [pytest.mark.jsbsim, pytest.mark.slow]
 
@@ -49,7 +49,7 @@ def _fly(out: Path, scenario: Path, base: int, attack: Callable[[subprocess.Pope
         sitl_argv("run", str(scenario), "--out", str(out), "--quiet", "--no-record", "--set",
                   f"duration_s={DURATION_S}"),
         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    try:
+    with reaped(proc):
         if attack is not None:
             progress = out / "parts" / "progress_1.txt"
 
@@ -59,10 +59,6 @@ def _fly(out: Path, scenario: Path, base: int, attack: Callable[[subprocess.Pope
             assert wait_for(flying, START_TIMEOUT_S), "the run did not start flying"
             attack(proc)
         _, err = proc.communicate(timeout=RUN_TIMEOUT_S)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
     assert proc.returncode == 0, err
     assert wait_for(lambda: not processes_with(str(out)), 10.0)
     assert all(port_free(base + k) for k in (1, 2, 11)), "a port of the run is still bound"
@@ -79,6 +75,23 @@ def _flight(out: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 def _still_flying(out: Path) -> bool:
     got = (out / "parts" / "progress_1.txt").read_text().split()
     return int(got[0]) < int(got[1])
+
+
+def _fly_attacked(out: Path, scenario: Path, base: int, seed: int,
+                  datagrams: Callable[[HostileSender], list[Callable[[], bytes]]]) -> tuple[dict, dict]:
+    """:func:`_fly` while a :class:`HostileSender` (``seed``) sends ``datagrams(sender)`` to UAV 1's plant endpoint
+    once the run flies; the summary, and a report: datagrams ``sent``, the socket's ``drops``, whether the run was
+    still ``flying`` when the last was sent."""
+    report: dict[str, int] = {}
+
+    def attack(proc: subprocess.Popen[str]) -> None:
+        with HostileSender(base + 1, uav_id=1, seed=seed) as sender:
+            sender.hello()
+            report["sent"] = sender.send_all(datagrams(sender), stop=lambda: proc.poll() is not None)
+            report["drops"] = socket_drops(base + 1)
+            report["flying"] = _still_flying(out)
+
+    return _fly(out, scenario, base, attack), report
 
 
 @pytest.fixture(scope="module")
@@ -105,17 +118,9 @@ def test_a_flood_of_hostile_datagrams_is_refused_counted_and_changes_nothing(
         tmp_path: Path, clean: tuple[Path, dict]) -> None:
     base = _base(1)
     out = tmp_path / "out"
-    report: dict[str, int] = {}
-
-    def attack(proc: subprocess.Popen[str]) -> None:
-        with HostileSender(base + 1, uav_id=1, seed=7) as sender:
-            sender.hello()
-            report["sent"] = sender.send_all(sender.flood(FLOOD), stop=lambda: proc.poll() is not None)
-            report["drops"] = socket_drops(base + 1)
-            report["flying"] = _still_flying(out)
-
     # unsigned links: the flood must reach the checks behind the signature (a run signs with its own key by default)
-    summary = _fly(out, two_uav_scenario(tmp_path / "s.toml", base, signing="off"), base, attack)
+    scenario = two_uav_scenario(tmp_path / "s.toml", base, signing="off")
+    summary, report = _fly_attacked(out, scenario, base, 7, lambda sender: sender.flood(FLOOD))
     assert summary["signing"] == "off"
     assert report["sent"] == sum(FLOOD.values()) and report["flying"], report
     assert report["drops"] == 0, report  # the sender paced itself on the plant's queue: nothing was lost unseen
@@ -138,20 +143,16 @@ def test_signed_links_refuse_forged_commands_and_fly_the_same(tmp_path: Path, cl
     base = _base(2)
     key_path, key = _key_file(tmp_path / "key.hex")
     out = tmp_path / "out"
-    report: dict[str, int] = {}
 
-    def attack(proc: subprocess.Popen[str]) -> None:
-        with HostileSender(base + 1, uav_id=1, seed=11) as sender:
-            sender.hello()
-            makers = {"unsigned": sender.valid, "wrong_key": sender.wrong_key(key),
-                      "replayed": sender.replayed(key, REPLAY_AGE_S)}
-            forged = [makers[kind] for kind, n in FORGED.items() for _ in range(n)]
-            sender.rng.shuffle(forged)
-            report["sent"] = sender.send_all(forged, stop=lambda: proc.poll() is not None)
-            report["flying"] = _still_flying(out)
+    def forged(sender: HostileSender) -> list[Callable[[], bytes]]:
+        makers = {"unsigned": sender.valid, "wrong_key": sender.wrong_key(key),
+                  "replayed": sender.replayed(key, REPLAY_AGE_S)}
+        datagrams = [makers[kind] for kind, n in FORGED.items() for _ in range(n)]
+        sender.rng.shuffle(datagrams)
+        return datagrams
 
     scenario = two_uav_scenario(tmp_path / "s.toml", base, signing_key_file=str(key_path))
-    summary = _fly(out, scenario, base, attack)
+    summary, report = _fly_attacked(out, scenario, base, 11, forged)
     assert summary["signing"] == "operator key"
     assert report["sent"] == sum(FORGED.values()) and report["flying"], report
     rejected = summary["rejected_packets"]
@@ -166,17 +167,13 @@ def test_a_foreign_process_cannot_command_a_run_it_has_no_key_of(tmp_path: Path,
     commands from anyone else (unsigned, or signed with another key) are refused, counted, and change nothing."""
     base = _base(3)
     out = tmp_path / "out"
-    report: dict[str, int] = {}
 
-    def attack(proc: subprocess.Popen[str]) -> None:
-        with HostileSender(base + 1, uav_id=1, seed=13) as sender:
-            sender.hello()
-            forged = [sender.valid] * FORGED["unsigned"] + [sender.wrong_key(os.urandom(32))] * FORGED["wrong_key"]
-            sender.rng.shuffle(forged)
-            report["sent"] = sender.send_all(forged, stop=lambda: proc.poll() is not None)
-            report["flying"] = _still_flying(out)
+    def forged(sender: HostileSender) -> list[Callable[[], bytes]]:
+        datagrams = [sender.valid] * FORGED["unsigned"] + [sender.wrong_key(os.urandom(32))] * FORGED["wrong_key"]
+        sender.rng.shuffle(datagrams)
+        return datagrams
 
-    summary = _fly(out, two_uav_scenario(tmp_path / "s.toml", base), base, attack)
+    summary, report = _fly_attacked(out, two_uav_scenario(tmp_path / "s.toml", base), base, 13, forged)
     assert summary["signing"] == "run key"
     assert report["sent"] == FORGED["unsigned"] + FORGED["wrong_key"] and report["flying"], report
     assert summary["rejected_packets"] == {"unsigned": FORGED["unsigned"], "bad_signature": FORGED["wrong_key"]}
