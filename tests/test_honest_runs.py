@@ -89,13 +89,17 @@ def _assert_nothing_left(out: Path, summary: dict) -> None:
     assert all(port_free(base + i) for i in range(1, summary["n_uav"] + 1)), "a port of the run is still bound"
 
 
-@pytest.fixture(scope="module")
-def solo(tmp_path_factory: pytest.TempPathFactory) -> np.ndarray:
-    """Positions (T+1, N, 2) of a solo run of ``SOLO_S``: the interrupted runs stop within its first seconds."""
-    out = tmp_path_factory.mktemp("solo")
-    code, err = _finish(_start(out, "--set", f"duration_s={SOLO_S}", *AUTO_PORTS))
+def _solo_positions(out: Path, duration_s: float) -> np.ndarray:
+    """Positions (T+1, N, 2) of a run of ``duration_s`` alone on free ports, which must end with exit code 0."""
+    code, err = _finish(_start(out, "--set", f"duration_s={duration_s}", *AUTO_PORTS))
     assert code == 0, err
     return _positions(out)
+
+
+@pytest.fixture(scope="module")
+def solo(tmp_path_factory: pytest.TempPathFactory) -> np.ndarray:
+    """Positions of a solo run of ``SOLO_S``: the interrupted runs stop within its first seconds."""
+    return _solo_positions(tmp_path_factory.mktemp("solo"), SOLO_S)
 
 
 def _assert_start_of(out: Path, summary: dict, solo: np.ndarray) -> None:
@@ -195,10 +199,8 @@ def _pair(tmp_path: Path, *extra: str) -> list[tuple[int, str, Path]]:
 
 @pytest.fixture(scope="module")
 def solo_short(tmp_path_factory: pytest.TempPathFactory) -> np.ndarray:
-    out = tmp_path_factory.mktemp("solo_short")
-    code, err = _finish(_start(out, "--set", f"duration_s={PAIR_S}", *AUTO_PORTS))
-    assert code == 0, err
-    return _positions(out)
+    """Positions of a solo run of ``PAIR_S``, the length of the runs started in pairs."""
+    return _solo_positions(tmp_path_factory.mktemp("solo_short"), PAIR_S)
 
 
 def test_a_second_run_on_the_same_ports_fails_at_once_and_the_first_flies_as_alone(
