@@ -12,8 +12,9 @@ import pytest
 from tomlgen import DELETE, set_path, toml_dumps
 
 from controller.hocbf import HocbfParams, barrier_geometry, psi_bar_1
+from sitl.builders import hocbf_params
 from sitl.scenario import load_scenario
-from sitl.schema import ScenarioError
+from sitl.schema import ScenarioError, params_from_spec
 from sitl.validation import guaranteed_sensing_radius_m
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -143,3 +144,15 @@ def test_sensing_radius_the_guarantee_needs(tmp_path):
     # the radius needed grows with v_max and shrinks with k4
     f.write_text(toml_dumps(set_path(set_path(base(), "safety.sensing_radius_m", 14.8), "hocbf.k4", 1.2)))
     assert load_scenario(f).safety.sensing_radius_m == 14.8
+
+
+def test_params_from_spec_takes_each_field_from_the_spec_that_has_it_and_refuses_a_name_on_two() -> None:
+    s = load_scenario(PAPER)
+    p = hocbf_params(s)
+    assert (p.d_s_m, p.k4, p.k5, p.k6, p.k4_obstacle) == (s.safety.d_s_m, s.hocbf.k4, s.hocbf.k5, s.hocbf.k6,
+                                                         s.hocbf.k4_obstacle)
+    assert (p.v_min_m_s, p.v_max_m_s) == (s.bounds.v_min_m_s, s.bounds.v_max_m_s)
+    assert (p.da_max_m_s2, p.dw_max_rad_s) == (s.disturbance_bounds.da_max_m_s2, s.disturbance_bounds.dw_max_rad_s)
+    assert (hocbf_params(s, robust=False).da_max_m_s2, hocbf_params(s, robust=False).dw_max_rad_s) == (0.0, 0.0)
+    with pytest.raises(TypeError, match=r"HocbfParams\.v_min_m_s is on 2 of the specs"):
+        params_from_spec(HocbfParams, s.safety, s.hocbf, s.bounds, s.bounds)
