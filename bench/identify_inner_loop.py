@@ -42,6 +42,7 @@ from aircraft.identification import binned_mean, per_tick_change, step_lag  # no
 from aircraft.jsbsim_config import AUTOPILOT_GAINS  # noqa: E402
 from aircraft.jsbsim_plant import JsbsimPlant  # noqa: E402
 from controller.disturbance_observer import DobParams, DobState, InputModel, observe, remember  # noqa: E402
+from sitl.builders import input_model_params  # noqa: E402
 from sitl.fleet import jsbsim_config, uav_seed  # noqa: E402
 from sitl.scenario import Scenario, load_scenario  # noqa: E402
 
@@ -66,7 +67,8 @@ FALLBACK_PERCENTILE = 99.0
 
 def fly(s: Scenario, speed_m_s: float, duration_s: float, command, seed_offset: int = 0,
         roll_rate_ff: float = 0.0) -> dict[str, np.ndarray]:
-    """One aircraft under ``command(k, v, u_prev) -> (a, omega)``; per tick: t, v, commands, residuals."""
+    """One aircraft under ``command(k, v, course, u_prev) -> (a, omega)``; per tick: t, v, course, commands,
+    residuals."""
     gains = replace(AUTOPILOT_GAINS[s.jsbsim.aircraft], roll_rate_ff=roll_rate_ff) if roll_rate_ff else None
     cfg = replace(jsbsim_config(s, 1), north_m=(0.0,), east_m=(0.0,), course_rad=(0.0,), speed_m_s=(speed_m_s,),
                   seed=uav_seed(s, 1) + seed_offset, gains=gains)
@@ -78,7 +80,7 @@ def fly(s: Scenario, speed_m_s: float, duration_s: float, command, seed_offset: 
         u_prev = (0.0, 0.0)
         for k in range(n):
             v, course = float(st.speed_m_s[0]), float(st.course_rad[0])
-            a, w = command(k, v, u_prev)
+            a, w = command(k, v, course, u_prev)
             plant.step(np.array([a]), np.array([w]), dt)
             d_a, d_w = plant.disturbance()
             rec["t"][k], rec["v"][k], rec["course"][k] = k * dt, v, course
@@ -88,28 +90,40 @@ def fly(s: Scenario, speed_m_s: float, duration_s: float, command, seed_offset: 
     return rec
 
 
-def reachable(s: Scenario) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Speeds (1 m/s steps over the bounds) and the idle deceleration and full-throttle acceleration there."""
+def flown_rates(rec: dict[str, np.ndarray], air: InputModel | None) -> tuple[np.ndarray, np.ndarray]:
+    """Per tick the speed and the acceleration the input model's box is on: the ground speed and its rate, or,
+    with an air-relative model, the airspeed and its rate (the flown ground rates taken through the air)."""
+    achieved = np.stack([rec["a"] + rec["da"], rec["w"] + rec["dw"]], axis=1)
+    if air is None or not air.air_relative:
+        return rec["v"], achieved[:, 0]
+    coupling = air.coupling(rec["v"], rec["course"])
+    return coupling.airspeed_m_s, coupling.to_air(achieved)[:, 0]
+
+
+def reachable(s: Scenario, air: InputModel | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Speeds (1 m/s steps over the bounds) and the idle deceleration and full-throttle acceleration there
+    (through the air, at the airspeed, with an air-relative ``air`` model)."""
     b = s.bounds
     speeds = np.arange(math.floor(b.v_min_m_s), math.ceil(b.v_max_m_s) + 1.0)
     span = b.v_max_m_s - b.v_min_m_s + 2 * SWEEP_MARGIN_M_S
     lo, hi = b.v_min_m_s - SWEEP_MARGIN_M_S, b.v_max_m_s + SWEEP_MARGIN_M_S
     out = []
     for sign, v0 in ((-1.0, hi), (1.0, lo)):
-        def cmd(k: int, v: float, u: tuple[float, float], sign: float = sign) -> tuple[float, float]:
+        def cmd(k: int, v: float, course: float, u: tuple[float, float], sign: float = sign) -> tuple[float, float]:
             inside = lo <= v <= hi  # saturate only inside the swept range, then hold the speed
             return (sign * SATURATING_A_M_S2 if inside else 0.0), 0.0
 
         rec = fly(s, v0, SWEEP_SETTLE_S + span / 0.5, cmd)
         use = (rec["t"] >= SWEEP_SETTLE_S) & (rec["a"] != 0.0)
-        out.append(binned_mean(rec["v"][use], (rec["a"] + rec["da"])[use], speeds, 0.5))
+        speed, accel = flown_rates(rec, air)
+        out.append(binned_mean(speed[use], accel[use], speeds, 0.5))
     return speeds, out[0], out[1]
 
 
 def lags(s: Scenario, roll_rate_ff: float) -> None:
     """Dead time and time constant of a and omega steps at cruise."""
     for name, step in (("a", (STEP_A_M_S2, 0.0)), ("omega", (0.0, STEP_W_RAD_S))):
-        def cmd(k: int, v: float, u: tuple[float, float], step=step) -> tuple[float, float]:
+        def cmd(k: int, v: float, course: float, u: tuple[float, float], step=step) -> tuple[float, float]:
             return step if k * s.control_dt_s >= STEP_AT_S else (0.0, 0.0)
 
         rec = fly(s, STEP_SPEED_M_S, STEP_LEN_S, cmd, roll_rate_ff=roll_rate_ff)
@@ -134,13 +148,17 @@ def random_flights(s: Scenario, model: InputModel, count: int) -> list[dict[str,
             target[k:k + hold] = (rng.uniform(0.0, 1.0), rng.uniform(-b.omega_max_rad_s, b.omega_max_rad_s))
             k += hold
 
-        def cmd(k: int, v: float, u: tuple[float, float], target=target) -> tuple[float, float]:
-            lo, hi = model.box(np.array([v]), np.array([u]), dt)
+        def cmd(k: int, v: float, course: float, u: tuple[float, float], target=target) -> tuple[float, float]:
+            coupling = model.coupling(np.array([v]), np.array([course])) if model.air_relative else None
+            speed = np.array([v]) if coupling is None else coupling.airspeed_m_s
+            u_prev = np.array([u]) if coupling is None else coupling.to_air(np.array([u]))
+            lo, hi = model.box(speed, u_prev, dt)
             a_frac, w = target[k]
             a = lo[0, 0] + a_frac * (model.a_max_m_s2 - lo[0, 0])  # anywhere in [a_min(v), a_max]
             if (v < b.v_min_m_s + SPEED_GUARD_M_S and a < 0) or (v > b.v_max_m_s - SPEED_GUARD_M_S and a > 0):
                 a = 0.0
-            return tuple(np.clip([a, w], lo[0], hi[0]))
+            u_box = np.clip([[a, w]], lo, hi)
+            return tuple((u_box if coupling is None else coupling.to_ground(u_box))[0])
 
         flights.append(fly(s, s.leader.speed_m_s, RANDOM_LEN_S, cmd, seed_offset=f))
     return flights
@@ -206,7 +224,11 @@ def main() -> None:
         lags(s, args.roll_rate_ff)
         return
     print("\n1. reachable acceleration vs speed (level flight)")
-    speeds, idle, full = reachable(s)
+    air = input_model_params(s)
+    speeds, idle, full = reachable(s, air)
+    if air is not None and air.air_relative:
+        print(f"  (air-relative input model: speeds are airspeeds, accelerations the airspeed's rate, in the wind "
+              f"{list(air.wind_ned_m_s)} m/s N/E)")
     for v, lo, hi in zip(speeds, idle, full, strict=True):
         print(f"  {v:4.0f} m/s: idle {lo:+.3f} m/s^2, full throttle {hi:+.3f} m/s^2")
     # a bin the sweep did not reach takes its slower neighbour's (smaller) deceleration: conservative
@@ -222,11 +244,8 @@ def main() -> None:
     lags(s, args.roll_rate_ff)
 
     print("\n3. residual under shaped random commands")
-    m = s.input_model
-    model = InputModel(s.bounds.a_max_m_s2, s.bounds.omega_max_rad_s,
-                       m.a_min_speed_m_s if m else tuple(float(v) for v in speeds),
-                       m.a_min_m_s2 if m else tuple(float(a) for a in a_min),
-                       m.a_rate_m_s3 if m else 0.0, m.omega_rate_rad_s2 if m else 0.0)
+    model = air if air is not None else InputModel(s.bounds.a_max_m_s2, s.bounds.omega_max_rad_s,
+                                                   tuple(float(v) for v in speeds), tuple(float(a) for a in a_min))
     print(f"  command rate limits: a {model.a_rate_m_s3} m/s^3, omega {model.omega_rate_rad_s2} rad/s^2")
     flights = random_flights(s, model, args.flights)
     skip = round(RANDOM_SKIP_S / dt)

@@ -13,7 +13,9 @@ With a disturbance observer (``ControllerParams.dob``, method ``dob_hocbf``, ``c
 step 2 builds the rows with the observer's error bound in place of the disturbance bounds and shifts them by
 the estimate (E (u + d_hat) <= c(ebar)), step 3 projects u_nom - d_slow onto them within the input model's box
 (asymmetric, speed-dependent, rate-limited), and the observer keeps this tick's speed, course and command to
-measure the residual at the next one.
+measure the residual at the next one.  With ``InputModel.air_relative`` step 3 solves for [a_air, omega], the
+acceleration through the air and the course rate, and sends the ground speed's rate it gives in the steady wind
+(``controller.disturbance_observer.AirCoupling``).
 
 Agents share nothing but the inbox and the sensed states, so batching over N changes no result.
 Non-finite inputs never reach the output: a non-finite sensed body is dropped from the rows, a non-finite own
@@ -29,7 +31,7 @@ from typing import Protocol
 import numpy as np
 
 from controller.config import ConfigError, check_finite
-from controller.disturbance_observer import DobParams, DobState, InputModel, observe, remember, shift_rows
+from controller.disturbance_observer import AirCoupling, DobParams, DobState, InputModel, observe, remember, shift_rows
 from controller.formation_law import LAWS, LookaheadParams, lookahead_step
 from controller.hocbf import (
     INACTIVE_RHS,
@@ -261,7 +263,7 @@ class FormationController:
         nom_ok = own_ok & np.isfinite(nom.u_nom[:, 0] + nom.u_nom[:, 1])
         u_nom = nom.u_nom if nom_ok.all() else np.where(nom_ok[:, None], nom.u_nom, 0.0)
         dob = self.params.dob
-        d_state = d_hat = e_bound = None
+        d_state = d_hat = e_bound = coupling = None
         u_ref = u_nom
         if dob is None:
             rows = self.rows(pos, spd, crs, sensed, obstacles)
@@ -270,12 +272,18 @@ class FormationController:
             d_state = observe(d_state, dob, np.where(own_ok, meas.speed_m_s, np.nan),
                               np.where(own_ok, meas.course_rad, np.nan), dt_s)
             d_hat, e_bound = d_state.d_hat, dob.bound(d_state.n_measured, dt_s)
-            rows = self._observer_rows(pos, spd, crs, sensed, obstacles, d_state, e_bound, dt_s)
+            model = self.params.input_model
+            if model is not None and model.air_relative:
+                coupling = model.coupling(spd, crs)
+            rows = self._observer_rows(pos, spd, crs, sensed, obstacles, d_state, e_bound, dt_s, coupling)
             u_ref = u_nom - d_state.d_slow
+            if coupling is not None:
+                u_ref = coupling.to_air(u_ref)
         t0 = clock() if clock is not None else 0.0
         sol = self._qp.solve(u_ref, rows)
         qp_time = (clock() - t0) if clock is not None else 0.0
-        u = np.where(np.all(np.isfinite(sol.u), axis=1)[:, None], sol.u, 0.0)
+        u_sol = sol.u if coupling is None else coupling.to_ground(sol.u)
+        u = np.where(np.all(np.isfinite(u_sol), axis=1)[:, None], u_sol, 0.0)
         phi_next = np.where(nom_ok, nom.phi_next, state.phi)
         out = StepOutput(
             u=u,
@@ -292,15 +300,22 @@ class FormationController:
         return replace(state, phi=phi_next), out
 
     def _observer_rows(self, pos: np.ndarray, spd: np.ndarray, crs: np.ndarray, sensed: SensedUavs,
-                       obstacles: Obstacles, d_state: DobState, e_bound: np.ndarray, dt_s: float) -> QpRows:
+                       obstacles: Obstacles, d_state: DobState, e_bound: np.ndarray, dt_s: float,
+                       coupling: AirCoupling | None = None) -> QpRows:
         """Rows E (u + d_hat) <= c(ebar) as E u <= c(ebar) - E d_hat (ebar: the largest bound of the batch),
-        and the input model's box around the last command."""
+        and the input model's box around the last command; with ``coupling``, rows and box on the air-relative
+        input [a_air, omega] (the box's a_min at the airspeed)."""
         hp = replace(self.params.hocbf, da_max_m_s2=float(e_bound[:, 0].max()),
                      dw_max_rad_s=float(e_bound[:, 1].max()))
         rows = shift_rows(self.rows(pos, spd, crs, sensed, obstacles, hp), d_state.d_hat)
         model = self.params.input_model
-        lo, hi = (None, None) if model is None else model.box(spd, d_state.last_u, dt_s)
-        return replace(rows, box_lo=lo, box_hi=hi)
+        if model is None:
+            return rows
+        if coupling is None:
+            lo, hi = model.box(spd, d_state.last_u, dt_s)
+            return replace(rows, box_lo=lo, box_hi=hi)
+        lo, hi = model.box(coupling.airspeed_m_s, coupling.to_air(d_state.last_u), dt_s)
+        return replace(coupling.rows(rows), box_lo=lo, box_hi=hi)
 
     def advance(self, state: AgentState, inbox: Inbox, t_s: float, dt_s: float) -> AgentState:
         """Step 4: the leader estimates moved from ``t_s`` to ``t_s + dt_s`` [s] with the inbox (the neighbours'

@@ -39,6 +39,22 @@ deceleration is small at low speed, so the box of a is [a_min(v), a_max] with a_
 (clamped) from an identified table, and omega in [-omega_max, omega_max]; both intersected with the rate-limit
 box around the previous command.
 
+Air-relative input (``InputModel.air_relative``).  The aircraft's authority is through the air, the rows' a is
+the ground speed's rate.  In a steady wind W, with W_par and W_perp its components along the course and across
+it (to the right), the ground velocity v e(theta) is the air vector plus W, and
+
+    a = k a_air + c omega,    k = V_air / (v - W_par),    c = v W_perp / (v - W_par),
+    V_air = sqrt((v - W_par)^2 + W_perp^2)
+
+(a_air the airspeed's rate): a turn into the wind slows the ground speed at a held airspeed, a turn downwind
+speeds it up.  The QP then solves for u_air = [a_air, omega] with u = T u_air, T = [[k, c], [0, 1]]: each row
+E u <= c becomes (E T) u_air <= c, the box is on a_air (a_min at the airspeed), and the command sent is T u_air.
+The rows are the same conditions on the same u, so their proof is unchanged; what changes is that the box is
+what the aircraft can do in the turn, where a box on a itself asks a turn into the wind for ground-speed rates
+beyond reach (``docs/aircraft-scale.md``).  The speed row then involves omega: the projection keeps it hard, the
+relaxation keeps it by a heavy penalty (``controller.qp.SPEED_SLACK_WEIGHT``).  W is the steady wind of the
+plant's configuration, the one its autopilot flies with.
+
 Shapes: N agents; commands and residuals (N, 2) = [a, omega]; speeds and courses (N,).
 """
 
@@ -53,6 +69,10 @@ from controller.config import ConfigError, check_fields, check_finite
 from controller.geometry import wrap_angle
 from controller.hocbf import INACTIVE_RHS
 from controller.qp import QpRows
+
+#: The air-relative speed along the course, v - W_par [m/s], is taken as at least this (an aircraft that the
+#: wind carries backwards along its course is outside the model; the clamp keeps k and c finite).
+MIN_AIR_ALONG_M_S = 1.0
 
 
 @dataclass(frozen=True)
@@ -99,9 +119,16 @@ class InputModel:
     a_min_m_s2: tuple[float, ...]
     a_rate_m_s3: float = 0.0
     omega_rate_rad_s2: float = 0.0
+    #: The steady wind the inner loop flies in, towards north and east [m/s] (the autopilot's estimate).
+    wind_ned_m_s: tuple[float, float] = (0.0, 0.0)
+    #: True: the box is on the air-relative acceleration and the rows see the turn's share of the ground
+    #: speed's rate in that wind (:meth:`coupling`, module docstring); False: the box is on a itself.
+    air_relative: bool = False
 
     def __post_init__(self) -> None:
         check_finite("a_max_m_s2", self.a_max_m_s2)
+        if len(self.wind_ned_m_s) != 2 or not np.all(np.isfinite(self.wind_ned_m_s)):
+            raise ConfigError(f"wind_ned_m_s must be two finite numbers [m/s], got {list(self.wind_ned_m_s)}")
         check_finite("omega_max_rad_s", self.omega_max_rad_s)
         check_finite("a_rate_m_s3", self.a_rate_m_s3, zero_ok=True)
         check_finite("omega_rate_rad_s2", self.omega_rate_rad_s2, zero_ok=True)
@@ -134,6 +161,54 @@ class InputModel:
         lo = np.where(limited, np.maximum(lo, prev - step), lo)
         hi = np.where(limited, np.minimum(hi, prev + step), hi)
         return lo, hi
+
+    def ground_accel_limit(self, v_min_m_s: float) -> float:
+        """The largest |a| [m/s^2] a command of this box can ask of the ground speed at speeds >= ``v_min_m_s``
+        (a_max at k = 1 and c = 0 unless ``air_relative``): k a_max + |c| omega_max at their largest, in a wind
+        across the course at the slowest speed."""
+        if not self.air_relative:
+            return self.a_max_m_s2
+        wind = float(np.hypot(*self.wind_ned_m_s))
+        along = max(v_min_m_s - wind, MIN_AIR_ALONG_M_S)
+        return float(np.hypot(along, wind) / along * self.a_max_m_s2
+                     + v_min_m_s * wind / along * self.omega_max_rad_s)
+
+    def coupling(self, speed_m_s: np.ndarray, course_rad: np.ndarray) -> AirCoupling:
+        """How ground acceleration, air-relative acceleration and course rate are tied in the steady wind, for
+        ground speeds and courses (N,) (module docstring)."""
+        wn, we = self.wind_ned_m_s
+        cos_c, sin_c = np.cos(course_rad), np.sin(course_rad)
+        w_along = wn * cos_c + we * sin_c
+        w_across = -wn * sin_c + we * cos_c
+        along = np.maximum(speed_m_s - w_along, MIN_AIR_ALONG_M_S)
+        airspeed = np.hypot(along, w_across)
+        return AirCoupling(airspeed / along, speed_m_s * w_across / along, airspeed)
+
+
+@dataclass(frozen=True)
+class AirCoupling:
+    """a = k a_air + c omega per agent: ``k`` (N,) [-], ``c`` (N,) [m/s] and the airspeed (N,) [m/s] of the
+    steady-wind model (module docstring); u = T u_air with T = [[k, c], [0, 1]]."""
+
+    k: np.ndarray
+    c: np.ndarray
+    airspeed_m_s: np.ndarray
+
+    def to_air(self, u: np.ndarray) -> np.ndarray:
+        """Commands [a, omega] (N, 2) as [a_air, omega]."""
+        return np.stack([(u[:, 0] - self.c * u[:, 1]) / self.k, u[:, 1]], axis=1)
+
+    def to_ground(self, u_air: np.ndarray) -> np.ndarray:
+        """Commands [a_air, omega] (N, 2) as [a, omega]."""
+        return np.stack([self.k * u_air[:, 0] + self.c * u_air[:, 1], u_air[:, 1]], axis=1)
+
+    def rows(self, rows: QpRows) -> QpRows:
+        """Rows E u <= c on u = [a, omega] as (E T) u_air <= c."""
+        def sheared(e: np.ndarray, k: np.ndarray, c: np.ndarray) -> np.ndarray:
+            return np.stack([e[..., 0] * k, e[..., 1] + e[..., 0] * c], axis=-1)
+
+        return dataclasses.replace(rows, collision_e=sheared(rows.collision_e, self.k[:, None], self.c[:, None]),
+                                   speed_e=sheared(rows.speed_e, self.k, self.c))
 
 
 @dataclass(frozen=True)

@@ -15,7 +15,9 @@ of every active set (u_nom itself, its projection onto each row's line, each int
 keeps the feasible ones and takes the nearest: the optimum is always among them.  It is batched over agents.
 
 Priorities when the rows are jointly infeasible: the box is physics and the speed row keeps the aircraft out of
-a stall, so both stay hard.  If even the speed row cannot be met inside the box it is tightened to the box
+a stall, so both stay hard (a speed row that involves omega, on the air-relative input of
+``controller.disturbance_observer``, is kept by the penalty ``SPEED_SLACK_WEIGHT`` instead: the relaxation's
+hard set must be a rectangle).  If even the speed row cannot be met inside the box it is tightened to the box
 (full acceleration towards the centre speed; counted).  Then only the collision rows are relaxed, with slack
 s >= 0 at a heavy quadratic penalty rho_k = ``slack_penalty`` times the row's weight (``QpRows.collision_weight``):
 
@@ -142,8 +144,31 @@ def tighten_speed_row(rows: QpRows, params: QpParams) -> tuple[np.ndarray, np.nd
     lo, hi = input_box(rows, params)
     es = rows.speed_e[:, 0]
     reach = np.where(es > 0, es * lo[:, 0], es * hi[:, 0])  # smallest e_s u over the box
+    if np.any(rows.speed_e[:, 1] != 0.0):  # a speed row on the air-relative input involves omega too
+        ew = rows.speed_e[:, 1]
+        reach = reach + np.where(ew > 0, ew * lo[:, 1], ew * hi[:, 1])
     tightened = rows.speed_c < reach
     return np.where(tightened, reach, rows.speed_c), tightened
+
+
+def speed_lhs(speed_e: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """e_s u (N,) of speed rows (N, 2) at inputs (N, 2); the omega term only where a row has one."""
+    lhs = speed_e[:, 0] * u[:, 0]
+    if np.any(speed_e[:, 1] != 0.0):
+        lhs = lhs + speed_e[:, 1] * u[:, 1]
+    return lhs
+
+
+def soft_speed_rows(coll_e: np.ndarray, coll_c: np.ndarray, speed_e: np.ndarray, speed_c: np.ndarray,
+                    weight: np.ndarray) -> tuple[np.ndarray, ...]:
+    """For the relaxation, whose hard set must be a rectangle: a speed row that involves omega (N, 2) becomes
+    one more collision row with weight ``SPEED_SLACK_WEIGHT``, and its hard row an empty one.  Returns the
+    collision rows (N, K + 1, 2), (N, K + 1), the speed rows (N, 2), (N,) and the weights (N, K + 1)."""
+    soft = speed_e[:, 1] != 0.0
+    e = np.concatenate([coll_e, np.where(soft[:, None], speed_e, 0.0)[:, None, :]], axis=1)
+    c = np.concatenate([coll_c, np.where(soft, speed_c, 0.0)[:, None]], axis=1)
+    w = np.concatenate([weight, np.full((weight.shape[0], 1), SPEED_SLACK_WEIGHT)], axis=1)
+    return e, c, np.where(soft[:, None], 0.0, speed_e), np.where(soft, 0.0, speed_c), w
 
 
 @functools.lru_cache(maxsize=64)
@@ -290,6 +315,9 @@ SLACK_STEP_TOL = 1e-12
 #: more as one numpy batch: numpy's fixed cost per operation (a few us) is paid once for a batch, but a batch of
 #: few agents is all fixed cost.
 SCALAR_MAX_AGENTS = 8
+#: Slack weight, relative to a UAV-pair row, of a speed row that involves omega (rows on the air-relative
+#: input): the relaxation keeps a rectangle as its hard set, so such a row is kept by this penalty instead.
+SPEED_SLACK_WEIGHT = 1e4
 #: Round-off the box QP allows a candidate outside its rectangle [m/s^2, rad/s].
 BOX_TOL = 1e-12
 
@@ -687,7 +715,7 @@ class ExactQp:
         lhs = e[..., 0] * u_nom[:, 0:1] + e[..., 1] * u_nom[:, 1:2]
         keep = (
             np.all(lhs <= c + FEAS_TOL * (1.0 + np.abs(c)), axis=1)
-            & (rows.speed_e[:, 0] * u_nom[:, 0] <= speed_c + FEAS_TOL * (1.0 + np.abs(speed_c)))
+            & (speed_lhs(rows.speed_e, u_nom) <= speed_c + FEAS_TOL * (1.0 + np.abs(speed_c)))
             & np.all((u_nom >= lo) & (u_nom <= hi), axis=1)
         )
         u = u_nom.copy()
@@ -724,8 +752,13 @@ class ExactQp:
         """The exact penalised-slack QP of the agents ``bad``."""
         w = np.ones(rows.collision_c.shape) if rows.collision_weight is None else rows.collision_weight
         box = None if rows.box_lo is None else tuple(b[bad] for b in input_box(rows, self.params))
-        return relax_exact(u_nom[bad], rows.collision_e[bad], rows.collision_c[bad], rows.speed_e[bad], speed_c[bad],
-                           w[bad], self.params, box, self.scalar_max_agents)
+        e, c, es, cs, w = rows.collision_e[bad], rows.collision_c[bad], rows.speed_e[bad], speed_c[bad], w[bad]
+        if not np.any(es[:, 1] != 0.0):
+            return relax_exact(u_nom[bad], e, c, es, cs, w, self.params, box, self.scalar_max_agents)
+        u, _ = relax_exact(u_nom[bad], *soft_speed_rows(e, c, es, cs, w), self.params, box, self.scalar_max_agents)
+        live = np.any(e != 0.0, axis=2)
+        viol = np.maximum(np.einsum("nkd,nd->nk", e, u) - c, 0.0) * live
+        return u, viol.max(axis=1, initial=0.0)
 
 
 class OsqpQp:

@@ -68,9 +68,10 @@ def input_model_params(s: Scenario) -> InputModel | None:
     m, b = s.input_model, s.bounds
     if s.method != DOB_METHOD or m is None:
         return None
+    wind = (s.jsbsim.wind_north_m_s, s.jsbsim.wind_east_m_s)
     return InputModel(a_max_m_s2=b.a_max_m_s2, omega_max_rad_s=b.omega_max_rad_s,
                       a_min_speed_m_s=m.a_min_speed_m_s, a_min_m_s2=m.a_min_m_s2, a_rate_m_s3=m.a_rate_m_s3,
-                      omega_rate_rad_s2=m.omega_rate_rad_s2)
+                      omega_rate_rad_s2=m.omega_rate_rad_s2, wind_ned_m_s=wind, air_relative=m.air_relative)
 
 
 def assumed_bounds(s: Scenario) -> tuple[float, float]:
@@ -170,8 +171,9 @@ def staleness_params(s: Scenario) -> StalenessParams:
 
 def command_limits(s: Scenario) -> CommandLimits:
     """What a plant endpoint accepts from its agent."""
-    b = s.bounds
-    return CommandLimits(b.a_max_m_s2, b.omega_max_rad_s, b.v_min_m_s, b.v_max_m_s)
+    b, model = s.bounds, input_model_params(s)
+    a_limit = b.a_max_m_s2 if model is None else model.ground_accel_limit(b.v_min_m_s)
+    return CommandLimits(a_limit, b.omega_max_rad_s, b.v_min_m_s, b.v_max_m_s)
 
 
 def tick_clock(s: Scenario) -> TickClock:

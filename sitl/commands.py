@@ -63,7 +63,8 @@ def _table(summary: dict[str, Any]) -> str:
         ("min separation (D_s)", f"{_fmt(s['min_separation_m'], '.3f', ' m')} ({s['d_s_m']} m)"),
         ("min obstacle clearance", _fmt(s["min_obstacle_clearance_m"], ".3f", " m")),
         ("collisions", _fmt(s["collisions"], "d")),
-        ("max |a| / a_max", f"{_fmt(s['max_abs_a_cmd'], '.3f')} / {s['a_max']}"),
+        ("max |a| / a_max", f"{_fmt(s['max_abs_a_cmd'], '.3f')} / {s['a_max']}" + (
+            "" if s.get("max_abs_a_air_cmd") is None else f" (through the air {s['max_abs_a_air_cmd']:.3f})")),
         ("max |omega| / omega_max", f"{_fmt(s['max_abs_omega_cmd'], '.3f')} / {s['omega_max']}"),
         ("speed range", f"{_fmt(s['speed_min_m_s'], '.3f')} .. {_fmt(s['speed_max_m_s'], '.3f', ' m/s')}"),
         ("input / speed violations", f"{_fmt(s['input_violations'], 'd')} / {_fmt(s['speed_violations'], 'd')}"),

@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 
-from sitl.builders import hocbf_params
+from sitl.builders import hocbf_params, input_model_params
 from sitl.outputs import write_text_atomic
 from sitl.run import RunLog
 from sitl.safety import safety_trace
@@ -18,6 +18,10 @@ from sitl.tables import DOB_METHOD
 
 #: Tolerance of the bound checks (numerical round-off, not a margin).
 BOUND_TOL = 1e-9
+#: Tolerance of the check of an air-relative command against its box [m/s^2]: the agent took the command through
+#: the air at the state of its telemetry (float32 over MAVLink), the summary at the plant's float64 state; the two
+#: differ by up to 1e-7 m/s^2 (jsbsim_5uav_tight_weather).
+AIR_BOUND_TOL = 1e-6
 #: Window over which the formation error is averaged at the end of a run [s].
 FORMATION_WINDOW_S = 5.0
 
@@ -60,11 +64,11 @@ def _finite_or_none(x: float) -> float | None:
 
 #: Summary fields computed from flown samples: None in the summary of a run that flew none.
 FLOWN_FIELDS = (
-    "min_separation_m", "min_obstacle_clearance_m", "collisions", "max_abs_a_cmd", "max_abs_omega_cmd",
-    "input_violations", "speed_min_m_s", "speed_max_m_s", "speed_violations", "final_formation_error_m",
-    "mean_formation_error_last_5s_m", "observer_converged_s", "observer_settled_s", "qp_solve_us_p50",
-    "qp_solve_us_p99", "qp_infeasible_count", "rows_active_fraction", "rows_active_s", "max_slack",
-    "nonfinite_inputs", "real_time_factor",
+    "min_separation_m", "min_obstacle_clearance_m", "collisions", "max_abs_a_cmd", "max_abs_a_air_cmd",
+    "max_abs_omega_cmd", "input_violations", "speed_min_m_s", "speed_max_m_s", "speed_violations",
+    "final_formation_error_m", "mean_formation_error_last_5s_m", "observer_converged_s", "observer_settled_s",
+    "qp_solve_us_p50", "qp_solve_us_p99", "qp_infeasible_count", "rows_active_fraction", "rows_active_s",
+    "max_slack", "nonfinite_inputs", "real_time_factor",
 )
 
 
@@ -80,6 +84,18 @@ def _unflown(s: Scenario, log: RunLog, method: str | None, plant: str | None) ->
     }
 
 
+def _air_relative_a(s: Scenario, log: RunLog, k: int) -> np.ndarray | None:
+    """Where the input box is on the acceleration through the air (``input_model.air_relative``), the commands'
+    air-relative part at the state they were sent from, (k, N) [m/s^2]
+    (``controller.disturbance_observer.AirCoupling``); None where the box is on the command itself."""
+    model = input_model_params(s)
+    if model is None or not model.air_relative:
+        return None
+    coupling = model.coupling(log.speed_m_s[:k].ravel(), log.course_rad[:k].ravel())
+    u = np.stack([log.a_cmd[:k].ravel(), log.omega_cmd[:k].ravel()], axis=1)
+    return coupling.to_air(u)[:, 0].reshape(log.a_cmd[:k].shape)
+
+
 def summarize(s: Scenario, log: RunLog, method: str | None = None, plant: str | None = None) -> dict[str, Any]:
     """The summary dict of DESIGN section 5, plus a few fields this stack adds.  Only flown samples count: state
     rows 0..ticks_done and tick rows 0..ticks_done - 1; a log with no state row gives :func:`_unflown`."""
@@ -93,6 +109,8 @@ def summarize(s: Scenario, log: RunLog, method: str | None = None, plant: str | 
     safety = safety_trace(log, s.safety.d_s_m, obst.centre_m, obst.safe_radius_m)
     sep, clear = safety.min_separation_m, safety.clearance_m
     a_cmd, w_cmd = log.a_cmd[:k], log.omega_cmd[:k]
+    a_air = _air_relative_a(s, log, k)
+    a_box, a_tol = (a_cmd, BOUND_TOL) if a_air is None else (a_air, AIR_BOUND_TOL)
     speed = log.speed_m_s[: k + 1]
     after = t >= s.transient_s
     lo, hi = s.bounds.v_min_m_s, s.bounds.v_max_m_s
@@ -121,8 +139,9 @@ def summarize(s: Scenario, log: RunLog, method: str | None = None, plant: str | 
         "max_abs_omega_cmd": float(np.max(np.abs(w_cmd))) if k else 0.0,
         "a_max": s.bounds.a_max_m_s2,
         "omega_max": s.bounds.omega_max_rad_s,
+        "max_abs_a_air_cmd": None if a_air is None else (float(np.max(np.abs(a_air))) if k else 0.0),
         "input_violations": int(
-            np.sum(np.abs(a_cmd) > s.bounds.a_max_m_s2 + BOUND_TOL)
+            np.sum(np.abs(a_box) > s.bounds.a_max_m_s2 + a_tol)
             + np.sum(np.abs(w_cmd) > s.bounds.omega_max_rad_s + BOUND_TOL)
         ),
         "speed_min_m_s": float(speed.min()),

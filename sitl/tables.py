@@ -77,6 +77,9 @@ class InputModelSpec:
     a_min_m_s2: tuple[float, ...]
     a_rate_m_s3: float = 0.0
     omega_rate_rad_s2: float = 0.0
+    air_relative: bool = False
+    """True: the box is on the acceleration through the air (a_min at the airspeed) in the plant's steady wind,
+    and the rows see the turn's share of the ground speed's rate (``controller.disturbance_observer``)."""
 
 
 @dataclass(frozen=True)

@@ -180,11 +180,106 @@ def test_input_model_box_is_speed_dependent_rate_limited_and_never_empty():
     ("a_min_speed_m_s", (20.0, 15.0), "increasing"),
     ("a_min_m_s2", (-0.5,), "one value per"),
     ("a_rate_m_s3", -1.0, "a_rate_m_s3"),
+    ("wind_ned_m_s", (float("nan"), 0.0), "wind_ned_m_s"),
 ])
 def test_input_model_refuses_a_model_that_does_not_fit(field, value, fragment):
     good = InputModel(1.0, 0.35, (15.0, 28.0), (-0.6, -1.0))
     with pytest.raises(ConfigError, match=fragment.replace("[", r"\[").replace("]", r"\]")):
         dataclasses.replace(good, **{field: value})
+
+
+def random_turns_in_wind(rng: np.random.Generator, n: int) -> tuple[InputModel, np.ndarray, np.ndarray, np.ndarray]:
+    """An air-relative input model in a 7 m/s wind from the south-west, and n random ground speeds, courses and
+    air-relative inputs [a_air, omega] inside its box."""
+    model = InputModel(1.0, 0.35, (14.0, 28.0), (-0.3, -1.0), wind_ned_m_s=(5.0, 5.0), air_relative=True)
+    speed = rng.uniform(14.0, 28.0, n)
+    course = rng.uniform(-np.pi, np.pi, n)
+    u_air = np.stack([rng.uniform(-1.0, 1.0, n), rng.uniform(-0.35, 0.35, n)], axis=1)
+    return model, speed, course, u_air
+
+
+def test_air_relative_input_gives_the_airspeed_rate_of_the_turn_in_steady_wind():
+    """a = k a_air + c omega: flying the ground speed's rate a and the course rate omega in the steady wind W,
+    the airspeed |v e(theta) - W| changes at a_air.  The check is a central difference of that airspeed, written
+    from the velocity vectors, not from k and c."""
+    rng = np.random.default_rng(21)
+    model, speed, course, u_air = random_turns_in_wind(rng, 500)
+    coupling = model.coupling(speed, course)
+    u = coupling.to_ground(u_air)
+    wind = np.array(model.wind_ned_m_s)
+
+    def airspeed(dt_s: float) -> np.ndarray:
+        v, th = speed + u[:, 0] * dt_s, course + u[:, 1] * dt_s
+        return np.hypot(v * np.cos(th) - wind[0], v * np.sin(th) - wind[1])
+
+    h = 1e-5
+    np.testing.assert_allclose(airspeed(0.0), coupling.airspeed_m_s, rtol=1e-12)
+    np.testing.assert_allclose((airspeed(h) - airspeed(-h)) / (2 * h), u_air[:, 0], atol=1e-6)
+    np.testing.assert_allclose(coupling.to_air(u), u_air, atol=1e-12)
+    # a turn downwind speeds the ground speed up at a held airspeed, a turn into the wind slows it
+    across = -wind[0] * np.sin(course) + wind[1] * np.cos(course)
+    assert np.all(np.sign(coupling.c) == np.sign(across))
+    # the plant's command limit covers every ground acceleration the box can ask for
+    assert np.abs(u[:, 0]).max() <= model.ground_accel_limit(14.0)
+    assert np.abs(u[:, 0]).max() > model.a_max_m_s2 + 1.0
+
+
+def test_air_relative_rows_in_calm_air_are_the_same_bits():
+    rng = np.random.default_rng(22)
+    model = InputModel(1.0, 0.35, (14.0, 28.0), (-0.3, -1.0), air_relative=True)
+    speed, course = rng.uniform(14.0, 28.0, 50), rng.uniform(-np.pi, np.pi, 50)
+    rows = QpRows(rng.normal(size=(50, 3, 2)), rng.normal(size=(50, 3)),
+                  np.column_stack([rng.normal(size=50), np.zeros(50)]), rng.normal(size=50))
+    coupling = model.coupling(speed, course)
+    sheared = coupling.rows(rows)
+    assert np.array_equal(sheared.collision_e, rows.collision_e) and np.array_equal(sheared.speed_e, rows.speed_e)
+    assert np.array_equal(coupling.airspeed_m_s, speed)
+    u = rng.normal(size=(50, 2))
+    assert np.array_equal(coupling.to_air(u), u) and np.array_equal(coupling.to_ground(u), u)
+    assert model.ground_accel_limit(14.0) == model.a_max_m_s2  # no wind: the ground acceleration is a_air
+
+
+def test_rows_on_the_air_relative_input_exact_solver_matches_osqp():
+    """Rows sheared onto [a_air, omega] (the speed row then involves omega): the exact solver's projection and
+    its relaxation (the speed row kept by SPEED_SLACK_WEIGHT, not by the rectangle) against OSQP's, whose speed
+    row is hard."""
+    rng = np.random.default_rng(23)
+    params = QpParams(1.0, 0.35, slack_penalty=50.0)
+    model, speed, course, _ = random_turns_in_wind(rng, 1500)
+    coupling = model.coupling(speed, course)
+    n = 1500
+    lo = np.stack([rng.uniform(-1.0, 0.5, n), rng.uniform(-0.35, 0.2, n)], axis=1)
+    hi = np.minimum(lo + rng.uniform(0.05, 2.0, (n, 2)), [1.0, 0.35])
+    rows = coupling.rows(QpRows(rng.normal(size=(n, 3, 2)), rng.normal(size=(n, 3)) + 1.0,
+                                np.column_stack([rng.normal(size=n), np.zeros(n)]), rng.uniform(0.5, 3.0, n),
+                                box_lo=lo, box_hi=hi))
+    u_nom = np.stack([rng.uniform(-2.0, 2.0, n), rng.uniform(-0.7, 0.7, n)], axis=1)
+    assert np.all(rows.speed_e[:, 1] != 0.0)
+    exact, ref = ExactQp(params).solve(u_nom, rows), OsqpQp(params).solve(u_nom, rows)
+    assert np.array_equal(exact.infeasible, ref.infeasible)
+    assert (~exact.infeasible).sum() > 300 and exact.infeasible.sum() > 100
+    np.testing.assert_allclose(exact.u, ref.u, atol=1e-4)
+    assert np.all(exact.u >= rows.box_lo - 1e-12) and np.all(exact.u <= rows.box_hi + 1e-12)
+    from controller.qp import speed_lhs, tighten_speed_row
+
+    speed_c, _ = tighten_speed_row(rows, params)
+    over = speed_lhs(rows.speed_e, exact.u) - speed_c
+    assert np.all(over[~exact.infeasible] <= 1e-9 * (1.0 + np.abs(speed_c[~exact.infeasible])))  # hard
+    # relaxed: kept by the penalty rho = slack_penalty * SPEED_SLACK_WEIGHT = 5e5 here (1e8 in the scenarios), to
+    # about |u - u_nom| / rho
+    assert np.all(over <= 1e-4)
+
+
+def test_speed_row_with_an_omega_term_is_tightened_to_the_best_corner_of_the_box():
+    from controller.qp import tighten_speed_row
+
+    params = QpParams(1.0, 0.35)
+    lo, hi = np.array([[-0.3, -0.35]]), np.array([[1.0, 0.2]])
+    rows = QpRows(np.zeros((1, 0, 2)), np.zeros((1, 0)), np.array([[-2.0, 3.0]]), np.array([-10.0]),
+                  box_lo=lo, box_hi=hi)
+    speed_c, tightened = tighten_speed_row(rows, params)
+    corners = np.array([[a, w] for a in (lo[0, 0], hi[0, 0]) for w in (lo[0, 1], hi[0, 1])])
+    assert tightened[0] and speed_c[0] == pytest.approx((corners @ rows.speed_e[0]).min(), abs=1e-15)
 
 
 def random_box_problems(rng: np.random.Generator, n: int, k: int, params: QpParams) -> tuple[np.ndarray, QpRows]:
@@ -342,3 +437,53 @@ def test_obstacle_rows_with_their_own_k4_keep_their_condition_and_leave_pair_row
     for a_, b_ in zip(pair_rows(p_i, v_i, th_i, p_j[:, None], v_j[:, None], th_j[:, None], valid, params),
                       pair_rows(p_i, v_i, th_i, p_j[:, None], v_j[:, None], th_j[:, None], valid, PARAMS), strict=True):
         np.testing.assert_array_equal(a_, b_)
+
+
+def fly_tight_weather(air_relative: bool, wind_east_m_s: float, ticks: int) -> tuple[list[tuple], object]:
+    """``ticks`` control steps of jsbsim_5uav_tight_weather's controllers on a plant that follows each command
+    exactly: per tick the commands sent (N, 2) with the speeds and courses (N,) they were sent at, and the
+    scenario flown."""
+    from pathlib import Path
+
+    from controller.agent import Measurement
+    from controller.neighbours import sense_uavs
+    from sitl.builders import build_controller
+    from sitl.scenario import load_scenario
+
+    s = load_scenario(Path(__file__).resolve().parent.parent / "scenarios" / "jsbsim_5uav_tight_weather.toml",
+                      sets=(f"input_model.air_relative={str(air_relative).lower()}",
+                            f"jsbsim.wind_east_m_s={wind_east_m_s}"))
+    ctrl = build_controller(s)
+    x0 = s.initial_state()
+    pos, spd, crs = x0[:, :2].copy(), x0[:, 2].copy(), x0[:, 3].copy()
+    state = ctrl.initial_state(pos, spd, crs, 0.0)
+    sent = []
+    for _ in range(ticks):
+        meas = Measurement(pos, spd, crs, sense_uavs(pos, spd, crs, s.safety.sensing_radius_m), s.obstacles())
+        state, out = ctrl.act(state, meas, s.control_dt_s)
+        sent.append((out.u, spd, crs))
+        spd = spd + s.control_dt_s * out.u[:, 0]
+        pos = pos + s.control_dt_s * spd[:, None] * np.stack([np.cos(crs), np.sin(crs)], axis=1)
+        crs = crs + s.control_dt_s * out.u[:, 1]
+    return sent, s
+
+
+def test_air_relative_controller_in_calm_air_sends_the_same_bits():
+    plain, _ = fly_tight_weather(False, 0.0, 60)
+    air, _ = fly_tight_weather(True, 0.0, 60)
+    assert all(np.array_equal(a[0], b[0]) for a, b in zip(plain, air, strict=True))
+
+
+def test_air_relative_controller_in_wind_sends_ground_rates_whose_air_part_is_in_the_box():
+    from sitl.builders import command_limits, input_model_params
+
+    sent, s = fly_tight_weather(True, 6.0, 60)
+    plain, _ = fly_tight_weather(False, 6.0, 60)
+    model, limits = input_model_params(s), command_limits(s)
+    assert model.air_relative and model.wind_ned_m_s == (0.0, 6.0)
+    for u, spd, crs in sent:
+        coupling = model.coupling(spd, crs)
+        a_air = coupling.to_air(u)[:, 0]
+        assert np.all(a_air >= model.a_min(coupling.airspeed_m_s) - 1e-9) and np.all(a_air <= model.a_max_m_s2 + 1e-9)
+        assert np.all(np.abs(u[:, 0]) <= limits.a_max_m_s2) and np.all(np.abs(u[:, 1]) <= s.bounds.omega_max_rad_s)
+    assert not all(np.array_equal(a[0], b[0]) for a, b in zip(plain, sent, strict=True))  # the wind is seen

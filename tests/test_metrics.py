@@ -143,3 +143,29 @@ def test_residual_columns_in_one_batch_give_the_numbers_of_one_column_at_a_time(
     assert got == want
     assert _residual_channel(x[:, :3], bound[:, :3]) == _one_column(x[:, :3], bound[:, :3])  # all samples pooled
     assert got[3]["max_over_bound"] is None and got[4] == {"samples": 0} and got[1]["samples"] == 399
+
+
+def test_input_violations_of_an_air_relative_box_count_the_part_through_the_air():
+    """With ``input_model.air_relative`` the box bounds the command's part through the air: a ground-speed rate
+    beyond a_max that a turn in the wind explains is no violation, an air-relative part beyond a_max is."""
+    from sitl.builders import input_model_params
+
+    s = load_scenario(SCENARIOS / "jsbsim_5uav_tight_weather.toml",
+                      ("input_model.air_relative=true", "duration_s=0.1"))
+    n, k = s.n_uav, s.n_ticks
+    log = RunLog.allocate(k, n)
+    rng = np.random.default_rng(5)
+    log.speed_m_s[:] = rng.uniform(16.0, 24.0, (k + 1, n))
+    log.course_rad[:] = rng.uniform(-np.pi, np.pi, (k + 1, n))
+    log.ticks_done = k
+    coupling = input_model_params(s).coupling(log.speed_m_s[:k].ravel(), log.course_rad[:k].ravel())
+    u_air = np.stack([np.full(k * n, s.bounds.a_max_m_s2), np.full(k * n, s.bounds.omega_max_rad_s)], axis=1)
+    u_air[0, 0] = s.bounds.a_max_m_s2 + 0.01  # one command beyond the box
+    u = coupling.to_ground(u_air)
+    log.a_cmd[:], log.omega_cmd[:] = u[:, 0].reshape(k, n), u[:, 1].reshape(k, n)
+    summary = summarize(s, log)
+    assert summary["max_abs_a_cmd"] > s.bounds.a_max_m_s2 + 1.0  # the turns' share of the ground speed's rate
+    assert summary["input_violations"] == 1
+    assert summary["max_abs_a_air_cmd"] == pytest.approx(s.bounds.a_max_m_s2 + 0.01)
+    plain = summarize(dataclasses.replace(s, input_model=dataclasses.replace(s.input_model, air_relative=False)), log)
+    assert plain["max_abs_a_air_cmd"] is None and plain["input_violations"] > k * n // 2
