@@ -567,8 +567,14 @@ def relax_batched(
         if done.all():
             break
     u = np.clip(u, lo, hi)  # the rectangle test of _box_qp allows round-off; the box itself is exact
+    return u, max_violation(coll_e, coll_c, u)
+
+
+def max_violation(coll_e: np.ndarray, coll_c: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """The largest violation max(0, E_k u - c_k) over the live collision rows (N, K, 2), (N, K) at u (N, 2): (N,)."""
+    live = np.any(coll_e != 0.0, axis=2)
     viol = np.maximum(np.einsum("nkd,nd->nk", coll_e, u) - coll_c, 0.0) * live
-    return u, viol.max(axis=1, initial=0.0)
+    return viol.max(axis=1, initial=0.0)
 
 
 def _box_qp(q: np.ndarray, b: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
@@ -756,9 +762,7 @@ class ExactQp:
         if not np.any(es[:, 1] != 0.0):
             return relax_exact(u_nom[bad], e, c, es, cs, w, self.params, box, self.scalar_max_agents)
         u, _ = relax_exact(u_nom[bad], *soft_speed_rows(e, c, es, cs, w), self.params, box, self.scalar_max_agents)
-        live = np.any(e != 0.0, axis=2)
-        viol = np.maximum(np.einsum("nkd,nd->nk", e, u) - c, 0.0) * live
-        return u, viol.max(axis=1, initial=0.0)
+        return u, max_violation(e, c, u)  # of the collision rows only
 
 
 class OsqpQp:
