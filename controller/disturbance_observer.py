@@ -163,9 +163,9 @@ class InputModel:
         return lo, hi
 
     def ground_accel_limit(self, v_min_m_s: float) -> float:
-        """The largest |a| [m/s^2] a command of this box can ask of the ground speed at speeds >= ``v_min_m_s``
-        (a_max at k = 1 and c = 0 unless ``air_relative``): k a_max + |c| omega_max at their largest, in a wind
-        across the course at the slowest speed."""
+        """A bound [m/s^2] of the |a| a command of this box can ask of the ground speed, on every course, at
+        ``v_min_m_s`` and at speeds somewhat below it (a_max unless ``air_relative``): k a_max + |c| omega_max with
+        k and c each taken at |W_par| = |W_perp| = |W|, which no course reaches at once."""
         if not self.air_relative:
             return self.a_max_m_s2
         wind = float(np.hypot(*self.wind_ned_m_s))
