@@ -189,17 +189,13 @@ class FormationController:
         agent that senses most obstacles needs); speed row (``hocbf``: other bounds than the parameters', e.g. an
         observer's error bound)."""
         hp = self.params.hocbf if hocbf is None else hocbf
-        n, k, m = speed_m_s.shape[0], sensed.speed_m_s.shape[1], obstacles.m
+        n, k = speed_m_s.shape[0], sensed.speed_m_s.shape[1]
         sensed_ok = sensed.valid & np.isfinite(sensed.speed_m_s + sensed.course_rad) & np.isfinite(
             sensed.position_m[..., 0] + sensed.position_m[..., 1]
         )
-        seen = obstacles.sensed(position_m, self.params.sensing_radius_m)  # (N, M)
-        o_centre, o_safe = obstacles.centre_m[None], obstacles.safe_radius_m[None]
-        m_seen = int(seen.sum(axis=1).max(initial=0))
-        if m_seen < m:  # each agent's sensed obstacles in m_seen slots (index order), not all M: O(N) at scale
-            pick = np.argsort(~seen, axis=1, kind="stable")[:, :m_seen]
-            o_centre, o_safe = obstacles.centre_m[pick], obstacles.safe_radius_m[pick]
-            seen, m = np.take_along_axis(seen, pick, axis=1), m_seen
+        # each agent's sensed obstacles in as many slots as the one that senses most needs, not all M: O(N) at scale
+        pick, seen = obstacles.sensed_slots(position_m, self.params.sensing_radius_m)
+        o_centre, o_safe, m = obstacles.centre_m[pick], obstacles.safe_radius_m[pick], pick.shape[1]
         # one body axis: K sensed UAVs (half of the pair's k5 term) then M obstacles (v = 0, full k5 term)
         p_o = np.empty((n, k + m, 2))
         p_o[:, :k] = np.where(sensed_ok[..., None], sensed.position_m, 0.0)

@@ -40,23 +40,27 @@ class Obstacles:
         d = position_m[:, None, :] - self.centre_m[None, :, :]
         return np.hypot(d[..., 0], d[..., 1]) - self.safe_radius_m[None, :]
 
-    def sensed(self, position_m: np.ndarray, radius_m: float) -> np.ndarray:
-        """Obstacles whose safety circle comes within ``radius_m`` of each agent: (N, M) bool.
+    def sensed_slots(self, position_m: np.ndarray, radius_m: float) -> tuple[np.ndarray, np.ndarray]:
+        """The obstacles whose safety circle comes within ``radius_m`` of each agent, in as many slots as the agent
+        that senses most needs: their indices (N, S), in index order, and ``seen`` (N, S) bool.  A row with fewer
+        holds the lowest indices it does not sense in its last slots, with ``seen`` False (what a stable sort of
+        the not-sensed flags gives).
 
         From ``GRID_MIN_PAIRS`` agent-obstacle pairs on, only the obstacles in the 3 x 3 cells of a grid of
         (``radius_m`` + the largest safe radius) around each agent are measured (the same clearance, so the same
         answer), which keeps the cost O(N) instead of O(N M)."""
         n, m = position_m.shape[0], self.m
         if n * m < GRID_MIN_PAIRS or not np.all(np.isfinite(self.centre_m)):
-            return self.clearance_m(position_m) < radius_m
+            seen = self.clearance_m(position_m) < radius_m
+            slots = int(seen.sum(axis=1).max(initial=0))
+            pick = np.argsort(~seen, axis=1, kind="stable")[:, :slots]
+            return pick, np.take_along_axis(seen, pick, axis=1)
+        from controller.grid_search import sensed_slots
+
         cell_m = radius_m + float(self.safe_radius_m.max())
         # the obstacles near each agent and |p - c| (inf beyond radius + D_sO)
         ids, dist = _grid_query(self.centre_m, position_m, cell_m, radius_m + self.safe_radius_m)
-        near = dist - self.safe_radius_m[ids] < radius_m  # inf (no candidate) is never near
-        out = np.zeros((n, m), dtype=bool)
-        rows, slots = np.nonzero(near)
-        out[rows, ids[rows, slots]] = True
-        return out
+        return sensed_slots(ids, dist, self.safe_radius_m, radius_m)
 
 
 #: Below this many agent-obstacle pairs the dense clearance matrix is faster than the grid.
@@ -86,14 +90,17 @@ def sense_uavs(
         dist = np.hypot(d[..., 0], d[..., 1])
         np.fill_diagonal(dist, np.inf)
         cand = np.broadcast_to(np.arange(n), (n, n))
-    else:
+        dist = np.where(np.isfinite(dist), dist, np.inf)
+        within = int(np.max(np.sum(dist < radius_m, axis=1), initial=0))
+        k = within if max_neighbours is None else min(max_neighbours, within)
+        order = np.argsort(dist, axis=1, kind="stable")[:, :k]
+        ids, dist = np.take_along_axis(cand, order, axis=1), np.take_along_axis(dist, order, axis=1)
+    else:  # the same selection, compiled, on the grid's candidates
+        from controller.grid_search import nearest
+
         cand, dist = _grid_candidates(position_m, radius_m)
-    dist = np.where(np.isfinite(dist), dist, np.inf)
-    within = int(np.max(np.sum(dist < radius_m, axis=1), initial=0))
-    k = within if max_neighbours is None else min(max_neighbours, within)
-    order = np.argsort(dist, axis=1, kind="stable")[:, :k]
-    return _gather(position_m, speed_m_s, course_rad, np.take_along_axis(cand, order, axis=1),
-                   np.take_along_axis(dist, order, axis=1), radius_m)
+        ids, dist = nearest(cand, dist, radius_m, n if max_neighbours is None else max_neighbours)
+    return _gather(position_m, speed_m_s, course_rad, ids, dist, radius_m)
 
 
 def _gather(position_m: np.ndarray, speed_m_s: np.ndarray, course_rad: np.ndarray, ids: np.ndarray,
@@ -108,14 +115,9 @@ def _gather(position_m: np.ndarray, speed_m_s: np.ndarray, course_rad: np.ndarra
     )
 
 
-#: Offsets of a cell's 3 x 3 neighbourhood.
-_CELL_OFFSETS = np.array([(di, dj) for di in (-1, 0, 1) for dj in (-1, 0, 1)])
 #: A grid whose bounding box has at most this many cells per point looks cells up in a table of cell starts;
 #: a sparser one (a few UAVs far from the rest) searches the sorted cell keys instead.
 TABLE_CELLS_PER_POINT = 64
-#: A candidate whose squared distance exceeds reach^2 (1 + this) is beyond reach for np.hypot too (their
-#: rounding differs by a few ulp, far less than this).
-REACH_REL_MARGIN = 1e-9
 
 
 def _grid_candidates(position_m: np.ndarray, radius_m: float) -> tuple[np.ndarray, np.ndarray]:
@@ -126,45 +128,8 @@ def _grid_candidates(position_m: np.ndarray, radius_m: float) -> tuple[np.ndarra
 
 def _grid_query(points_m: np.ndarray, queries_m: np.ndarray, cell_m: float, reach_m: float | np.ndarray,
                 exclude_self: bool = False) -> tuple[np.ndarray, np.ndarray]:
-    """For each of Q queries (Q, 2), the ids (Q, C) of the P >= 1 points (P, 2) in the 3 x 3 cells of side ``cell_m``
-    around it (grouped by cell, in point order within a cell) and their distances |point - query| (Q, C): inf
-    where a slot is empty, where a point or the query is not finite, (``exclude_self``, queries are the points)
-    where the point is the query itself, and where the point is clearly beyond ``reach_m`` of the query (a
-    float, or an array (P,) per point).  The distances within reach are np.hypot's, bit for bit; the squared
-    distance only decides which ones need it (np.hypot is most of the cost), with ``REACH_REL_MARGIN`` to spare."""
-    n_p, n_q = points_m.shape[0], queries_m.shape[0]
-    fin_p = np.all(np.isfinite(points_m), axis=1)
-    fin_q = np.all(np.isfinite(queries_m), axis=1)
-    cell_p = np.floor(np.where(fin_p[:, None], points_m, 0.0) / cell_m).astype(np.int64)
-    cell_q = cell_p if exclude_self else np.floor(np.where(fin_q[:, None], queries_m, 0.0) / cell_m).astype(np.int64)
-    base = np.minimum(cell_p.min(axis=0), cell_q.min(axis=0)) - 1
-    cell_p, cell_q = cell_p - base, cell_q - base
-    width = int(max(cell_p[:, 1].max(), cell_q[:, 1].max())) + 2
-    rows = int(max(cell_p[:, 0].max(), cell_q[:, 0].max())) + 2
-    key = cell_p[:, 0] * width + cell_p[:, 1]
-    key[~fin_p] = -1  # never matches a neighbourhood key (all >= 0)
-    order = np.argsort(key, kind="stable")
-    targets = (cell_q[:, None, 0] + _CELL_OFFSETS[None, :, 0]) * width + cell_q[:, None, 1] + _CELL_OFFSETS[None, :, 1]
-    if rows * width <= TABLE_CELLS_PER_POINT * (n_p + n_q):
-        # starts[c + 1]: how many keys are below cell c (the non-finite points' -1 keys first)
-        starts = np.concatenate([[0], np.cumsum(np.bincount(key + 1, minlength=rows * width + 1))])
-        lo, hi = starts[targets + 1], starts[targets + 2]
-    else:
-        sorted_key = key[order]
-        lo = np.searchsorted(sorted_key, targets, side="left")
-        hi = np.searchsorted(sorted_key, targets, side="right")
-    occupancy = int((hi - lo).max(initial=0))
-    slot = lo[..., None] + np.arange(occupancy)  # (Q, 9, occ)
-    ok = (slot < hi[..., None]).reshape(n_q, -1)
-    ids = order[np.minimum(slot, n_p - 1)].reshape(n_q, -1)
-    ok &= fin_q[:, None]
-    if exclude_self:
-        ok &= ids != np.arange(n_q)[:, None]
-    dx = points_m[:, 0][ids] - queries_m[:, None, 0]
-    dy = points_m[:, 1][ids] - queries_m[:, None, 1]
-    reach = np.asarray(reach_m, dtype=float)
-    reach2 = reach * reach * (1.0 + REACH_REL_MARGIN)
-    ok &= dx * dx + dy * dy <= (reach2[ids] if reach.ndim else reach2)
-    dist = np.full(ids.shape, np.inf)
-    np.hypot(dx, dy, out=dist, where=ok)
-    return ids, dist
+    """:func:`controller.grid_search.grid_query` with this module's ``TABLE_CELLS_PER_POINT`` (numba is
+    imported on the first call, so small swarms never load it)."""
+    from controller.grid_search import grid_query
+
+    return grid_query(points_m, queries_m, cell_m, reach_m, exclude_self, TABLE_CELLS_PER_POINT)

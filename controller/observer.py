@@ -160,15 +160,19 @@ def _channel_gains(p: ObserverParams) -> tuple[np.ndarray, np.ndarray, np.ndarra
             np.where(layer > 0, layer, 1.0))
 
 
-def _predict(msgs: LeaderEstimate, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Messages carried forward to times t_s (S,): position (S, N, K, 2), speed (S, N, K), course (S, N, K)."""
+def _predict(msgs: LeaderEstimate, t_s: np.ndarray, with_position: bool) -> tuple[np.ndarray | None, np.ndarray,
+                                                                                   np.ndarray]:
+    """Messages carried forward to times t_s (S,): position (S, N, K, 2) (None unless ``with_position``: it
+    costs a cos and a sin per element), speed (S, N, K), course (S, N, K)."""
     tau = t_s[:, None, None] - msgs.stamp_s[None]
-    v_mid = msgs.speed_m_s + 0.5 * msgs.accel_m_s2 * tau
-    th_mid = msgs.course_rad + 0.5 * msgs.course_rate_rad_s * tau
-    step = v_mid * tau
-    pos = np.empty((*tau.shape, 2))
-    pos[..., 0] = msgs.position_m[..., 0] + step * np.cos(th_mid)
-    pos[..., 1] = msgs.position_m[..., 1] + step * np.sin(th_mid)
+    pos = None
+    if with_position:
+        v_mid = msgs.speed_m_s + 0.5 * msgs.accel_m_s2 * tau
+        th_mid = msgs.course_rad + 0.5 * msgs.course_rate_rad_s * tau
+        step = v_mid * tau
+        pos = np.empty((*tau.shape, 2))
+        pos[..., 0] = msgs.position_m[..., 0] + step * np.cos(th_mid)
+        pos[..., 1] = msgs.position_m[..., 1] + step * np.sin(th_mid)
     return pos, msgs.speed_m_s + msgs.accel_m_s2 * tau, msgs.course_rad + msgs.course_rate_rad_s * tau
 
 
@@ -196,8 +200,10 @@ def observer_step(est: LeaderEstimate, inbox: Inbox, t_s: float, dt_s: float,
     if not finite.all():
         m = LeaderEstimate(*(np.where(finite[..., None] if f.ndim == 3 else finite, f, 0.0) for f in (
             m.position_m, m.speed_m_s, m.accel_m_s2, m.course_rad, m.course_rate_rad_s, m.stamp_s)))
-    pos_j, v_j, th_j = _predict(m, t_s + h * np.arange(n_sub + 1))
-    # weighted means of the neighbours' predicted positions (S+1, N, 2) and weighted speed sums (S+1, N)
+    t_sub = t_s + h * np.arange(n_sub + 1)  # the substeps' edges
+    pos_j, _, _ = _predict(m, t_sub[1:], with_position=True)  # positions at each substep's end ...
+    _, v_j, th_j = _predict(m, t_sub[:-1], with_position=False)  # ... speed and course at its start
+    # weighted means of the neighbours' predicted positions (S, N, 2) and weighted speed sums (S, N)
     mean_pos = np.einsum("nk,snkd->snd", w, pos_j) / np.where(heard, w_sum, 1.0)[None, :, None]
     sum_v = np.einsum("nk,snk->sn", w, v_j)
     x = est.position_m.copy()
@@ -222,7 +228,7 @@ def observer_step(est: LeaderEstimate, inbox: Inbox, t_s: float, dt_s: float,
         drift[:, 1] = np.sin(y[:, 1])
         drift *= h * y[:, 0:1]
         x = x + drift
-        corr = np.clip(x - mean_pos[s + 1], -step_max, step_max)
+        corr = np.clip(x - mean_pos[s], -step_max, step_max)
         x -= corr if all_heard else np.where(heard[:, None], corr, 0.0)
         inside = np.abs(sig) < layer
         root = np.where(inside, sig / np.sqrt(safe_layer), np.sqrt(np.abs(sig)) * np.sign(sig))

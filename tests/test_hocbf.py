@@ -137,6 +137,23 @@ def test_bearing_points_away_and_head_on_wraps_to_plus_pi():
     assert wrap_angle(-np.pi) == np.pi and wrap_angle(3 * np.pi) == np.pi
 
 
+def test_wrap_angle_is_pi_minus_the_floored_mod_bit_for_bit():
+    """wrap_angle computes pi - mod(pi - angle, 2 pi) by fmod; its answers are np.mod's to the bit (signs of zero
+    included), for arrays, floats and float32, at multiples of pi, far out and where the angle is not finite."""
+    rng = np.random.default_rng(0)
+    special = [np.pi, -np.pi, 0.0, -0.0, 3 * np.pi, -3 * np.pi, 2 * np.pi, -2 * np.pi, 1e300, -1e-300, 5e-324,
+               np.inf, -np.inf, np.nan]
+    angles = np.concatenate([rng.normal(0.0, 3.0, 20000), rng.normal(0.0, 1e4, 20000), special])
+    with np.errstate(invalid="ignore"):
+        want = np.pi - np.mod(np.pi - angles, 2 * np.pi)
+        got = wrap_angle(angles)
+        assert np.array_equal(got, want, equal_nan=True) and np.array_equal(np.signbit(got), np.signbit(want))
+        assert all(wrap_angle(float(a)) == w or np.isnan(w) for a, w in zip(angles[-14:], want[-14:], strict=True))
+        f32 = angles[:1000].astype(np.float32)
+        assert wrap_angle(f32).dtype == np.float32
+        assert np.array_equal(wrap_angle(f32), np.float32(np.pi) - np.mod(np.float32(np.pi) - f32, 2 * np.pi))
+
+
 def simulate(x: np.ndarray, u: np.ndarray, d: np.ndarray, dt: float) -> np.ndarray:
     """Unicycle x = (north, east, v, theta) under input u = (a, omega) plus disturbance d, RK4, one step."""
 

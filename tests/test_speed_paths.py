@@ -152,9 +152,10 @@ def test_batched_sensing_is_per_agent_sensing(stale: bool) -> None:
 
 
 @pytest.mark.parametrize("seed", range(4))
-def test_grid_obstacle_sensing_is_the_dense_clearance_test(seed: int) -> None:
-    """Above GRID_MIN_PAIRS the grid path must sense exactly the obstacles the dense clearance matrix does,
-    edge cases included (agents on a safety circle's edge, a non-finite agent)."""
+def test_grid_obstacle_sensing_is_the_dense_clearance_test(seed: int, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Above GRID_MIN_PAIRS the grid path (and its compiled slot filling) must give exactly the slots the dense
+    clearance matrix does, edge cases included (agents on a safety circle's edge, a non-finite agent, agents
+    that sense nothing): the sensed obstacles in index order, then the lowest ones not sensed."""
     rng = np.random.default_rng(seed)
     n, m, radius = 3000, 60, 10.0
     assert n * m >= GRID_MIN_PAIRS
@@ -165,15 +166,23 @@ def test_grid_obstacle_sensing_is_the_dense_clearance_test(seed: int) -> None:
     pos[:20] = obst.centre_m[:20] + edge
     pos[20] = np.nan
     want = obst.clearance_m(pos) < radius
-    got = obst.sensed(pos, radius)
-    np.testing.assert_array_equal(got, want)
-    assert want.sum() > n // 10
+    pick, seen = obst.sensed_slots(pos, radius)
+    monkeypatch.setattr(nb, "GRID_MIN_PAIRS", 10**9)
+    dense_pick, dense_seen = obst.sensed_slots(pos, radius)
+    np.testing.assert_array_equal(pick, dense_pick)
+    np.testing.assert_array_equal(seen, dense_seen)
+    assert pick.shape[1] == want.sum(axis=1).max() >= 2 and want.sum() > n // 10
+    np.testing.assert_array_equal(np.take_along_axis(want, pick, axis=1), seen)  # seen is the clearance test
+    assert (seen.sum(axis=1) == want.sum(axis=1)).all()  # ... and nothing sensed is left out
 
 
+@pytest.mark.parametrize("max_neighbours", [None, 2])
 @pytest.mark.parametrize("lookup", ["table", "search"])
-def test_grid_uav_sensing_is_all_pairs_sensing(lookup: str, monkeypatch: pytest.MonkeyPatch) -> None:
-    """From GRID_MIN_UAVS on, the grid (its cell-start table, or the sorted-key search of a sparse box) senses
-    the same UAVs in the same order at the same distances as all pairs do; a non-finite UAV is never sensed."""
+def test_grid_uav_sensing_is_all_pairs_sensing(lookup: str, max_neighbours: int | None,
+                                               monkeypatch: pytest.MonkeyPatch) -> None:
+    """From GRID_MIN_UAVS on, the grid (its cell-start table, or the sorted-key search of a sparse box) and its
+    compiled nearest-first selection sense the same UAVs in the same order at the same distances as all pairs
+    do, with and without a cap on the neighbours; a non-finite UAV is never sensed."""
     rng = np.random.default_rng(3)
     n, radius = 400, 12.0
     pos = rng.uniform(-150.0, 150.0, (n, 2))
@@ -181,13 +190,36 @@ def test_grid_uav_sensing_is_all_pairs_sensing(lookup: str, monkeypatch: pytest.
     speed, course = rng.uniform(1.0, 2.0, n), rng.uniform(-np.pi, np.pi, n)
     if lookup == "search":
         monkeypatch.setattr(nb, "TABLE_CELLS_PER_POINT", 0)
-    grid = sense_uavs(pos, speed, course, radius)
+    grid = sense_uavs(pos, speed, course, radius, max_neighbours)
     monkeypatch.setattr(nb, "GRID_MIN_UAVS", 10**9)
-    pairs = sense_uavs(pos, speed, course, radius)
+    pairs = sense_uavs(pos, speed, course, radius, max_neighbours)
+    assert grid.ids.shape == pairs.ids.shape
     np.testing.assert_array_equal(grid.ids, pairs.ids)
     np.testing.assert_array_equal(grid.valid, pairs.valid)
     np.testing.assert_array_equal(grid.position_m[grid.valid], pairs.position_m[pairs.valid])
-    assert grid.valid.sum() > n and not (grid.ids == 7).any() and not grid.valid[7].any()
+    assert grid.valid.sum() > (n if max_neighbours is None else n // 2) and not (grid.ids == 7).any()
+    assert not grid.valid[7].any()
+
+
+@pytest.mark.parametrize("max_k", [1, 3, 100])
+def test_nearest_first_selection_is_a_stable_sort(max_k: int) -> None:
+    """The compiled selection of the grid path orders each row as numpy's stable argsort does (ties in slot
+    order, a distance that is not finite as inf after every finite one) and cuts it to the most any row has
+    within the radius, at most ``max_k``."""
+    from controller.grid_search import nearest
+
+    rng = np.random.default_rng(5)
+    n, c, radius = 300, 18, 6.0
+    dist = np.round(rng.uniform(0.0, 12.0, (n, c)))  # whole metres: many ties
+    dist[rng.random((n, c)) < 0.3] = np.inf
+    dist[rng.random((n, c)) < 0.05] = np.nan
+    cand = rng.integers(0, 1000, (n, c))
+    ids, got = nearest(cand, dist, radius, max_k)
+    clean = np.where(np.isfinite(dist), dist, np.inf)
+    k = min(max_k, int(np.sum(clean < radius, axis=1).max()))
+    order = np.argsort(clean, axis=1, kind="stable")[:, :k]
+    np.testing.assert_array_equal(ids, np.take_along_axis(cand, order, axis=1))
+    np.testing.assert_array_equal(got, np.take_along_axis(clean, order, axis=1))
 
 
 def test_act_then_advance_is_step() -> None:
