@@ -160,20 +160,22 @@ def _channel_gains(p: ObserverParams) -> tuple[np.ndarray, np.ndarray, np.ndarra
             np.where(layer > 0, layer, 1.0))
 
 
-def _predict(msgs: LeaderEstimate, t_s: np.ndarray, with_position: bool) -> tuple[np.ndarray | None, np.ndarray,
-                                                                                   np.ndarray]:
-    """Messages carried forward to times t_s (S,): position (S, N, K, 2) (None unless ``with_position``: it
-    costs a cos and a sin per element), speed (S, N, K), course (S, N, K)."""
+def _predict_position(msgs: LeaderEstimate, t_s: np.ndarray) -> np.ndarray:
+    """Messages' positions carried forward to times t_s (S,) at their speed and course rates: (S, N, K, 2)."""
     tau = t_s[:, None, None] - msgs.stamp_s[None]
-    pos = None
-    if with_position:
-        v_mid = msgs.speed_m_s + 0.5 * msgs.accel_m_s2 * tau
-        th_mid = msgs.course_rad + 0.5 * msgs.course_rate_rad_s * tau
-        step = v_mid * tau
-        pos = np.empty((*tau.shape, 2))
-        pos[..., 0] = msgs.position_m[..., 0] + step * np.cos(th_mid)
-        pos[..., 1] = msgs.position_m[..., 1] + step * np.sin(th_mid)
-    return pos, msgs.speed_m_s + msgs.accel_m_s2 * tau, msgs.course_rad + msgs.course_rate_rad_s * tau
+    v_mid = msgs.speed_m_s + 0.5 * msgs.accel_m_s2 * tau
+    th_mid = msgs.course_rad + 0.5 * msgs.course_rate_rad_s * tau
+    step = v_mid * tau
+    pos = np.empty((*tau.shape, 2))
+    pos[..., 0] = msgs.position_m[..., 0] + step * np.cos(th_mid)
+    pos[..., 1] = msgs.position_m[..., 1] + step * np.sin(th_mid)
+    return pos
+
+
+def _predict_speed_course(msgs: LeaderEstimate, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Messages' speed and course carried forward to times t_s (S,): (S, N, K) each."""
+    tau = t_s[:, None, None] - msgs.stamp_s[None]
+    return msgs.speed_m_s + msgs.accel_m_s2 * tau, msgs.course_rad + msgs.course_rate_rad_s * tau
 
 
 def observer_step(est: LeaderEstimate, inbox: Inbox, t_s: float, dt_s: float,
@@ -201,8 +203,8 @@ def observer_step(est: LeaderEstimate, inbox: Inbox, t_s: float, dt_s: float,
         m = LeaderEstimate(*(np.where(finite[..., None] if f.ndim == 3 else finite, f, 0.0) for f in (
             m.position_m, m.speed_m_s, m.accel_m_s2, m.course_rad, m.course_rate_rad_s, m.stamp_s)))
     t_sub = t_s + h * np.arange(n_sub + 1)  # the substeps' edges
-    pos_j, _, _ = _predict(m, t_sub[1:], with_position=True)  # positions at each substep's end ...
-    _, v_j, th_j = _predict(m, t_sub[:-1], with_position=False)  # ... speed and course at its start
+    pos_j = _predict_position(m, t_sub[1:])  # the positions at each substep's end (the implicit step's) ...
+    v_j, th_j = _predict_speed_course(m, t_sub[:-1])  # ... speed and course at its start
     # weighted means of the neighbours' predicted positions (S, N, 2) and weighted speed sums (S, N)
     mean_pos = np.einsum("nk,snkd->snd", w, pos_j) / np.where(heard, w_sum, 1.0)[None, :, None]
     sum_v = np.einsum("nk,snk->sn", w, v_j)
