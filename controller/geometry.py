@@ -9,17 +9,23 @@ import numpy as np
 TWO_PI = 2.0 * np.pi
 
 
+#: From this many elements :func:`wrap_angle` works in place with ``fmod``; below it ``np.mod``'s fewer calls
+#: are faster (measured: 4 against 10 us at 5 elements, even at 1000, 70 against 32 us at 5000).
+WRAP_IN_PLACE_MIN = 1024
+
+
 def wrap_angle(angle_rad: np.ndarray | float) -> np.ndarray:
     """Wrap angles to (-pi, pi]; exactly +pi stays +pi and -pi maps to +pi (one side, deterministic).
 
-    It is pi - mod(pi - angle, 2 pi), with numpy's floored mod written as fmod plus 2 pi where fmod is negative:
-    the same bits as ``np.mod`` (whose zero is +0 where fmod's is -0, which pi - x does not tell apart), in
-    place and without the quotient ``np.mod`` also computes, so about 2.5 times faster on (1000, 5) arrays."""
-    x = np.asarray(np.pi - angle_rad)  # always a new array (or a 0-d one of a float): safe to work in place
+    It is pi - mod(pi - angle, 2 pi).  On large arrays numpy's floored mod is written as fmod plus 2 pi where
+    fmod is negative, in place and without the quotient ``np.mod`` also computes: the same bits (its zero is +0
+    where fmod's is -0, which pi - x does not tell apart), and twice as fast on (1000, 5) arrays."""
+    x = np.pi - angle_rad
+    if np.size(x) < WRAP_IN_PLACE_MIN:
+        return np.pi - np.mod(x, TWO_PI)
     np.fmod(x, TWO_PI, out=x)
     np.add(x, TWO_PI, out=x, where=x < 0.0)
-    np.subtract(np.pi, x, out=x)
-    return x if x.ndim else x[()]
+    return np.subtract(np.pi, x, out=x)
 
 
 def wrap_angle_float(angle_rad: float) -> float:

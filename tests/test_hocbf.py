@@ -138,8 +138,9 @@ def test_bearing_points_away_and_head_on_wraps_to_plus_pi():
 
 
 def test_wrap_angle_is_pi_minus_the_floored_mod_bit_for_bit():
-    """wrap_angle computes pi - mod(pi - angle, 2 pi) by fmod; its answers are np.mod's to the bit (signs of zero
-    included), for arrays, floats and float32, at multiples of pi, far out and where the angle is not finite."""
+    """wrap_angle computes pi - mod(pi - angle, 2 pi) by fmod on large arrays; its answers are np.mod's to the bit
+    (signs of zero included), for large and small arrays, floats and float32, at multiples of pi, far out and
+    where the angle is not finite."""
     rng = np.random.default_rng(0)
     special = [np.pi, -np.pi, 0.0, -0.0, 3 * np.pi, -3 * np.pi, 2 * np.pi, -2 * np.pi, 1e300, -1e-300, 5e-324,
                np.inf, -np.inf, np.nan]
@@ -149,6 +150,8 @@ def test_wrap_angle_is_pi_minus_the_floored_mod_bit_for_bit():
         got = wrap_angle(angles)
         assert np.array_equal(got, want, equal_nan=True) and np.array_equal(np.signbit(got), np.signbit(want))
         assert all(wrap_angle(float(a)) == w or np.isnan(w) for a, w in zip(angles[-14:], want[-14:], strict=True))
+        small = wrap_angle(angles[-14:])  # below WRAP_IN_PLACE_MIN: np.mod itself
+        assert np.array_equal(small, want[-14:], equal_nan=True) and np.array_equal(small, got[-14:], equal_nan=True)
         f32 = angles[:1000].astype(np.float32)
         assert wrap_angle(f32).dtype == np.float32
         assert np.array_equal(wrap_angle(f32), np.float32(np.pi) - np.mod(np.float32(np.pi) - f32, 2 * np.pi))
