@@ -6,7 +6,7 @@ For N = 5 (scenarios/paper_5uav.toml) and N = 50 (a 10-column grid built from it
 flown with each QP path; the controller's ``step`` is timed around every call (observer, nominal law, rows and
 QP), and the QP alone by the solver's own timer.  The runs alternate exact / OSQP so both see the same machine
 load; the fastest repeat of each is reported.  Targets: exact at least 5x faster than OSQP per step; the whole
-paper run at least 100x faster than real time.
+paper run at least 300x faster than real time.
 """
 
 from __future__ import annotations
@@ -67,7 +67,7 @@ def main() -> None:
     walls = [run_scenario(paper).wall_time_s for _ in range(args.repeats)]
     rtf = paper.duration_s / min(walls)
     print(f"paper_5uav: {paper.duration_s:.0f} s flown in {min(walls):.2f} s wall (best of {args.repeats}): "
-          f"{rtf:.0f}x real time (target >= 100x)")
+          f"{rtf:.0f}x real time (target >= 300x)")
 
 
 if __name__ == "__main__":
