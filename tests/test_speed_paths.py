@@ -201,6 +201,27 @@ def test_grid_uav_sensing_is_all_pairs_sensing(lookup: str, max_neighbours: int 
     assert not grid.valid[7].any()
 
 
+@pytest.mark.integration
+def test_a_small_swarm_never_loads_numba_and_a_large_one_does() -> None:
+    """Only the grid path imports the compiled search: a run of paper_5uav (5 UAVs, all pairs) leaves numba out
+    of the process, one sensing step of 100 UAVs brings it in."""
+    import subprocess
+    import sys
+
+    code = (
+        "import dataclasses, sys; import numpy as np\n"
+        "from sitl.scenario import load_scenario; from sitl.run import run_scenario\n"
+        "from controller.neighbours import sense_uavs\n"
+        "s = load_scenario('scenarios/paper_5uav.toml'); run_scenario(dataclasses.replace(s, duration_s=1.0))\n"
+        "small = 'numba' in sys.modules\n"
+        "p = np.random.default_rng(0).uniform(0, 200, (100, 2)); sense_uavs(p, np.ones(100), np.zeros(100), 10.0)\n"
+        "print(small, 'numba' in sys.modules)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=120,
+                         check=True)
+    assert out.stdout.split() == ["False", "True"]
+
+
 @pytest.mark.parametrize("max_k", [1, 3, 100])
 def test_nearest_first_selection_is_a_stable_sort(max_k: int) -> None:
     """The compiled selection of the grid path orders each row as numpy's stable argsort does (ties in slot
