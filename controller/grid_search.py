@@ -2,8 +2,8 @@
 
 A query finds, for each of Q query points (Q, 2), the P points (P, 2) in the 3 x 3 cells of side ``cell_m``
 around it, and their distances.  Points are bucketed by cell with a stable counting sort (a table of cell
-starts) where the grid's bounding box is dense, or by a stable sort of the cell keys and a binary search where it
-is sparse (a few points far from the rest).  Either way the candidates of a query are grouped by the nine cells
+starts) where the grid's bounding box is dense, or by numpy's stable sort of the cell keys and a binary search
+where it is sparse (a few points far from the rest).  Either way the candidates of a query are grouped by the nine cells
 in the order of ``CELL_OFFSETS`` and by point index within a cell, padded to the fullest cell's occupancy, so
 the answer does not depend on which bucketing ran.
 
