@@ -57,12 +57,17 @@ def grid_query(points_m: np.ndarray, queries_m: np.ndarray, cell_m: float, reach
     return _fill(points, queries, order, lo, hi, fin_q, reach2, bool(exclude_self))
 
 
-def nearest(cand: np.ndarray, dist: np.ndarray, radius_m: float, max_k: int) -> tuple[np.ndarray, np.ndarray]:
+def nearest_sensed(cand: np.ndarray, dist: np.ndarray, radius_m: float, max_k: int, position_m: np.ndarray,
+                   speed_m_s: np.ndarray, course_rad: np.ndarray) -> tuple[np.ndarray, ...]:
     """The candidates (N, C) of each row ordered by distance (N, C), nearest first, ties in slot order (a
-    stable sort), cut to the most any row has within ``radius_m`` (at most ``max_k``): ids and distances (N, K).
-    A distance that is not finite counts as inf."""
-    return _nearest(np.ascontiguousarray(cand, dtype=np.int64), np.ascontiguousarray(dist, dtype=np.float64),
-                    float(radius_m), int(max_k))
+    stable sort; a distance that is not finite counts as inf), cut to the most any row has within ``radius_m``
+    (at most ``max_k``), and the sensed UAVs' fields gathered in that order: position (N, K, 2), speed (N, K),
+    course (N, K), valid (N, K) (within ``radius_m``) and ids (N, K) (-1 where not valid), the fields of
+    ``neighbours.SensedUavs``.  Inputs position_m (P, 2), speed_m_s and course_rad (P,) are indexed by the ids."""
+    return _nearest_sensed(np.ascontiguousarray(cand, dtype=np.int64), np.ascontiguousarray(dist, dtype=np.float64),
+                           float(radius_m), int(max_k), np.ascontiguousarray(position_m, dtype=np.float64),
+                           np.ascontiguousarray(speed_m_s, dtype=np.float64),
+                           np.ascontiguousarray(course_rad, dtype=np.float64))
 
 
 def sensed_slots(ids: np.ndarray, dist_m: np.ndarray, safe_radius_m: np.ndarray,
@@ -166,7 +171,9 @@ def _fill(points: np.ndarray, queries: np.ndarray, order: np.ndarray, lo: np.nda
 
 
 @numba.njit(cache=True)
-def _nearest(cand: np.ndarray, dist: np.ndarray, radius_m: float, max_k: int) -> tuple[np.ndarray, np.ndarray]:
+def _nearest_sensed(cand: np.ndarray, dist: np.ndarray, radius_m: float, max_k: int, position: np.ndarray,
+                    speed: np.ndarray, course: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray,
+                                                                    np.ndarray]:
     n, c = dist.shape
     within = 0
     for i in range(n):
@@ -175,8 +182,11 @@ def _nearest(cand: np.ndarray, dist: np.ndarray, radius_m: float, max_k: int) ->
             count += dist[i, j] < radius_m
         within = max(within, count)
     k = min(within, max_k)
+    pos = np.empty((n, k, 2))
+    spd = np.empty((n, k))
+    crs = np.empty((n, k))
+    valid = np.empty((n, k), np.bool_)
     ids = np.empty((n, k), np.int64)
-    out = np.empty((n, k))
     order = np.empty(c, np.int64)
     key = np.empty(c)
     for i in range(n):
@@ -200,9 +210,12 @@ def _nearest(cand: np.ndarray, dist: np.ndarray, radius_m: float, max_k: int) ->
                 order[m_rest], key[m_rest] = j, np.inf
                 m_rest += 1
         for j in range(k):
-            ids[i, j] = cand[i, order[j]]
-            out[i, j] = key[j]
-    return ids, out
+            uav = cand[i, order[j]]
+            pos[i, j, 0], pos[i, j, 1] = position[uav, 0], position[uav, 1]
+            spd[i, j], crs[i, j] = speed[uav], course[uav]
+            valid[i, j] = key[j] < radius_m
+            ids[i, j] = uav if valid[i, j] else -1
+    return pos, spd, crs, valid, ids
 
 
 @numba.njit(cache=True)

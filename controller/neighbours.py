@@ -95,12 +95,13 @@ def sense_uavs(
         k = within if max_neighbours is None else min(max_neighbours, within)
         order = np.argsort(dist, axis=1, kind="stable")[:, :k]
         ids, dist = np.take_along_axis(cand, order, axis=1), np.take_along_axis(dist, order, axis=1)
-    else:  # the same selection, compiled, on the grid's candidates
-        from controller.grid_search import nearest
+        return _gather(position_m, speed_m_s, course_rad, ids, dist, radius_m)
+    from controller.grid_search import nearest_sensed  # the same selection and gathering, compiled
 
-        cand, dist = _grid_candidates(position_m, radius_m)
-        ids, dist = nearest(cand, dist, radius_m, n if max_neighbours is None else max_neighbours)
-    return _gather(position_m, speed_m_s, course_rad, ids, dist, radius_m)
+    cand, dist = _grid_candidates(position_m, radius_m)
+    pos, spd, crs, valid, ids = nearest_sensed(cand, dist, radius_m, n if max_neighbours is None else max_neighbours,
+                                               position_m, speed_m_s, course_rad)
+    return SensedUavs(position_m=pos, speed_m_s=spd, course_rad=crs, valid=valid, ids=ids)
 
 
 def _gather(position_m: np.ndarray, speed_m_s: np.ndarray, course_rad: np.ndarray, ids: np.ndarray,

@@ -225,22 +225,27 @@ def test_a_small_swarm_never_loads_numba_and_a_large_one_does() -> None:
 @pytest.mark.parametrize("max_k", [1, 3, 100])
 def test_nearest_first_selection_is_a_stable_sort(max_k: int) -> None:
     """The compiled selection of the grid path orders each row as numpy's stable argsort does (ties in slot
-    order, a distance that is not finite as inf after every finite one) and cuts it to the most any row has
-    within the radius, at most ``max_k``."""
-    from controller.grid_search import nearest
+    order, a distance that is not finite as inf after every finite one), cuts it to the most any row has within
+    the radius, at most ``max_k``, and gathers the sensed UAVs' fields in that order."""
+    from controller.grid_search import nearest_sensed
 
     rng = np.random.default_rng(5)
-    n, c, radius = 300, 18, 6.0
+    n, c, radius, p = 300, 18, 6.0, 1000
     dist = np.round(rng.uniform(0.0, 12.0, (n, c)))  # whole metres: many ties
     dist[rng.random((n, c)) < 0.3] = np.inf
     dist[rng.random((n, c)) < 0.05] = np.nan
-    cand = rng.integers(0, 1000, (n, c))
-    ids, got = nearest(cand, dist, radius, max_k)
+    cand = rng.integers(0, p, (n, c))
+    position, speed, course = rng.normal(size=(p, 2)), rng.normal(size=p), np.arange(p, dtype=float)
+    pos, spd, crs, valid, ids = nearest_sensed(cand, dist, radius, max_k, position, speed, course)
     clean = np.where(np.isfinite(dist), dist, np.inf)
     k = min(max_k, int(np.sum(clean < radius, axis=1).max()))
     order = np.argsort(clean, axis=1, kind="stable")[:, :k]
-    np.testing.assert_array_equal(ids, np.take_along_axis(cand, order, axis=1))
-    np.testing.assert_array_equal(got, np.take_along_axis(clean, order, axis=1))
+    want_ids, want_dist = np.take_along_axis(cand, order, axis=1), np.take_along_axis(clean, order, axis=1)
+    np.testing.assert_array_equal(crs, want_ids)  # course holds each UAV's id: the order of every slot
+    np.testing.assert_array_equal(valid, want_dist < radius)
+    np.testing.assert_array_equal(ids, np.where(want_dist < radius, want_ids, -1))
+    np.testing.assert_array_equal(pos, position[want_ids])
+    np.testing.assert_array_equal(spd, speed[want_ids])
 
 
 def test_act_then_advance_is_step() -> None:
