@@ -10,7 +10,8 @@ TWO_PI = 2.0 * np.pi
 
 
 #: From this many elements :func:`wrap_angle` works in place with ``fmod``; below it ``np.mod``'s fewer calls
-#: are faster (measured: 4 against 10 us at 5 elements, even at 1000, 70 against 32 us at 5000).
+#: are as fast or faster (two measurements: at 5 elements 4.2-4.3 against 4.5-9.7 us, about even at 1000; at
+#: 5000, in place is 1.6-2.2 times as fast).
 WRAP_IN_PLACE_MIN = 1024
 
 
@@ -19,7 +20,7 @@ def wrap_angle(angle_rad: np.ndarray | float) -> np.ndarray:
 
     It is pi - mod(pi - angle, 2 pi).  On large arrays numpy's floored mod is written as fmod plus 2 pi where
     fmod is negative, in place and without the quotient ``np.mod`` also computes: the same bits (its zero is +0
-    where fmod's is -0, which pi - x does not tell apart), and twice as fast on (1000, 5) arrays."""
+    where fmod's is -0, which pi - x does not tell apart), and 1.6-2.2 times as fast on (1000, 5) arrays."""
     x = np.pi - angle_rad
     if np.size(x) < WRAP_IN_PLACE_MIN:
         return np.pi - np.mod(x, TWO_PI)

@@ -12,9 +12,11 @@ bits as numpy's.  They are measured only where the squared distance is within re
 to spare); elsewhere they are inf.  ``tests/test_speed_paths.py`` holds this search to the all-pairs answer on
 both bucketings.
 
+Inputs are taken as float64 (the stack's positions are), so the answers are numpy's for float64 inputs.
+
 Numba compiles the kernels on first use and caches them beside this file (``cache=True``).  Only swarms of
-``neighbours.GRID_MIN_UAVS`` UAVs or more, or with many obstacles, import this module.  A five-UAV run never
-loads numba.
+``neighbours.GRID_MIN_UAVS`` UAVs or more, or with ``neighbours.GRID_MIN_PAIRS`` agent-obstacle pairs or more,
+import this module: a run of five UAVs among fewer than 820 obstacles never loads numba.
 """
 
 from __future__ import annotations
@@ -29,6 +31,8 @@ CELL_OFFSETS = tuple((di, dj) for di in (-1, 0, 1) for dj in (-1, 0, 1))
 #: A candidate whose squared distance exceeds reach^2 (1 + this) is beyond reach for hypot too (their
 #: rounding differs by a few ulp, far less than this).
 REACH_REL_MARGIN = 1e-9
+#: A cell index of this size or more (|position| / cell) does not convert to int64 safely: the search refuses it.
+MAX_CELL_INDEX = 2.0**62
 
 
 def grid_query(points_m: np.ndarray, queries_m: np.ndarray, cell_m: float, reach_m: float | np.ndarray,
@@ -46,12 +50,13 @@ def grid_query(points_m: np.ndarray, queries_m: np.ndarray, cell_m: float, reach
     reach = np.atleast_1d(np.asarray(reach_m, dtype=np.float64))
     reach2 = np.ascontiguousarray(reach * reach * (1.0 + REACH_REL_MARGIN))
     offsets = np.array(CELL_OFFSETS, dtype=np.int64)
-    key, cell_q, fin_q, width, order, lo, hi = _bucket(points, queries, float(cell_m), int(table_cells_per_point),
-                                                        offsets)
-    if order.shape[0] < points.shape[0]:  # a sparse box: a stable sort of the keys and a binary search (rare)
+    if not cell_m > 0.0:
+        raise ValueError(f"grid_query: cell_m must be > 0, got {cell_m}")
+    key, targets, fin_q, table, order, lo, hi = _bucket(points, queries, float(cell_m), int(table_cells_per_point),
+                                                         offsets)
+    if not table:  # a sparse box: a stable sort of the keys and a binary search (rare: a few points far away)
         order = np.argsort(key, kind="stable")
         sorted_key = key[order]
-        targets = (cell_q[:, None, 0] + offsets[None, :, 0]) * width + cell_q[:, None, 1] + offsets[None, :, 1]
         lo = np.searchsorted(sorted_key, targets, side="left")
         hi = np.searchsorted(sorted_key, targets, side="right")
     return _fill(points, queries, order, lo, hi, fin_q, reach2, bool(exclude_self))
@@ -81,12 +86,15 @@ def sensed_slots(ids: np.ndarray, dist_m: np.ndarray, safe_radius_m: np.ndarray,
 
 @numba.njit(cache=True)
 def _bucket(points: np.ndarray, queries: np.ndarray, cell_m: float, table_cells_per_point: int,
-            offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, int, np.ndarray, np.ndarray, np.ndarray]:
+            offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool, np.ndarray, np.ndarray,
+                                          np.ndarray]:
     """Cells floor(xy / cell) of the points and queries on one grid with a free ring around them: the points'
-    cell keys (P,) (-1 where not finite), the queries' cells (Q, 2), their finiteness (Q,) and the grid's width;
-    then, where the grid has at most ``table_cells_per_point`` cells per point, :func:`_table_bounds`'s order
-    and slices (else empty ones).  A query that is not finite is taken at the origin (it finds nothing)."""
-    n_p, n_q = points.shape[0], queries.shape[0]
+    cell keys (P,) (-1 where not finite), the keys of each query's nine neighbour cells (Q, 9), the queries'
+    finiteness (Q,), and whether the grid has at most ``table_cells_per_point`` cells per point (P + Q); if so,
+    :func:`_table_bounds`'s order and slices as well (else empty ones).  A query that is not finite is taken at
+    the origin (it finds nothing).  The keys are int64 and wrap, as numpy's do, on a box of more than 2^63 cells
+    (only the sorted-key search then runs, and it matches wrapped keys consistently)."""
+    n_p, n_q, n_off = points.shape[0], queries.shape[0], offsets.shape[0]
     cells = np.empty((n_p + n_q, 2), np.int64)
     finite = np.empty(n_p + n_q, np.bool_)
     lo0 = lo1 = hi0 = hi1 = 0
@@ -95,7 +103,10 @@ def _bucket(points: np.ndarray, queries: np.ndarray, cell_m: float, table_cells_
         finite[i] = math.isfinite(x) and math.isfinite(y)
         if not finite[i]:
             x, y = 0.0, 0.0
-        c0, c1 = np.int64(math.floor(x / cell_m)), np.int64(math.floor(y / cell_m))
+        fx, fy = np.floor(x / cell_m), np.floor(y / cell_m)  # floats (math.floor would give int64 and wrap)
+        if abs(fx) >= MAX_CELL_INDEX or abs(fy) >= MAX_CELL_INDEX:
+            raise ValueError("grid search: a position is too far out for int64 cell indices")
+        c0, c1 = np.int64(fx), np.int64(fy)
         cells[i, 0], cells[i, 1] = c0, c1
         if i == 0:
             lo0, lo1, hi0, hi1 = c0, c1, c0, c1
@@ -104,23 +115,25 @@ def _bucket(points: np.ndarray, queries: np.ndarray, cell_m: float, table_cells_
     key = np.empty(n_p, np.int64)
     for i in range(n_p):
         key[i] = (cells[i, 0] - lo0 + 1) * width + cells[i, 1] - lo1 + 1 if finite[i] else -1
-    cell_q = np.empty((n_q, 2), np.int64)
-    for i in range(n_q):
-        cell_q[i, 0], cell_q[i, 1] = cells[n_p + i, 0] - lo0 + 1, cells[n_p + i, 1] - lo1 + 1
-    n_cells = (hi0 - lo0 + 3) * width
-    if n_cells > table_cells_per_point * (n_p + n_q):
-        none = np.empty((0, offsets.shape[0]), np.int64)
-        return key, cell_q, finite[n_p:].copy(), width, np.empty(0, np.int64), none, none
-    order, lo, hi = _table_bounds(key, cell_q, width, n_cells, offsets)
-    return key, cell_q, finite[n_p:].copy(), width, order, lo, hi
+    targets = np.empty((n_q, n_off), np.int64)
+    for q in range(n_q):
+        c0, c1 = cells[n_p + q, 0] - lo0 + 1, cells[n_p + q, 1] - lo1 + 1
+        for j in range(n_off):
+            targets[q, j] = (c0 + offsets[j, 0]) * width + c1 + offsets[j, 1]
+    # the table's size decided in floats: the int64 product can wrap for a far-out point
+    table = (float(hi0) - float(lo0) + 3.0) * (float(hi1) - float(lo1) + 3.0) <= table_cells_per_point * (n_p + n_q)
+    if not table:
+        none = np.empty((0, n_off), np.int64)
+        return key, targets, finite[n_p:].copy(), False, np.empty(0, np.int64), none, none
+    order, lo, hi = _table_bounds(key, targets, (hi0 - lo0 + 3) * width)
+    return key, targets, finite[n_p:].copy(), True, order, lo, hi
 
 
 @numba.njit(cache=True)
-def _table_bounds(key: np.ndarray, cell_q: np.ndarray, width: int, n_cells: int,
-                  offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """A stable counting sort of the keys (P,) into ``order`` (point order within a cell), and for each query's
-    nine neighbour cells the slice [lo, hi) of ``order`` (Q, 9) that holds them."""
-    n_p, n_q, n_off = key.shape[0], cell_q.shape[0], offsets.shape[0]
+def _table_bounds(key: np.ndarray, targets: np.ndarray, n_cells: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A stable counting sort of the keys (P,) (each in [-1, n_cells)) into ``order`` (point order within a
+    cell), and for each target cell (Q, 9) the slice [lo, hi) of ``order`` that holds its points."""
+    n_p = key.shape[0]
     starts = np.zeros(n_cells + 2, np.int64)  # starts[c + 1]: how many keys are below cell c (-1 keys first)
     for i in range(n_p):
         starts[key[i] + 2] += 1
@@ -131,12 +144,11 @@ def _table_bounds(key: np.ndarray, cell_q: np.ndarray, width: int, n_cells: int,
     for i in range(n_p):
         order[fill[key[i] + 1]] = i
         fill[key[i] + 1] += 1
-    lo = np.empty((n_q, n_off), np.int64)
-    hi = np.empty((n_q, n_off), np.int64)
-    for q in range(n_q):
-        for j in range(n_off):
-            target = (cell_q[q, 0] + offsets[j, 0]) * width + cell_q[q, 1] + offsets[j, 1]
-            lo[q, j], hi[q, j] = starts[target + 1], starts[target + 2]
+    lo = np.empty(targets.shape, np.int64)
+    hi = np.empty(targets.shape, np.int64)
+    for q in range(targets.shape[0]):
+        for j in range(targets.shape[1]):
+            lo[q, j], hi[q, j] = starts[targets[q, j] + 1], starts[targets[q, j] + 2]
     return order, lo, hi
 
 
@@ -174,6 +186,7 @@ def _fill(points: np.ndarray, queries: np.ndarray, order: np.ndarray, lo: np.nda
 def _nearest_sensed(cand: np.ndarray, dist: np.ndarray, radius_m: float, max_k: int, position: np.ndarray,
                     speed: np.ndarray, course: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray,
                                                                     np.ndarray]:
+    """:func:`nearest_sensed`: the longest row within the radius, then each row sorted and gathered."""
     n, c = dist.shape
     within = 0
     for i in range(n):
@@ -190,7 +203,7 @@ def _nearest_sensed(cand: np.ndarray, dist: np.ndarray, radius_m: float, max_k: 
     order = np.empty(c, np.int64)
     key = np.empty(c)
     for i in range(n):
-        # the finite slots sorted by distance (an insertion sort: stable, and there are few of them), then the
+        # the finite slots sorted by distance (an insertion sort: stable, and usually there are few), then the
         # others in slot order, as inf: what a stable sort of the whole row with inf for them gives
         m_fin = 0
         for j in range(c):
@@ -221,6 +234,7 @@ def _nearest_sensed(cand: np.ndarray, dist: np.ndarray, radius_m: float, max_k: 
 @numba.njit(cache=True)
 def _sensed_slots(ids: np.ndarray, dist: np.ndarray, safe: np.ndarray, radius_m: float) -> tuple[np.ndarray,
                                                                                                   np.ndarray]:
+    """:func:`sensed_slots`: each row's sensed obstacles sorted, then the slots filled."""
     n, c = dist.shape
     m = safe.shape[0]
     near = np.empty((n, c), np.int64)  # each row's sensed obstacles, sorted (a point is in one cell: no repeats)
@@ -240,6 +254,13 @@ def _sensed_slots(ids: np.ndarray, dist: np.ndarray, safe: np.ndarray, radius_m:
         slots = max(slots, count[i])
     pick = np.empty((n, slots), np.int64)
     seen = np.zeros((n, slots), np.bool_)
+    if slots == m:  # one agent senses every obstacle: all of them, in index order, in every row
+        for i in range(n):
+            for j in range(m):
+                pick[i, j] = j
+            for q in range(count[i]):
+                seen[i, near[i, q]] = True
+        return pick, seen
     for i in range(n):
         for q in range(count[i]):
             pick[i, q], seen[i, q] = near[i, q], True

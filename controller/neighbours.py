@@ -44,20 +44,22 @@ class Obstacles:
         """The obstacles whose safety circle comes within ``radius_m`` of each agent, in as many slots as the agent
         that senses most needs: their indices (N, S), in index order, and ``seen`` (N, S) bool.  A row with fewer
         holds the lowest indices it does not sense in its last slots, with ``seen`` False (what a stable sort of
-        the not-sensed flags gives).
+        the not-sensed flags gives).  When one agent senses all M, every row holds all M in index order.
 
         From ``GRID_MIN_PAIRS`` agent-obstacle pairs on, only the obstacles in the 3 x 3 cells of a grid of
         (``radius_m`` + the largest safe radius) around each agent are measured (the same clearance, so the same
         answer), which keeps the cost O(N) instead of O(N M)."""
         n, m = position_m.shape[0], self.m
-        if n * m < GRID_MIN_PAIRS or not np.all(np.isfinite(self.centre_m)):
+        cell_m = radius_m + float(self.safe_radius_m.max(initial=0.0))
+        if n * m < GRID_MIN_PAIRS or not np.all(np.isfinite(self.centre_m)) or not cell_m > 0.0:
             seen = self.clearance_m(position_m) < radius_m
             slots = int(seen.sum(axis=1).max(initial=0))
+            if slots == m:  # one agent senses every obstacle: all of them, in index order, in every row
+                return np.broadcast_to(np.arange(m), (n, m)), seen
             pick = np.argsort(~seen, axis=1, kind="stable")[:, :slots]
             return pick, np.take_along_axis(seen, pick, axis=1)
         from controller.grid_search import sensed_slots
 
-        cell_m = radius_m + float(self.safe_radius_m.max())
         # the obstacles near each agent and |p - c| (inf beyond radius + D_sO)
         ids, dist = _grid_query(self.centre_m, position_m, cell_m, radius_m + self.safe_radius_m)
         return sensed_slots(ids, dist, self.safe_radius_m, radius_m)
@@ -80,10 +82,13 @@ def sense_uavs(
 
     Inputs have shape (N, 2) and (N,).  Small swarms use all pairs; from ``GRID_MIN_UAVS`` on, a uniform
     grid of ``radius_m`` cells (a UAV's neighbours lie in its own and the 8 adjacent cells), so the cost grows
-    with N times the cell occupancy instead of N^2.  Non-finite positions are never sensed.
+    with N times the cell occupancy instead of N^2 (computed in float64, as the stack's positions are).
+    Non-finite positions are never sensed.
     """
     n = speed_m_s.shape[0]
-    if n <= 1:
+    if max_neighbours is not None and max_neighbours < 0:
+        raise ValueError(f"sense_uavs: max_neighbours must be >= 0 or None, got {max_neighbours}")
+    if n <= 1 or not radius_m > 0.0:  # nothing can be within a radius of 0 (or NaN)
         return _gather(position_m, speed_m_s, course_rad, np.zeros((n, 0), int), np.zeros((n, 0)), radius_m)
     if n < GRID_MIN_UAVS:
         d = position_m[:, None, :] - position_m[None, :, :]

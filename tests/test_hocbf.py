@@ -152,9 +152,10 @@ def test_wrap_angle_is_pi_minus_the_floored_mod_bit_for_bit():
         assert all(wrap_angle(float(a)) == w or np.isnan(w) for a, w in zip(angles[-14:], want[-14:], strict=True))
         small = wrap_angle(angles[-14:])  # below WRAP_IN_PLACE_MIN: np.mod itself
         assert np.array_equal(small, want[-14:], equal_nan=True) and np.array_equal(small, got[-14:], equal_nan=True)
-        f32 = angles[:1000].astype(np.float32)
-        assert wrap_angle(f32).dtype == np.float32
-        assert np.array_equal(wrap_angle(f32), np.float32(np.pi) - np.mod(np.float32(np.pi) - f32, 2 * np.pi))
+        for size in (1000, 5000):  # below and above WRAP_IN_PLACE_MIN
+            f32 = angles[:size].astype(np.float32)
+            assert wrap_angle(f32).dtype == np.float32
+            assert np.array_equal(wrap_angle(f32), np.float32(np.pi) - np.mod(np.float32(np.pi) - f32, 2 * np.pi))
 
 
 def simulate(x: np.ndarray, u: np.ndarray, d: np.ndarray, dt: float) -> np.ndarray:

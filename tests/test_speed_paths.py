@@ -176,6 +176,47 @@ def test_grid_obstacle_sensing_is_the_dense_clearance_test(seed: int, monkeypatc
     assert (seen.sum(axis=1) == want.sum(axis=1)).all()  # ... and nothing sensed is left out
 
 
+@pytest.mark.parametrize("path", ["grid", "dense"])
+def test_when_one_agent_senses_every_obstacle_every_row_holds_all_in_index_order(
+        path: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The rows' obstacle slots as they always were: when the agent that senses most senses all M obstacles,
+    every agent's slots are the M obstacles in index order (not its sensed ones first), ``seen`` the clearance
+    test; so the rows keep their order and the solvers their bits."""
+    rng = np.random.default_rng(2)
+    n, radius = 3000, 20.0
+    obst = Obstacles(np.array([[0.0, 0.0], [30.0, 0.0]]), np.array([5.0, 5.0]))
+    pos = rng.uniform(-400.0, 400.0, (n, 2))
+    pos[0], pos[1] = (15.0, 0.0), (-10.0, 0.0)  # agent 0 senses both, agent 1 only obstacle 0
+    assert n * obst.m >= GRID_MIN_PAIRS
+    if path == "dense":
+        monkeypatch.setattr(nb, "GRID_MIN_PAIRS", 10**9)
+    pick, seen = obst.sensed_slots(pos, radius)
+    np.testing.assert_array_equal(pick, np.broadcast_to(np.arange(2), (n, 2)))
+    np.testing.assert_array_equal(seen, obst.clearance_m(pos) < radius)
+    assert seen[0].all() and seen[1].tolist() == [True, False]
+
+
+def test_grid_sensing_of_a_far_out_uav_is_all_pairs_sensing_or_a_clear_error(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """A UAV far from the rest (a box of more cells than int64 holds) takes the sorted-key search and gives the
+    all-pairs answer; one too far out for int64 cell indices is refused with one error, not a wrong answer."""
+    rng = np.random.default_rng(4)
+    n, radius = 300, 10.0
+    pos = rng.uniform(-50.0, 50.0, (n, 2))
+    speed, course = np.ones(n), np.zeros(n)
+    for far in ((85899345845.0, 21474836405.0), (1e19, 0.0), (3.1e10, 3.1e10)):
+        pos[5] = far
+        grid = sense_uavs(pos, speed, course, radius)
+        with monkeypatch.context() as m:
+            m.setattr(nb, "GRID_MIN_UAVS", 10**9)
+            pairs = sense_uavs(pos, speed, course, radius)
+        np.testing.assert_array_equal(grid.ids, pairs.ids)
+        np.testing.assert_array_equal(grid.position_m[grid.valid], pairs.position_m[pairs.valid])
+    pos[5] = (1e300, 0.0)
+    with pytest.raises(ValueError, match="too far out"):
+        sense_uavs(pos, speed, course, radius)
+
+
 @pytest.mark.parametrize("max_neighbours", [None, 2])
 @pytest.mark.parametrize("lookup", ["table", "search"])
 def test_grid_uav_sensing_is_all_pairs_sensing(lookup: str, max_neighbours: int | None,
