@@ -28,6 +28,9 @@ import numpy as np
 
 #: Offsets (di, dj) of a cell's 3 x 3 neighbourhood, in the order the candidates are grouped.
 CELL_OFFSETS = tuple((di, dj) for di in (-1, 0, 1) for dj in (-1, 0, 1))
+#: The same as the (9, 2) int64 array the kernels take, built once.
+_OFFSETS = np.array(CELL_OFFSETS, dtype=np.int64)
+_OFFSETS.flags.writeable = False
 #: A candidate whose squared distance exceeds reach^2 (1 + this) is beyond reach for hypot too (their
 #: rounding differs by a few ulp, far less than this).
 REACH_REL_MARGIN = 1e-9
@@ -49,11 +52,10 @@ def grid_query(points_m: np.ndarray, queries_m: np.ndarray, cell_m: float, reach
     queries = points if exclude_self else np.ascontiguousarray(queries_m, dtype=np.float64)
     reach = np.atleast_1d(np.asarray(reach_m, dtype=np.float64))
     reach2 = np.ascontiguousarray(reach * reach * (1.0 + REACH_REL_MARGIN))
-    offsets = np.array(CELL_OFFSETS, dtype=np.int64)
     if not cell_m > 0.0:
         raise ValueError(f"grid_query: cell_m must be > 0, got {cell_m}")
     key, targets, fin_q, table, order, lo, hi = _bucket(points, queries, float(cell_m), int(table_cells_per_point),
-                                                         offsets)
+                                                         _OFFSETS)
     if not table:  # a sparse box: a stable sort of the keys and a binary search (rare: a few points far away)
         order = np.argsort(key, kind="stable")
         sorted_key = key[order]
