@@ -69,9 +69,12 @@ def fly(s: Scenario, speed_m_s: float, duration_s: float, command, seed_offset: 
         roll_rate_ff: float = 0.0) -> dict[str, np.ndarray]:
     """One aircraft under ``command(k, v, course, u_prev) -> (a, omega)``; per tick: t, v, course, commands,
     residuals."""
-    gains = replace(AUTOPILOT_GAINS[s.jsbsim.aircraft], roll_rate_ff=roll_rate_ff) if roll_rate_ff else None
-    cfg = replace(jsbsim_config(s, 1), north_m=(0.0,), east_m=(0.0,), course_rad=(0.0,), speed_m_s=(speed_m_s,),
-                  seed=uav_seed(s, 1) + seed_offset, gains=gains)
+    cfg = jsbsim_config(s, 1)
+    if roll_rate_ff:
+        gains = cfg.gains if cfg.gains is not None else AUTOPILOT_GAINS[s.jsbsim.aircraft]
+        cfg = replace(cfg, gains=replace(gains, roll_rate_ff=roll_rate_ff))
+    cfg = replace(cfg, north_m=(0.0,), east_m=(0.0,), course_rad=(0.0,), speed_m_s=(speed_m_s,),
+                  seed=uav_seed(s, 1) + seed_offset)
     dt = s.control_dt_s
     n = round(duration_s / dt)
     rec = {name: np.zeros(n) for name in ("t", "v", "course", "a", "w", "da", "dw")}

@@ -9,11 +9,13 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from dataclasses import replace
 
 import numpy as np
 
+from aircraft.autopilot import AutopilotGains
 from aircraft.base import PlanarState, Plant, PlantEvent, PlantTelemetry
-from aircraft.jsbsim_config import JsbsimPlantConfig
+from aircraft.jsbsim_config import AUTOPILOT_GAINS, JsbsimPlantConfig
 from aircraft.jsbsim_plant import JsbsimPlant
 from sitl.scenario import Scenario
 from sitl.schema import params_from_spec
@@ -22,6 +24,15 @@ from sitl.schema import params_from_spec
 def uav_seed(s: Scenario, uav_id: int) -> int:
     """The JSBSim seed of UAV ``uav_id`` (1-based) in scenario ``s``."""
     return int(np.random.SeedSequence([s.seed, uav_id]).generate_state(1, dtype=np.uint32)[0])
+
+
+def autopilot_gains(s: Scenario) -> AutopilotGains | None:
+    """The inner loop's gains: the aircraft's, with ``[jsbsim] autopilot_airspeed_min_m_s`` as its airspeed floor
+    when the scenario gives one (None: the plant takes the aircraft's gains as they are)."""
+    floor = s.jsbsim.autopilot_airspeed_min_m_s
+    if floor is None:
+        return None
+    return replace(AUTOPILOT_GAINS[s.jsbsim.aircraft], airspeed_ref_min_m_s=floor)
 
 
 def jsbsim_config(s: Scenario, uav_id: int) -> JsbsimPlantConfig:
@@ -35,6 +46,7 @@ def jsbsim_config(s: Scenario, uav_id: int) -> JsbsimPlantConfig:
         course_rad=(math.radians(u.course_deg),),
         speed_m_s=(u.speed_m_s,),
         seed=uav_seed(s, uav_id),
+        gains=autopilot_gains(s),
     )
 
 

@@ -124,12 +124,16 @@ ObserverSpec = table_of(ObserverParams, "ObserverSpec", "Gains of the leader obs
 #: (which holds the per-UAV starts, gains and envelope too; ``sitl.fleet.jsbsim_config`` maps one onto the other):
 #: model, physics step [s], autopilot rate [Hz], altitude held above home [m] (one for all), steady wind [m/s NED],
 #: turbulence kind and MIL-F-8785C severity, home point, where the inner loop runs (``autopilot``: ``python`` or
-#: ``fcs``, the same loops in JSBSim's flight control system).
+#: ``fcs``, the same loops in JSBSim's flight control system), and ``autopilot_airspeed_min_m_s``, the lowest
+#: airspeed the autopilot's speed loop lets the aircraft fly [m/s] (not given: the aircraft's gains, 13 m/s for
+#: the fw110; ``aircraft.autopilot.AutopilotGains.airspeed_ref_min_m_s``).  The speed loop holds the ground speed,
+#: so a tailwind gust takes airspeed away; in gusty air a higher floor keeps a reserve above the stall.
 JsbsimSpec = table_of(
     JsbsimPlantConfig, "JsbsimSpec", "The JSBSim plant of every UAV.",
     keep=("aircraft", "physics_dt_s", "autopilot_rate_hz", "wind_north_m_s", "wind_east_m_s", "turbulence",
           "turbulence_severity", "home_lat_deg", "home_lon_deg", "home_alt_m", "autopilot"),
-    extra=(("altitude_m", float, JsbsimPlantConfig.__dataclass_fields__["altitude_m"].default),))
+    extra=(("altitude_m", float, JsbsimPlantConfig.__dataclass_fields__["altitude_m"].default),
+           ("autopilot_airspeed_min_m_s", float | None, None)))
 
 
 

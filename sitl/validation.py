@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from aircraft.jsbsim_config import AUTOPILOT_KINDS
+from aircraft.jsbsim_config import AUTOPILOT_GAINS, AUTOPILOT_KINDS, EnvelopeLimits
 from bridge.guard import SigningError
 from controller.config import ConfigError
 from controller.graph import GraphError
@@ -221,6 +221,19 @@ def _validate_baselines(s: Scenario) -> None:
         raise ScenarioError("adversary.lookahead_step_s: must not exceed adversary.lookahead_s")
 
 
+def _check_airspeed_floor(floor_m_s: float | None, aircraft: str) -> None:
+    """``[jsbsim] autopilot_airspeed_min_m_s``: inside the plant's airspeed envelope and below the speed loop's
+    ceiling (a floor at or below the envelope's minimum would let the aircraft fly where the plant reports an
+    envelope event)."""
+    gains = AUTOPILOT_GAINS.get(aircraft)
+    if floor_m_s is None or gains is None:  # an unknown aircraft is reported by its own check
+        return
+    low, high = EnvelopeLimits().min_airspeed_m_s, gains.airspeed_ref_max_m_s
+    if not low < floor_m_s < high:
+        raise ScenarioError(f"jsbsim.autopilot_airspeed_min_m_s: must be above the envelope's minimum airspeed "
+                            f"{low} m/s and below the speed loop's ceiling {high} m/s, got {floor_m_s}")
+
+
 def _validate_jsbsim_mavlink(s: Scenario) -> None:
     """[jsbsim], [mavlink] and the swarm link's loss (used by ``plant = "jsbsim"`` runs)."""
     if not 0.0 <= s.swarm_link.loss_prob < 1.0:
@@ -234,6 +247,7 @@ def _validate_jsbsim_mavlink(s: Scenario) -> None:
         _positive(getattr(j, name), f"jsbsim.{name}")
     if not 0 <= j.turbulence_severity <= 7:
         raise ScenarioError(f"jsbsim.turbulence_severity: must be 0..7, got {j.turbulence_severity}")
+    _check_airspeed_floor(j.autopilot_airspeed_min_m_s, j.aircraft)
     steps = s.control_dt_s / j.physics_dt_s
     if s.plant == "jsbsim" and abs(steps - round(steps)) > 1e-6:
         raise ScenarioError(

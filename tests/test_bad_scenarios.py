@@ -77,6 +77,8 @@ GENERATED: list[tuple[str, str, dict[str, Any], str]] = [
     ("loss_prob_one", "paper_5uav", {"swarm_link.loss_prob": 1.0}, "swarm_link.loss_prob: must be in [0, 1)"),
     ("missing_key", "paper_5uav", {"bounds.a_max_m_s2": DELETE}, "bounds.a_max_m_s2: missing required key"),
     ("missing_table", "paper_5uav", {"safety": DELETE}, "safety: missing required key"),
+    ("low_airspeed_floor", "jsbsim_5uav", {**SHORT, "jsbsim.autopilot_airspeed_min_m_s": 11.0},
+     "jsbsim.autopilot_airspeed_min_m_s: must be above the envelope's minimum airspeed 12.0 m/s"),
     ("negative_delay", "paper_5uav", {"swarm_link.delay_ticks": -1}, "swarm_link.delay_ticks: must be >= 0"),
     ("negative_obstacle_margin", "paper_5uav", {"obstacle.1.margin_m": -1.0}, "obstacle[1].margin_m: must be >= 0"),
     ("negative_obstacle_radius", "paper_5uav", {"obstacle.0.radius_m": -3.0}, "obstacle[0].radius_m: must be > 0"),

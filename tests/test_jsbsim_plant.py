@@ -251,6 +251,40 @@ def test_steady_wind_ground_speed_and_course_held() -> None:
     assert airspeed == pytest.approx(math.hypot(CRUISE_V, 5.0), abs=0.3)
 
 
+#: How far the speed loop's airspeed floor may droop under a held braking command [m/s] (its PI, measured 0.7).
+FLOOR_DROOP_M_S = 0.8
+
+
+@pytest.mark.jsbsim
+@pytest.mark.parametrize("floor_m_s", [None, 15.0])
+def test_the_scenario_airspeed_floor_holds_when_a_tailwind_asks_for_less(floor_m_s: float | None) -> None:
+    """In a 6 m/s tailwind at 23 m/s ground speed, a = -1 held for 10 s asks for 13 m/s ground speed, 7 m/s
+    through the air: the speed loop stops at its floor (``[jsbsim] autopilot_airspeed_min_m_s``, or the aircraft's
+    13 m/s), and the ground speed with it."""
+    from dataclasses import replace
+
+    from aircraft.jsbsim_config import AUTOPILOT_GAINS
+    from sitl.fleet import jsbsim_config
+    from sitl.scenario import load_scenario
+
+    tailwind_m_s = 6.0
+    sets = [f"jsbsim.wind_north_m_s={tailwind_m_s}"]
+    if floor_m_s is not None:
+        sets.append(f"jsbsim.autopilot_airspeed_min_m_s={floor_m_s}")
+    s = load_scenario(PROJECT_ROOT / "scenarios" / "jsbsim_5uav.toml", sets)
+    floor = AUTOPILOT_GAINS["fw110"].airspeed_ref_min_m_s if floor_m_s is None else floor_m_s
+    cfg = replace(jsbsim_config(s, 1), north_m=(0.0,), east_m=(0.0,), course_rad=(0.0,), speed_m_s=(23.0,))
+    airspeed, ground = [], []
+    with JsbsimPlant(cfg) as plant:
+        for _ in range(round(10.0 / DT_S)):
+            plant.step(np.array([-A_MAX]), np.array([0.0]), DT_S)
+            airspeed.append(plant.telemetry().extras["airspeed_m_s"][0])
+            ground.append(plant.state().speed_m_s[0])
+    assert min(airspeed) >= floor - FLOOR_DROOP_M_S
+    assert min(ground) >= floor + tailwind_m_s - FLOOR_DROOP_M_S
+    assert max(airspeed[-50:]) <= floor + FLOOR_DROOP_M_S  # it did brake down to the floor
+
+
 @pytest.mark.jsbsim
 def test_state_shapes_positions_and_telemetry() -> None:
     cfg = JsbsimPlantConfig(
