@@ -38,6 +38,7 @@ minimum, ``clip``'s ties), so the two give the same bits; ``tests/test_qp.py`` h
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 from collections.abc import Callable
@@ -100,6 +101,23 @@ class QpRows:
     box_lo: np.ndarray | None = None  #: (N, 2) lower input bounds [a, omega]; None: -[a_max, omega_max]
     box_hi: np.ndarray | None = None  #: (N, 2) upper input bounds; None: [a_max, omega_max]
 
+    def take(self, idx: np.ndarray, speed_c: np.ndarray) -> QpRows:
+        """The rows of agents ``idx`` (M,), with speed-row right-hand sides ``speed_c`` (N,) (the tightened
+        ones) in place of the rows' own."""
+        def part(x: np.ndarray | None) -> np.ndarray | None:
+            return None if x is None else x[idx]
+
+        return QpRows(self.collision_e[idx], self.collision_c[idx], self.speed_e[idx], speed_c[idx],
+                      part(self.collision_weight), part(self.box_lo), part(self.box_hi))
+
+    def weights(self) -> np.ndarray:
+        """Each collision row's weight (N, K) (1 where none is given)."""
+        return np.ones(self.collision_c.shape) if self.collision_weight is None else self.collision_weight
+
+    def speed_involves_omega(self) -> np.ndarray:
+        """(N,) True where the speed row has an omega term (rows on the air-relative input)."""
+        return self.speed_e[:, 1] != 0.0
+
 
 @dataclass(frozen=True)
 class QpSolution:
@@ -144,31 +162,31 @@ def tighten_speed_row(rows: QpRows, params: QpParams) -> tuple[np.ndarray, np.nd
     lo, hi = input_box(rows, params)
     es = rows.speed_e[:, 0]
     reach = np.where(es > 0, es * lo[:, 0], es * hi[:, 0])  # smallest e_s u over the box
-    if np.any(rows.speed_e[:, 1] != 0.0):  # a speed row on the air-relative input involves omega too
+    if np.any(rows.speed_involves_omega()):
         ew = rows.speed_e[:, 1]
         reach = reach + np.where(ew > 0, ew * lo[:, 1], ew * hi[:, 1])
     tightened = rows.speed_c < reach
     return np.where(tightened, reach, rows.speed_c), tightened
 
 
-def speed_lhs(speed_e: np.ndarray, u: np.ndarray) -> np.ndarray:
-    """e_s u (N,) of speed rows (N, 2) at inputs (N, 2); the omega term only where a row has one."""
-    lhs = speed_e[:, 0] * u[:, 0]
-    if np.any(speed_e[:, 1] != 0.0):
-        lhs = lhs + speed_e[:, 1] * u[:, 1]
+def speed_lhs(rows: QpRows, u: np.ndarray) -> np.ndarray:
+    """e_s u (N,) of the speed rows at inputs (N, 2); the omega term only where a row has one."""
+    lhs = rows.speed_e[:, 0] * u[:, 0]
+    if np.any(rows.speed_involves_omega()):
+        lhs = lhs + rows.speed_e[:, 1] * u[:, 1]
     return lhs
 
 
-def soft_speed_rows(coll_e: np.ndarray, coll_c: np.ndarray, speed_e: np.ndarray, speed_c: np.ndarray,
-                    weight: np.ndarray) -> tuple[np.ndarray, ...]:
-    """For the relaxation, whose hard set must be a rectangle: a speed row that involves omega (N, 2) becomes
-    one more collision row with weight ``SPEED_SLACK_WEIGHT``, and its hard row an empty one.  Returns the
-    collision rows (N, K + 1, 2), (N, K + 1), the speed rows (N, 2), (N,) and the weights (N, K + 1)."""
-    soft = speed_e[:, 1] != 0.0
-    e = np.concatenate([coll_e, np.where(soft[:, None], speed_e, 0.0)[:, None, :]], axis=1)
-    c = np.concatenate([coll_c, np.where(soft, speed_c, 0.0)[:, None]], axis=1)
+def soft_speed_rows(rows: QpRows) -> QpRows:
+    """For the relaxation, whose hard set must be a rectangle: a speed row that involves omega becomes one more
+    collision row with weight ``SPEED_SLACK_WEIGHT``, and its hard row an empty one (K + 1 collision rows)."""
+    soft = rows.speed_involves_omega()
+    e = np.concatenate([rows.collision_e, np.where(soft[:, None], rows.speed_e, 0.0)[:, None, :]], axis=1)
+    c = np.concatenate([rows.collision_c, np.where(soft, rows.speed_c, 0.0)[:, None]], axis=1)
+    weight = rows.weights()
     w = np.concatenate([weight, np.full((weight.shape[0], 1), SPEED_SLACK_WEIGHT)], axis=1)
-    return e, c, np.where(soft[:, None], 0.0, speed_e), np.where(soft, 0.0, speed_c), w
+    return dataclasses.replace(rows, collision_e=e, collision_c=c, speed_e=np.where(soft[:, None], 0.0, rows.speed_e),
+                               speed_c=np.where(soft, 0.0, rows.speed_c), collision_weight=w)
 
 
 @functools.lru_cache(maxsize=64)
@@ -322,19 +340,10 @@ SPEED_SLACK_WEIGHT = 1e4
 BOX_TOL = 1e-12
 
 
-def relax_exact(
-    u_nom: np.ndarray,
-    coll_e: np.ndarray,
-    coll_c: np.ndarray,
-    speed_e: np.ndarray,
-    speed_c: np.ndarray,
-    weight: np.ndarray,
-    params: QpParams,
-    box: tuple[np.ndarray, np.ndarray] | None = None,
-    scalar_max_agents: int = SCALAR_MAX_AGENTS,
-) -> tuple[np.ndarray, np.ndarray]:
-    """The penalised-slack problem of N agents, solved exactly in 2-D (``box``: per-agent bounds lo, hi (N, 2);
-    None: the symmetric box).
+def relax_exact(u_nom: np.ndarray, rows: QpRows, params: QpParams,
+                scalar_max_agents: int = SCALAR_MAX_AGENTS) -> tuple[np.ndarray, np.ndarray]:
+    """The penalised-slack problem of N agents, solved exactly in 2-D: the rows ``rows`` (their speed rows
+    involve a only, with right-hand sides already tightened into the box; the rows' box, or the symmetric one).
 
     With s_k = max(0, E_k u - c_k) eliminated it reads min |u - u_nom|^2 + rho sum_k w_k max(0, E_k u - c_k)^2
     over the hard set, which is a rectangle: the box, with the a-interval narrowed by the speed row (which
@@ -350,19 +359,21 @@ def relax_exact(
     numpy batch (:func:`relax_batched`): the same iteration, operation for operation, so both give the same
     bits; the batch pays numpy's fixed cost per operation once for all its agents, the scalar loop not at all.
 
-    Shapes: u_nom (N, 2), coll_e (N, K, 2), coll_c (N, K), speed_e (N, 2), speed_c (N,), weight (N, K).
-    Returns u (N, 2) and the largest collision-row violation at u (N,).
+    Shapes: u_nom (N, 2), rows of N agents with K collision rows.  Returns u (N, 2) and the largest
+    collision-row violation at u (N,).
     """
     n = u_nom.shape[0]
     if n > scalar_max_agents:
-        return relax_batched(u_nom, coll_e, coll_c, speed_e, speed_c, weight, params, box)
+        return relax_batched(u_nom, rows, params)
+    speed_e, speed_c = rows.speed_e, rows.speed_c
     sym_a, sym_w = params.a_max_m_s2, params.omega_max_rad_s
-    if box is None:
+    if rows.box_lo is None:
         bounds = [(-sym_a, sym_a, -sym_w, sym_w)] * n
     else:
-        bounds = [(lo[0], hi[0], lo[1], hi[1]) for lo, hi in zip(box[0].tolist(), box[1].tolist(), strict=True)]
-    e0s, e1s = coll_e[..., 0].tolist(), coll_e[..., 1].tolist()
-    cs, rhos = coll_c.tolist(), (params.slack_penalty * weight).tolist()
+        bounds = [(lo[0], hi[0], lo[1], hi[1])
+                  for lo, hi in zip(rows.box_lo.tolist(), rows.box_hi.tolist(), strict=True)]
+    e0s, e1s = rows.collision_e[..., 0].tolist(), rows.collision_e[..., 1].tolist()
+    cs, rhos = rows.collision_c.tolist(), (params.slack_penalty * rows.weights()).tolist()
     u = np.empty((n, 2))
     slack = np.empty(n)
     for i, ((un0, un1), es, sc, (a_lo, a_hi, w_lo, w_hi)) in enumerate(
@@ -508,32 +519,25 @@ def _box_qp_one(q00: float, q01: float, q10: float, q11: float, b0: float, b1: f
     return best0, best1
 
 
-def relax_batched(
-    u_nom: np.ndarray,
-    coll_e: np.ndarray,
-    coll_c: np.ndarray,
-    speed_e: np.ndarray,
-    speed_c: np.ndarray,
-    weight: np.ndarray,
-    params: QpParams,
-    box: tuple[np.ndarray, np.ndarray] | None = None,
-) -> tuple[np.ndarray, np.ndarray]:
+def relax_batched(u_nom: np.ndarray, rows: QpRows, params: QpParams) -> tuple[np.ndarray, np.ndarray]:
     """:func:`relax_exact` of N agents as one numpy batch (the iteration described there); arguments and
     returns as there."""
     n = u_nom.shape[0]
-    if box is None:
+    coll_e, coll_c, speed_c = rows.collision_e, rows.collision_c, rows.speed_c
+    if rows.box_lo is None:
         a_lo, a_hi = np.full(n, -params.a_max_m_s2), np.full(n, params.a_max_m_s2)
         w_lo, w_hi = np.full(n, -params.omega_max_rad_s), np.full(n, params.omega_max_rad_s)
     else:
-        a_lo, a_hi, w_lo, w_hi = box[0][:, 0].copy(), box[1][:, 0].copy(), box[0][:, 1], box[1][:, 1]
-    es = speed_e[:, 0]
+        lo, hi = rows.box_lo, rows.box_hi
+        a_lo, a_hi, w_lo, w_hi = lo[:, 0].copy(), hi[:, 0].copy(), lo[:, 1], hi[:, 1]
+    es = rows.speed_e[:, 0]
     bound = np.divide(speed_c, es, out=np.zeros(n), where=es != 0)
     a_hi = np.where(es > 0, np.minimum(a_hi, bound), a_hi)
     a_lo = np.where(es < 0, np.maximum(a_lo, bound), a_lo)
     a_lo = np.minimum(a_lo, a_hi)  # the tightened speed row always leaves at least one a
     lo = np.stack([a_lo, w_lo], axis=1)
     hi = np.stack([a_hi, w_hi], axis=1)
-    rho = params.slack_penalty * weight
+    rho = params.slack_penalty * rows.weights()
     live = np.any(coll_e != 0.0, axis=2)
 
     def objective(u: np.ndarray, idx: np.ndarray | slice = slice(None)) -> np.ndarray:
@@ -721,7 +725,7 @@ class ExactQp:
         lhs = e[..., 0] * u_nom[:, 0:1] + e[..., 1] * u_nom[:, 1:2]
         keep = (
             np.all(lhs <= c + FEAS_TOL * (1.0 + np.abs(c)), axis=1)
-            & (speed_lhs(rows.speed_e, u_nom) <= speed_c + FEAS_TOL * (1.0 + np.abs(speed_c)))
+            & (speed_lhs(rows, u_nom) <= speed_c + FEAS_TOL * (1.0 + np.abs(speed_c)))
             & np.all((u_nom >= lo) & (u_nom <= hi), axis=1)
         )
         u = u_nom.copy()
@@ -756,13 +760,11 @@ class ExactQp:
     def _relax(self, u_nom: np.ndarray, rows: QpRows, speed_c: np.ndarray,
                bad: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The exact penalised-slack QP of the agents ``bad``."""
-        w = np.ones(rows.collision_c.shape) if rows.collision_weight is None else rows.collision_weight
-        box = None if rows.box_lo is None else tuple(b[bad] for b in input_box(rows, self.params))
-        e, c, es, cs, w = rows.collision_e[bad], rows.collision_c[bad], rows.speed_e[bad], speed_c[bad], w[bad]
-        if not np.any(es[:, 1] != 0.0):
-            return relax_exact(u_nom[bad], e, c, es, cs, w, self.params, box, self.scalar_max_agents)
-        u, _ = relax_exact(u_nom[bad], *soft_speed_rows(e, c, es, cs, w), self.params, box, self.scalar_max_agents)
-        return u, max_violation(e, c, u)  # of the collision rows only
+        sub = rows.take(bad, speed_c)
+        if not np.any(sub.speed_involves_omega()):
+            return relax_exact(u_nom[bad], sub, self.params, self.scalar_max_agents)
+        u, _ = relax_exact(u_nom[bad], soft_speed_rows(sub), self.params, self.scalar_max_agents)
+        return u, max_violation(sub.collision_e, sub.collision_c, u)  # of the collision rows only
 
 
 class OsqpQp:

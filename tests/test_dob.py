@@ -263,7 +263,7 @@ def test_rows_on_the_air_relative_input_exact_solver_matches_osqp():
     from controller.qp import speed_lhs, tighten_speed_row
 
     speed_c, _ = tighten_speed_row(rows, params)
-    over = speed_lhs(rows.speed_e, exact.u) - speed_c
+    over = speed_lhs(rows, exact.u) - speed_c
     assert np.all(over[~exact.infeasible] <= 1e-9 * (1.0 + np.abs(speed_c[~exact.infeasible])))  # hard
     # relaxed: kept by the penalty rho = slack_penalty * SPEED_SLACK_WEIGHT = 5e5 here (1e8 in the scenarios), to
     # about |u - u_nom| / rho
@@ -311,8 +311,7 @@ def test_asymmetric_box_exact_slack_matches_osqp_slack():
     u_nom, rows = random_box_problems(rng, 300, 4, params)
     speed_c, _ = tighten_speed_row(rows, params)
     weight = np.ones(rows.collision_c.shape)
-    u, _ = relax_exact(u_nom, rows.collision_e, rows.collision_c, rows.speed_e, speed_c, weight, params,
-                       (rows.box_lo, rows.box_hi))
+    u, _ = relax_exact(u_nom, dataclasses.replace(rows, speed_c=speed_c, collision_weight=weight), params)
     ref = SlackSolver(params)
     for i in range(u.shape[0]):
         u_ref, _ = ref.solve(u_nom[i], rows.collision_e[i], rows.collision_c[i], rows.speed_e[i], float(speed_c[i]),

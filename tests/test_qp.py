@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -144,7 +146,7 @@ def test_exact_slack_matches_osqp_slack_on_random_infeasible_problems():
     speed_c, _ = tighten_speed_row(rows, params)
     weight = rng.choice([1.0, 10.0], (n, k))
     u_nom = rng.normal(0.0, 3.0, (n, 2))
-    u, viol = relax_exact(u_nom, e, c, speed_e, speed_c, weight, params)
+    u, viol = relax_exact(u_nom, QpRows(e, c, speed_e, speed_c, weight), params)
     ref = SlackSolver(params)
     agree = 0
     for i in range(n):
@@ -227,8 +229,7 @@ def test_relaxation_per_agent_and_batched_agree_to_the_bit():
     for _ in range(40):
         u_nom, rows, params = random_relaxed_problems(rng, 20, int(rng.choice([3, 8, 12])))
         speed_c, _ = tighten_speed_row(rows, params)
-        box = None if rows.box_lo is None else (rows.box_lo, rows.box_hi)
-        args = (u_nom, rows.collision_e, rows.collision_c, rows.speed_e, speed_c, rows.collision_weight, params, box)
+        args = (u_nom, dataclasses.replace(rows, speed_c=speed_c), params)
         u_b, s_b = relax_exact(*args, scalar_max_agents=0)
         u_s, s_s = relax_exact(*args, scalar_max_agents=20)
         assert u_b.tobytes() == u_s.tobytes() and s_b.tobytes() == s_s.tobytes()
