@@ -101,6 +101,11 @@ class Plant(abc.ABC):
         """Events since the last call (drained)."""
         return []
 
+    def wind_ned(self) -> np.ndarray | None:
+        """The wind each UAV flies in now (N, 2) [m/s, towards north and east], as its air data measure it, or
+        None if the plant has no air."""
+        return None
+
     def close(self) -> None:  # noqa: B027 - optional hook
         """Release resources; idempotent."""
 

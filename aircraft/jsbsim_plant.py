@@ -89,6 +89,8 @@ EXTRA_PROPERTIES = (
     "atmosphere/total-wind-down-fps",
 )
 KINEMATIC_PROPERTIES = ("position/h-sl-ft", "velocities/v-down-fps")
+#: The wind the aircraft flies in, steady plus turbulence: what ideal air data give (ground minus air velocity).
+WIND_PROPERTIES = ("atmosphere/total-wind-north-fps", "atmosphere/total-wind-east-fps")
 COMMAND_PROPERTIES = ("fcs/elevator-cmd-norm", "fcs/aileron-cmd-norm", "fcs/rudder-cmd-norm",
                       "fcs/throttle-cmd-norm")
 """Surface commands, in the order of :class:`SurfaceCommands`."""
@@ -115,6 +117,7 @@ class _FdmIo:
         self.events = tuple(n.get_double_value for n in getters(EVENT_PROPERTIES))
         self.extras = tuple(n.get_double_value for n in getters(EXTRA_PROPERTIES))
         self.kinematic = tuple(n.get_double_value for n in getters(KINEMATIC_PROPERTIES))
+        self.wind = tuple(n.get_double_value for n in getters(WIND_PROPERTIES))
         self.commands = tuple(n.set_double_value for n in getters(COMMAND_PROPERTIES))
 
     def write(self, elevator: float, aileron: float, rudder: float, throttle: float) -> None:
@@ -549,6 +552,15 @@ class JsbsimPlant(Plant):
             out[0, i] = -(g_h() * M_PER_FT - home)
             out[1, i] = g_vd() * M_PER_FT
         return out[0], out[1]
+
+    def wind_ned(self) -> np.ndarray:
+        """The wind each aircraft flies in now (N, 2) [m/s, towards north and east]: the steady wind plus the
+        turbulence, as ideal air data measure it (ground velocity minus air velocity), read without the extras."""
+        out = np.empty((self._n, 2))
+        for i, io in enumerate(self._io):
+            g_n, g_e = io.wind
+            out[i, 0], out[i, 1] = g_n() * M_PER_FT, g_e() * M_PER_FT
+        return out
 
     def _raise_once(self, i: int, kind: str, condition: bool, detail: Callable[[], str]) -> None:
         """Edge-triggered event: reported when ``condition`` becomes true, re-armed when it clears.

@@ -6,8 +6,8 @@ profiles of :mod:`bridge.mapping`.  COMMAND_ACKs are counted by result.  The pla
 the first tick's telemetry after a hand-over) tells who flies the UAV: :attr:`AgentLink.flies_formation`
 (:func:`bridge.modes.flies_formation`; True until a HEARTBEAT says otherwise), which the agent puts in its swarm
 packets.  :func:`wait_fixes` is the agent's lockstep wait for tick k's telemetry on all its links.  Received
-datagrams pass a :class:`~bridge.guard.FrameGuard` (only LOCAL_POSITION_NED, COMMAND_ACK and HEARTBEAT are
-decoded; with a signing key, only authentic fresh frames); refusals are counted by reason in
+datagrams pass a :class:`~bridge.guard.FrameGuard` (only LOCAL_POSITION_NED, WIND_COV, COMMAND_ACK and
+HEARTBEAT are decoded; with a signing key, only authentic fresh frames); refusals are counted by reason in
 ``AgentLink.guard.rejected``.
 """
 
@@ -15,7 +15,7 @@ from __future__ import annotations
 
 from collections import Counter
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from bridge.closing import Closing
 from bridge.guard import FrameGuard, sign_outgoing
@@ -27,6 +27,7 @@ from bridge.mapping import (
     encode_agent_heartbeat,
     encode_guided,
     encode_native,
+    measured_wind,
     planar_fix,
 )
 from bridge.modes import flies_formation, pilot_text
@@ -34,7 +35,7 @@ from bridge.wire import COMP_AGENT, Address, LinkError, UdpSocket, mavlink, new_
 
 #: What an agent decodes of its plant's traffic (the rest, ATTITUDE and so on, is skipped unread).
 AGENT_WANTS = frozenset({mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, mavlink.MAVLINK_MSG_ID_COMMAND_ACK,
-                         mavlink.MAVLINK_MSG_ID_HEARTBEAT})
+                         mavlink.MAVLINK_MSG_ID_HEARTBEAT, mavlink.MAVLINK_MSG_ID_WIND_COV})
 
 
 @dataclass(frozen=True)
@@ -67,6 +68,8 @@ class AgentLink(Closing):
         self._rx = new_codec(uav_id, COMP_AGENT)
         self.guard = FrameGuard(AGENT_WANTS, signing_key)
         self.fixes: dict[int, PlanarFix] = {}
+        self.winds: dict[int, tuple[float, float]] = {}
+        """Measured winds by tick (WIND_COV; a plant sends it in the same datagram as the tick's fix)."""
         self.latest: PlanarFix | None = None
         self.acks: Counter[int] = Counter()
         self.bad_data = 0
@@ -90,6 +93,11 @@ class AgentLink(Closing):
                     self.fixes[self.clock.tick_of_ms(fix.time_ms)] = fix
                     if self.latest is None or fix.time_ms >= self.latest.time_ms:
                         self.latest = fix
+                elif kind == "WIND_COV" and msg.get_srcSystem() == self.uav_id:
+                    time_ms, wind = measured_wind(msg)
+                    self.winds[self.clock.tick_of_ms(time_ms)] = wind
+                    if self.latest is not None and self.latest.time_ms == time_ms:  # wall mode reads the latest
+                        self.latest = replace(self.latest, wind_ned_m_s=wind)
                 elif kind == "COMMAND_ACK":
                     self.acks[int(msg.result)] += 1
                 elif kind == "HEARTBEAT" and msg.get_srcSystem() == self.uav_id:
@@ -99,11 +107,17 @@ class AgentLink(Closing):
                     self.bad_data += 1
 
     def take(self, tick: int) -> PlanarFix | None:
-        """The fix of tick k (dropping older ones), or None if it has not arrived."""
+        """The fix of tick k with that tick's measured wind, if any (dropping older ones), or None if it has not
+        arrived."""
         fix = self.fixes.get(tick)
         if fix is not None:
             for old in [t for t in self.fixes if t <= tick]:
                 del self.fixes[old]
+            wind = self.winds.get(tick)
+            for old in [t for t in self.winds if t <= tick]:
+                del self.winds[old]
+            if wind is not None:
+                fix = replace(fix, wind_ned_m_s=wind)
         return fix
 
     def send(self, cmd: MotionCommand, speed_m_s: float) -> None:

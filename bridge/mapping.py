@@ -136,6 +136,7 @@ HEARTBEAT_BASE_MODE = (
 )
 US_PER_S = 1_000_000
 MS_PER_S = 1000
+US_PER_MS = US_PER_S // MS_PER_S
 DEG_E7 = 1e7
 MM_PER_M = 1000.0
 CM_PER_M = 100.0
@@ -149,7 +150,7 @@ MAVLINK_WIRE_VERSION = 3
 # ---- plain values -------------------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class VehicleSample:
-    """What the plant publishes every tick (LOCAL_POSITION_NED)."""
+    """What the plant publishes every tick (LOCAL_POSITION_NED, and WIND_COV where the wind is measured)."""
 
     time_ms: int
     north_m: float
@@ -158,6 +159,8 @@ class VehicleSample:
     v_north_m_s: float
     v_east_m_s: float
     v_down_m_s: float
+    wind_ned_m_s: tuple[float, float] | None = None
+    """The wind the aircraft's air data measure [m/s, towards north and east]; None: not measured."""
 
 
 @dataclass(frozen=True)
@@ -182,7 +185,8 @@ class AuxSample:
 
 @dataclass(frozen=True)
 class PlanarFix:
-    """The agent's reading of one LOCAL_POSITION_NED: the controller's planar state at ``time_ms``."""
+    """The agent's reading of one LOCAL_POSITION_NED: the controller's planar state at ``time_ms``, and the
+    wind of the same tick's WIND_COV [m/s, towards north and east] (None: none came)."""
 
     system_id: int
     time_ms: int
@@ -190,6 +194,7 @@ class PlanarFix:
     east_m: float
     speed_m_s: float
     course_rad: float
+    wind_ned_m_s: tuple[float, float] | None = None
 
 
 @dataclass(frozen=True)
@@ -259,6 +264,20 @@ def encode_agent_heartbeat(codec: mavlink.MAVLink) -> bytes:
 def local_position_msg(s: VehicleSample) -> mavlink.MAVLink_message:
     return mavlink.MAVLink_local_position_ned_message(
         s.time_ms, s.north_m, s.east_m, s.down_m, s.v_north_m_s, s.v_east_m_s, s.v_down_m_s)
+
+
+def wind_cov_msg(s: VehicleSample) -> mavlink.MAVLink_message | None:
+    """WIND_COV of a sample's measured wind at ``time_ms`` (None when the sample has none); the wind is the
+    whole measured wind (x north, y east, z 0 [m/s]); variances and accuracies 0: not estimated."""
+    if s.wind_ned_m_s is None:
+        return None
+    north, east = s.wind_ned_m_s
+    return mavlink.MAVLink_wind_cov_message(s.time_ms * US_PER_MS, north, east, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+
+
+def measured_wind(msg: mavlink.MAVLink_wind_cov_message) -> tuple[int, tuple[float, float]]:
+    """WIND_COV -> (time [ms], wind [m/s, towards north and east])."""
+    return int(msg.time_usec) // US_PER_MS, (float(msg.wind_x), float(msg.wind_y))
 
 
 def encode_local_position(codec: mavlink.MAVLink, s: VehicleSample) -> bytes:

@@ -64,6 +64,7 @@ from bridge.mapping import (
     roll_target,
     speed_target,
     vfr_hud_msg,
+    wind_cov_msg,
 )
 from bridge.mission import GLOBAL_FRAMES, Mission
 from bridge.modes import AUTO, FORCE_DISARM, GUIDED, LOITER, RTL, ModeState, mode_name
@@ -159,13 +160,14 @@ class PlantEndpoint(Closing):
 
     ``home`` is the local frame's origin, ``aux_every_ticks`` the agent's ATTITUDE / VFR_HUD /
     GLOBAL_POSITION_INT period, ``autopilot`` the inner loop whose gains are parameters (None: no gain
-    parameters).
+    parameters), ``agent_wind``: the agent also gets each tick's measured wind (WIND_COV, from the published
+    samples).
     """
 
     def __init__(self, uav_id: int, bind: Address, limits: CommandLimits, clock: TickClock,
                  initial_speed_m_s: float, static_peers: Sequence[Address] = (), signing_key: bytes | None = None,
                  failsafe_after_s: float = FAILSAFE_AFTER_S, home: Home = Home(), aux_every_ticks: int = 1,
-                 autopilot: GainsHolder | None = None) -> None:
+                 autopilot: GainsHolder | None = None, agent_wind: bool = False) -> None:
         self.uav_id = uav_id
         self.clock = clock
         self.commands = CommandState(limits, initial_speed_m_s, failsafe_after_s=failsafe_after_s)
@@ -177,6 +179,7 @@ class PlantEndpoint(Closing):
         self._key = signing_key
         self._rx = new_codec(uav_id, COMP_AUTOPILOT)
         self._aux_every = aux_every_ticks
+        self._agent_wind = agent_wind
         self.home = home
         self.tangent = LocalTangent(home.lat_deg, home.lon_deg)
         self.modes = ModeState(events=self.events)
@@ -218,7 +221,7 @@ class PlantEndpoint(Closing):
         codec = new_codec(self.uav_id, COMP_AUTOPILOT)
         if self._key is not None:
             sign_outgoing(codec, self._key)
-        streams = (StreamTable.for_agent(self._aux_every, self.clock.dt_s) if agent
+        streams = (StreamTable.for_agent(self._aux_every, self.clock.dt_s, self._agent_wind) if agent
                    else StreamTable.for_ground_station(self.clock.dt_s))
         return Link(codec, agent, streams)
 
@@ -314,6 +317,8 @@ class PlantEndpoint(Closing):
             return None
         if msg_id == M.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
             return local_position_msg(s)
+        if msg_id == M.MAVLINK_MSG_ID_WIND_COV:
+            return wind_cov_msg(s)
         if msg_id == M.MAVLINK_MSG_ID_SYSTEM_TIME:
             return identity.system_time(s.time_ms)
         if x is None:

@@ -4,10 +4,10 @@ Rates are kept in control ticks (a message goes out at tick k when k % every == 
 number of ticks at most the control rate.  Two defaults:
 
 * the UAV's agent (a peer whose first frames came from system = UAV id, MAV_COMP_ID_ONBOARD_COMPUTER) gets
-  what it always got: LOCAL_POSITION_NED every tick, ATTITUDE, VFR_HUD, GLOBAL_POSITION_INT every
-  ``aux_every_ticks``, HEARTBEAT at 1 Hz (its lockstep telemetry; nothing else is added to it but one
-  HEARTBEAT in the first tick after the operator or the failsafe took the UAV or gave it back,
-  :meth:`bridge.plant_endpoint.PlantEndpoint.publish`);
+  what it always got: LOCAL_POSITION_NED every tick (and WIND_COV, where its controller takes the measured
+  wind), ATTITUDE, VFR_HUD, GLOBAL_POSITION_INT every ``aux_every_ticks``, HEARTBEAT at 1 Hz (its lockstep
+  telemetry; nothing else is added to it but one HEARTBEAT in the first tick after the operator or the failsafe
+  took the UAV or gave it back, :meth:`bridge.plant_endpoint.PlantEndpoint.publish`);
 * a ground station (any other peer, and every peer given at start) gets :data:`GCS_DEFAULT_HZ`, and a
   HEARTBEAT besides at the next tick after what it says changed (mode, who flies, failsafe) and whenever its
   period has gone by in wall time (a lockstep run slower than real time still looks alive to a ground station,
@@ -80,10 +80,12 @@ class StreamTable:
         self.dt_s = dt_s
 
     @staticmethod
-    def for_agent(aux_every_ticks: int, dt_s: float) -> StreamTable:
+    def for_agent(aux_every_ticks: int, dt_s: float, wind: bool = False) -> StreamTable:
+        """The agent's link; ``wind``: WIND_COV every tick too (the aircraft's measured wind)."""
         aux = max(1, aux_every_ticks)
         return StreamTable({
-            M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 1, M.MAVLINK_MSG_ID_ATTITUDE: aux, M.MAVLINK_MSG_ID_VFR_HUD: aux,
+            M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 1, **({M.MAVLINK_MSG_ID_WIND_COV: 1} if wind else {}),
+            M.MAVLINK_MSG_ID_ATTITUDE: aux, M.MAVLINK_MSG_ID_VFR_HUD: aux,
             M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: aux, M.MAVLINK_MSG_ID_HEARTBEAT: every_ticks(STATUS_HZ, dt_s),
         }, dt_s)
 

@@ -119,13 +119,15 @@ class StepOutput:
 @dataclass(frozen=True)
 class Measurement:
     """What N agents measure at one tick: own position (N, 2) [m], speed (N,) [m/s] and course (N,) [rad],
-    the UAVs each one senses and the static obstacles."""
+    the UAVs each one senses and the static obstacles; ``wind_ned_m_s`` (N, 2) [m/s, towards north and east]
+    the wind each one's air data gives (None: not measured; used by ``InputModel.measured_wind``)."""
 
     position_m: np.ndarray
     speed_m_s: np.ndarray
     course_rad: np.ndarray
     sensed: SensedUavs
     obstacles: Obstacles
+    wind_ned_m_s: np.ndarray | None = None
 
     @property
     def own_finite(self) -> np.ndarray:
@@ -270,7 +272,7 @@ class FormationController:
             d_hat, e_bound = d_state.d_hat, dob.bound(d_state.n_measured, dt_s)
             model = self.params.input_model
             if model is not None and model.air_relative:
-                coupling = model.coupling(spd, crs)
+                coupling = model.coupling(spd, crs, model.agent_wind(meas.wind_ned_m_s))
             rows = self._observer_rows(pos, spd, crs, sensed, obstacles, d_state, e_bound, dt_s, coupling)
             u_ref = u_nom - d_state.d_slow
             if coupling is not None:

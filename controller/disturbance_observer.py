@@ -53,7 +53,8 @@ The rows are the same conditions on the same u, so their proof is unchanged; wha
 what the aircraft can do in the turn, where a box on a itself asks a turn into the wind for ground-speed rates
 beyond reach (``docs/aircraft-scale.md``).  The speed row then involves omega: the projection keeps it hard, the
 relaxation keeps it by a heavy penalty (``controller.qp.SPEED_SLACK_WEIGHT``).  W is the steady wind of the
-plant's configuration, the one its autopilot flies with.
+plant's configuration, the one its autopilot flies with, or (``InputModel.measured_wind``) the wind each agent's
+air data measures at the tick, gusts included, capped in magnitude.
 
 Shapes: N agents; commands and residuals (N, 2) = [a, omega]; speeds and courses (N,).
 """
@@ -124,6 +125,12 @@ class InputModel:
     #: True: the box is on the air-relative acceleration and the rows see the turn's share of the ground
     #: speed's rate in that wind (:meth:`coupling`, module docstring); False: the box is on a itself.
     air_relative: bool = False
+    #: True (with ``air_relative``): the coupling takes the wind each agent measures every tick (its air data,
+    #: ``controller.agent.Measurement.wind_ned_m_s``) in place of ``wind_ned_m_s`` (:meth:`agent_wind`).
+    measured_wind: bool = False
+    #: The largest wind [m/s] the coupling takes from a measurement (a larger one is scaled down to it); the
+    #: plant's command limit is sized on it (:meth:`ground_accel_limit`).
+    wind_max_m_s: float = 0.0
 
     def __post_init__(self) -> None:
         check_finite("a_max_m_s2", self.a_max_m_s2)
@@ -132,6 +139,10 @@ class InputModel:
         check_finite("omega_max_rad_s", self.omega_max_rad_s)
         check_finite("a_rate_m_s3", self.a_rate_m_s3, zero_ok=True)
         check_finite("omega_rate_rad_s2", self.omega_rate_rad_s2, zero_ok=True)
+        if self.measured_wind and not (self.air_relative and self.wind_max_m_s >= np.hypot(*self.wind_ned_m_s)
+                                       and np.isfinite(self.wind_max_m_s) and self.wind_max_m_s > 0):
+            raise ConfigError(f"measured_wind needs air_relative and a finite wind_max_m_s > 0, at least the steady "
+                              f"wind {float(np.hypot(*self.wind_ned_m_s)):.2f} m/s, got {self.wind_max_m_s}")
         if len(self.a_min_speed_m_s) != len(self.a_min_m_s2) or not self.a_min_m_s2:
             raise ConfigError(f"a_min_m_s2 needs one value per a_min_speed_m_s entry "
                                  f"({len(self.a_min_speed_m_s)}), got {len(self.a_min_m_s2)}")
@@ -168,15 +179,29 @@ class InputModel:
         k and c each taken at |W_par| = |W_perp| = |W|, which no course reaches at once."""
         if not self.air_relative:
             return self.a_max_m_s2
-        wind = float(np.hypot(*self.wind_ned_m_s))
+        wind = self.wind_max_m_s if self.measured_wind else float(np.hypot(*self.wind_ned_m_s))
         along = max(v_min_m_s - wind, MIN_AIR_ALONG_M_S)
         return float(np.hypot(along, wind) / along * self.a_max_m_s2
                      + v_min_m_s * wind / along * self.omega_max_rad_s)
 
-    def coupling(self, speed_m_s: np.ndarray, course_rad: np.ndarray) -> AirCoupling:
-        """How ground acceleration, air-relative acceleration and course rate are tied in the steady wind, for
-        ground speeds and courses (N,) (module docstring)."""
-        wn, we = self.wind_ned_m_s
+    def agent_wind(self, measured_ned_m_s: np.ndarray | None) -> np.ndarray | None:
+        """The wind (N, 2) [m/s, towards north and east] each agent's coupling takes, from the measured winds
+        (N, 2): None (the steady wind for every agent) unless ``measured_wind``; a measurement above
+        ``wind_max_m_s`` scaled down to it, the steady wind where a measurement is missing or not finite."""
+        if not self.measured_wind or measured_ned_m_s is None:
+            return None
+        w = np.asarray(measured_ned_m_s, dtype=float)
+        w = np.where(np.all(np.isfinite(w), axis=1)[:, None], w, np.asarray(self.wind_ned_m_s))
+        magnitude = np.hypot(w[:, 0], w[:, 1])
+        over = magnitude > self.wind_max_m_s
+        return np.where(over[:, None], w * (self.wind_max_m_s / np.where(over, magnitude, 1.0))[:, None], w)
+
+    def coupling(self, speed_m_s: np.ndarray, course_rad: np.ndarray,
+                 wind_ned_m_s: np.ndarray | None = None) -> AirCoupling:
+        """How ground acceleration, air-relative acceleration and course rate are tied in the wind, for ground
+        speeds and courses (N,) (module docstring): the steady wind, or one per agent (N, 2) from
+        :meth:`agent_wind`."""
+        wn, we = self.wind_ned_m_s if wind_ned_m_s is None else (wind_ned_m_s[:, 0], wind_ned_m_s[:, 1])
         cos_c, sin_c = np.cos(course_rad), np.sin(course_rad)
         w_along = wn * cos_c + we * sin_c
         w_across = -wn * sin_c + we * cos_c

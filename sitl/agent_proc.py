@@ -180,6 +180,13 @@ class _Ears:
         return replace(sensed, cooperative=coop)
 
 
+def _winds(fixes: list[PlanarFix]) -> np.ndarray | None:
+    """The measured winds of a tick's fixes (G, 2) [m/s], NaN where a fix came without one; None if none did."""
+    if all(f.wind_ned_m_s is None for f in fixes):
+        return None
+    return np.array([(np.nan, np.nan) if f.wind_ned_m_s is None else f.wind_ned_m_s for f in fixes])
+
+
 @dataclass
 class _Tick:
     """What one tick of the local agents has in hand between its phases."""
@@ -289,8 +296,8 @@ class AgentProcess:
         assert self.state is not None
         t0 = time.perf_counter()
         self.state, out = self.ctrl.act(self.state, Measurement(
-            tick.position_m, tick.speed_m_s, tick.course_rad, self.ears.sensed_from(heard, tick.fixes), self.obstacles),
-            self.s.control_dt_s, time.perf_counter)
+            tick.position_m, tick.speed_m_s, tick.course_rad, self.ears.sensed_from(heard, tick.fixes), self.obstacles,
+            _winds(tick.fixes)), self.s.control_dt_s, time.perf_counter)
         act_s = time.perf_counter() - t0
         for r, link in enumerate(self.links):
             link.send(MotionCommand(tick.fixes[r].time_ms, float(out.u[r, 0]), float(out.u[r, 1])),

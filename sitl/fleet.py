@@ -92,6 +92,9 @@ class FleetPlant(Plant):
             {key: np.concatenate([t.extras[key] for t in parts]) for key in parts[0].extras},
         )
 
+    def wind_ned(self) -> np.ndarray:
+        return np.concatenate([p.wind_ned() for p in self.plants])
+
     def events(self) -> list[PlantEvent]:
         out = []
         for k, p in enumerate(self.plants):

@@ -12,6 +12,7 @@ import numpy as np
 from sitl.builders import hocbf_params, input_model_params
 from sitl.outputs import write_text_atomic
 from sitl.run import RunLog
+from sitl.runlog import WIND_EXTRAS
 from sitl.safety import safety_trace
 from sitl.scenario import Scenario
 from sitl.tables import DOB_METHOD
@@ -91,7 +92,10 @@ def _air_relative_a(s: Scenario, log: RunLog, k: int) -> np.ndarray | None:
     model = input_model_params(s)
     if model is None or not model.air_relative:
         return None
-    coupling = model.coupling(log.speed_m_s[:k].ravel(), log.course_rad[:k].ravel())
+    wind = None
+    if model.measured_wind:  # the wind each command was sent in, as the controller took it
+        wind = model.agent_wind(np.stack([log.extras[name][:k].ravel() for name in WIND_EXTRAS], axis=1))
+    coupling = model.coupling(log.speed_m_s[:k].ravel(), log.course_rad[:k].ravel(), wind)
     u = np.stack([log.a_cmd[:k].ravel(), log.omega_cmd[:k].ravel()], axis=1)
     return coupling.to_air(u)[:, 0].reshape(log.a_cmd[:k].shape)
 

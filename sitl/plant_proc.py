@@ -34,6 +34,7 @@ from bridge.wire import Address
 from sitl.builders import command_limits, tick_clock
 from sitl.fleet import build_plants
 from sitl.parts import EXTRA_PREFIX, PartWriter, ProgressWriter, event_arrays
+from sitl.runlog import WIND_EXTRAS
 from sitl.scenario import Scenario
 
 log = logging.getLogger(__name__)
@@ -58,16 +59,20 @@ class PlantProcessOptions:
     report: Callable[[str], None] | None = None  #: where a started-by-hand process says what it does
 
 
-def _samples(plant: JsbsimPlant, time_ms: int, home_alt_m: float,
-             with_aux: bool = True) -> tuple[VehicleSample, AuxSample | None, float, float]:
-    """Tick sample, aux sample (None unless ``with_aux``: the extras are read only then), ground speed [m/s]
-    and course [rad] of a single-UAV plant."""
+def _samples(plant: JsbsimPlant, time_ms: int, home_alt_m: float, with_aux: bool = True,
+             with_wind: bool = False) -> tuple[VehicleSample, AuxSample | None, float, float]:
+    """Tick sample (with the measured wind if ``with_wind``), aux sample (None unless ``with_aux``: the extras
+    are read only then), ground speed [m/s] and course [rad] of a single-UAV plant."""
     st = plant.state()
     v_n = float(st.speed_m_s[0] * np.cos(st.course_rad[0]))
     v_e = float(st.speed_m_s[0] * np.sin(st.course_rad[0]))
     down, v_down = plant.vertical()
+    wind = None
+    if with_wind:
+        w = plant.wind_ned()
+        wind = (float(w[0, 0]), float(w[0, 1]))
     sample = VehicleSample(time_ms, float(st.north_m[0]), float(st.east_m[0]), float(down[0]), v_n, v_e,
-                           float(v_down[0]))
+                           float(v_down[0]), wind)
     if not with_aux:
         return sample, None, float(st.speed_m_s[0]), float(st.course_rad[0])
     x = plant.telemetry().extras
@@ -94,8 +99,10 @@ def run_plant_process(s: Scenario, opts: PlantProcessOptions) -> int:
         "speed_m_s": np.zeros((n_ticks + 1, g)), "course_rad": np.zeros((n_ticks + 1, g)),
         "disturbance_a": np.full((n_ticks, g), np.nan), "disturbance_omega": np.full((n_ticks, g), np.nan),
     }
+    measure_wind = s.input_model is not None and s.input_model.measured_wind
     extras = {"altitude_m": np.zeros((n_ticks + 1, g)),
               **{name: np.full((n_ticks + 1, g), np.nan) for name in AUX_EXTRAS},
+              **{name: np.full((n_ticks + 1, g), np.nan) for name in (WIND_EXTRAS if measure_wind else ())},
               "a_applied": np.zeros((n_ticks, g)), "omega_applied": np.zeros((n_ticks, g)),
               "failsafe": np.zeros((n_ticks, g), dtype=bool)}
     done = 0
@@ -120,7 +127,8 @@ def run_plant_process(s: Scenario, opts: PlantProcessOptions) -> int:
             endpoints.append(PlantEndpoint(i, (m.host, m.plant_base_port + i), limits, clock,
                                            float(p.state().speed_m_s[0]), opts.gcs_peers, signing_key=key,
                                            failsafe_after_s=m.failsafe_after_s, home=home,
-                                           aux_every_ticks=m.aux_every_ticks, autopilot=p.autopilots[0]))
+                                           aux_every_ticks=m.aux_every_ticks, autopilot=p.autopilots[0],
+                                           agent_wind=measure_wind))
         if opts.report is not None:
             where = ", ".join(f"UAV {i} on udp {h}:{p}" for i, (h, p) in zip(
                 ids, (ep.socket.address for ep in endpoints), strict=True))
@@ -131,11 +139,14 @@ def run_plant_process(s: Scenario, opts: PlantProcessOptions) -> int:
 
         def open_tick(c: int, k: int) -> None:  # record UAV c's state at tick k and publish it
             with_aux = k % m.aux_every_ticks == 0 or endpoints[c].wants_aux(k)  # a ground station's rates
-            sample, aux, speed, course = _samples(plants[c], clock.time_ms(k), home_alt, with_aux)
+            sample, aux, speed, course = _samples(plants[c], clock.time_ms(k), home_alt, with_aux, measure_wind)
             rec["position_m"][k, c] = (sample.north_m, sample.east_m)
             rec["speed_m_s"][k, c] = speed
             rec["course_rad"][k, c] = course
             extras["altitude_m"][k, c] = -sample.down_m  # the altitude above home, exactly
+            if sample.wind_ned_m_s is not None:
+                for name, value in zip(WIND_EXTRAS, sample.wind_ned_m_s, strict=True):
+                    extras[name][k, c] = value
             if aux is not None:
                 extras["roll_rad"][k, c] = aux.roll_rad
                 extras["airspeed_m_s"][k, c] = aux.airspeed_m_s

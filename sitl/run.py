@@ -22,7 +22,7 @@ from controller.observer import InboxRouter, LeaderEstimate
 from sitl.builders import build_controller, disturbance_model
 from sitl.inproc_link import InProcessLink
 from sitl.leader import LeaderTrajectory
-from sitl.runlog import RunLog
+from sitl.runlog import WIND_EXTRAS, RunLog
 from sitl.scenario import Scenario
 
 __all__ = ["RunLog", "build_plant", "leader_message", "run_scenario"]
@@ -62,6 +62,9 @@ def run_scenario(
     slot = -s.offsets_d_m()
     sensing = s.safety.sensing_radius_m
     log = RunLog.allocate(n_ticks, n)
+    measure_wind = s.input_model is not None and s.input_model.measured_wind
+    if measure_wind:
+        log.extras.update({name: np.full((n_ticks + 1, n), np.nan) for name in WIND_EXTRAS})
     st = plant.state()
     state = ctrl.initial_state(st.position_m(), st.speed_m_s, st.course_rad, 0.0)
     delay = s.swarm_link.delay_ticks
@@ -80,6 +83,10 @@ def run_scenario(
             log.record_state(k, pos, st.speed_m_s, st.course_rad)
             log.leader[k] = lead
             log.slot_m[k] = lead[None, :2] + slot
+            wind = plant.wind_ned() if measure_wind else None
+            if wind is not None:
+                for column, name in enumerate(WIND_EXTRAS):
+                    log.extras[name][k] = wind[:, column]
             states_recorded = k + 1
             if k == n_ticks:
                 break
@@ -93,7 +100,7 @@ def run_scenario(
                 link.publish(k, est, leader_message(lead, t), pos, st.speed_m_s, st.course_rad)
                 inbox, sensed = link.inbox(k), link.sensed(k)
             t_step = clock()
-            meas = Measurement(pos, st.speed_m_s, st.course_rad, sensed, obstacles)
+            meas = Measurement(pos, st.speed_m_s, st.course_rad, sensed, obstacles, wind)
             state, out = ctrl.step(state, meas, inbox, t, dt, clock)
             step_s = clock() - t_step
             plant.step(out.u[:, 0], out.u[:, 1], dt)

@@ -19,6 +19,9 @@ from controller.geometry import wrap_angle
 #: One event of a run: (sim time [s], level, text); level is a Rerun TextLog level such as "INFO" or "WARN".
 Event = tuple[float, str, str]
 
+#: Extras (state rows, (T + 1, N)) of a run whose controller takes the measured wind
+#: (``input_model.measured_wind``): the wind each agent's air data gave at each state [m/s, towards north, east].
+WIND_EXTRAS = ("wind_north_m_s", "wind_east_m_s")
 #: Per-tick (T, N) float arrays of the controller side.
 TICK_FLOAT_FIELDS = ("a_cmd", "omega_cmd", "a_nom", "omega_nom", "slack", "disturbance_a", "disturbance_omega",
                      "obs_err_pos_m", "obs_err_speed_m_s", "obs_err_course_rad", "a_raw", "omega_raw", "d_hat_a",

@@ -80,6 +80,12 @@ class InputModelSpec:
     air_relative: bool = False
     """True: the box is on the acceleration through the air (a_min at the airspeed) in the plant's steady wind,
     and the rows see the turn's share of the ground speed's rate (``controller.disturbance_observer``)."""
+    measured_wind: bool = False
+    """True (with ``air_relative``, on JSBSim): that wind is the one each aircraft's air data measures every tick,
+    gusts included, sent with its telemetry (WIND_COV), in place of the steady wind."""
+    wind_max_m_s: float = 0.0
+    """With ``measured_wind``: the largest wind [m/s] the controller takes from a measurement (a larger one is
+    scaled down to it); the plant's command limit is sized on it."""
 
 
 @dataclass(frozen=True)

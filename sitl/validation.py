@@ -152,6 +152,21 @@ def _check_sensing_radius(s: Scenario) -> None:
         )
 
 
+def _check_measured_wind(s: Scenario) -> None:
+    """``input_model.measured_wind``: on the air-relative input of the JSBSim plant (whose air data give the
+    wind), with ``wind_max_m_s`` at least the steady wind."""
+    m = s.input_model
+    steady = math.hypot(s.jsbsim.wind_north_m_s, s.jsbsim.wind_east_m_s)
+    if not m.measured_wind:
+        return
+    if not (m.air_relative and s.plant == "jsbsim"):
+        raise ScenarioError("input_model.measured_wind: needs input_model.air_relative = true and plant = \"jsbsim\" "
+                            "(the wind comes from the aircraft's air data)")
+    if not m.wind_max_m_s >= steady:
+        raise ScenarioError(f"input_model.wind_max_m_s: must be at least the steady wind {steady:.2f} m/s "
+                            f"([jsbsim]), got {m.wind_max_m_s}")
+
+
 def _validate_input_model(s: Scenario) -> None:
     """[input_model] and [disturbance_observer]: an identified model that fits the scenario, and error bounds
     the inputs can cover."""
@@ -173,6 +188,7 @@ def _validate_input_model(s: Scenario) -> None:
                                     f"[{-b.a_max_m_s2}, 0), got {a}")
         _positive(m.a_rate_m_s3, "input_model.a_rate_m_s3", allow_zero=True)
         _positive(m.omega_rate_rad_s2, "input_model.omega_rate_rad_s2", allow_zero=True)
+        _check_measured_wind(s)
     if s.method == DOB_METHOD and o is None:
         raise ScenarioError(f"disturbance_observer: method {DOB_METHOD} needs this table (residual-rate bounds "
                             f"measured with {IDENTIFY_COMMAND})")

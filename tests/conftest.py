@@ -21,6 +21,7 @@ SCENARIOS = ROOT / "scenarios"
 UNIT_MODULES = frozenset({
     "test_baselines", "test_bridge_mapping", "test_dispersion", "test_dob", "test_fcs_autopilot", "test_formation_law",
     "test_graph_observer", "test_ground_station_guidance", "test_head_on", "test_hocbf", "test_mavlink_signing",
+    "test_measured_wind",
     "test_metrics", "test_nominal", "test_outputs", "test_overrides", "test_qp", "test_sampled_data", "test_scale",
     "test_scenario", "test_speed_paths", "test_swarm_faults",
 })
