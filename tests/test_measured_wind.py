@@ -23,6 +23,8 @@ from controller.disturbance_observer import InputModel
 
 ROOT = Path(__file__).resolve().parent.parent
 TIGHT = ROOT / "scenarios" / "jsbsim_5uav_tight_weather.toml"
+#: The tight-weather scenario with the measured wind on (its file keeps it off: docs/aircraft-scale.md).
+MEASURED = ["input_model.measured_wind=true", "input_model.wind_max_m_s=14.0"]
 STEADY = (0.0, 6.0)
 MODEL = InputModel(a_max_m_s2=1.0, omega_max_rad_s=0.35, a_min_speed_m_s=(14.0, 28.0), a_min_m_s2=(-1.0, -1.0),
                    wind_ned_m_s=STEADY, air_relative=True, measured_wind=True, wind_max_m_s=14.0)
@@ -117,7 +119,7 @@ def _check_run(summary: dict, extras: dict[str, np.ndarray]) -> None:
 def test_a_measured_wind_run_in_process_commands_inside_the_box() -> None:
     from sitl.timing import time_bare_fleet
 
-    run = time_bare_fleet(TIGHT, [f"duration_s={SHORT_S}"])
+    run = time_bare_fleet(TIGHT, [*MEASURED, f"duration_s={SHORT_S}"])
     _check_run(run.summary, run.log.extras)
 
 
@@ -125,5 +127,5 @@ def test_a_measured_wind_run_in_process_commands_inside_the_box() -> None:
 def test_a_measured_wind_run_over_mavlink_commands_inside_the_box() -> None:
     from sitl.timing import time_mavlink
 
-    run = time_mavlink(TIGHT, [f"duration_s={SHORT_S}"], (5, 5), (0, 0))  # free port blocks
+    run = time_mavlink(TIGHT, [*MEASURED, f"duration_s={SHORT_S}"], (5, 5), (0, 0))  # free port blocks
     _check_run(run.summary, run.log.extras)

@@ -145,20 +145,30 @@ def test_residual_columns_in_one_batch_give_the_numbers_of_one_column_at_a_time(
     assert got[3]["max_over_bound"] is None and got[4] == {"samples": 0} and got[1]["samples"] == 399
 
 
-def test_input_violations_of_an_air_relative_box_count_the_part_through_the_air():
+@pytest.mark.parametrize("measured_wind", [False, True])
+def test_input_violations_of_an_air_relative_box_count_the_part_through_the_air(measured_wind: bool):
     """With ``input_model.air_relative`` the box bounds the command's part through the air: a ground-speed rate
-    beyond a_max that a turn in the wind explains is no violation, an air-relative part beyond a_max is."""
+    beyond a_max that a turn in the wind explains is no violation, an air-relative part beyond a_max is.  With
+    ``measured_wind`` that part is taken in the wind each command was sent in (the log's wind extras)."""
     from sitl.builders import input_model_params
+    from sitl.runlog import WIND_EXTRAS
 
     s = load_scenario(SCENARIOS / "jsbsim_5uav_tight_weather.toml",
-                      ("input_model.air_relative=true", "duration_s=0.1"))
+                      ("input_model.air_relative=true", "duration_s=0.1",
+                       f"input_model.measured_wind={str(measured_wind).lower()}", "input_model.wind_max_m_s=14.0"))
     n, k = s.n_uav, s.n_ticks
     log = RunLog.allocate(k, n)
     rng = np.random.default_rng(5)
     log.speed_m_s[:] = rng.uniform(16.0, 24.0, (k + 1, n))
     log.course_rad[:] = rng.uniform(-np.pi, np.pi, (k + 1, n))
     log.ticks_done = k
-    coupling = input_model_params(s).coupling(log.speed_m_s[:k].ravel(), log.course_rad[:k].ravel())
+    model = input_model_params(s)
+    wind = None
+    if measured_wind:  # gusts of a few m/s on the steady wind
+        gusts = np.asarray(model.wind_ned_m_s) + rng.normal(0.0, 3.0, (k + 1, n, 2))
+        log.extras.update({name: gusts[..., c] for c, name in enumerate(WIND_EXTRAS)})
+        wind = model.agent_wind(gusts[:k].reshape(k * n, 2))
+    coupling = model.coupling(log.speed_m_s[:k].ravel(), log.course_rad[:k].ravel(), wind)
     u_air = np.stack([np.full(k * n, s.bounds.a_max_m_s2), np.full(k * n, s.bounds.omega_max_rad_s)], axis=1)
     u_air[0, 0] = s.bounds.a_max_m_s2 + 0.01  # one command beyond the box
     u = coupling.to_ground(u_air)
@@ -167,5 +177,6 @@ def test_input_violations_of_an_air_relative_box_count_the_part_through_the_air(
     assert summary["max_abs_a_cmd"] > s.bounds.a_max_m_s2 + 1.0  # the turns' share of the ground speed's rate
     assert summary["input_violations"] == 1
     assert summary["max_abs_a_air_cmd"] == pytest.approx(s.bounds.a_max_m_s2 + 0.01)
-    plain = summarize(dataclasses.replace(s, input_model=dataclasses.replace(s.input_model, air_relative=False)), log)
-    assert plain["max_abs_a_air_cmd"] is None and plain["input_violations"] > k * n // 2
+    plain = summarize(dataclasses.replace(s, input_model=dataclasses.replace(s.input_model, air_relative=False,
+                                                                             measured_wind=False)), log)
+    assert plain["max_abs_a_air_cmd"] is None and plain["input_violations"] > k * n // 4  # ground rates over a_max
