@@ -63,6 +63,12 @@ def dob_params(s: Scenario) -> DobParams | None:
                      initial_w_rad_s=db.dw_max_rad_s, nominal_tau_s=o.nominal_tau_s)
 
 
+def measures_wind(s: Scenario) -> bool:
+    """Does the controller take each aircraft's measured wind (``input_model.measured_wind``)?  Then the plants
+    send it and the run log keeps it."""
+    return s.input_model is not None and s.input_model.measured_wind
+
+
 def input_model_params(s: Scenario) -> InputModel | None:
     """The reachable-input box of method ``dob_hocbf`` (None: the symmetric box)."""
     m, b = s.input_model, s.bounds

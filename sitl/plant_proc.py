@@ -31,7 +31,7 @@ from bridge.lockstep import WallPacer
 from bridge.mapping import AuxSample, VehicleSample
 from bridge.plant_endpoint import Home, PlantEndpoint, poll_all, wait_ready
 from bridge.wire import Address
-from sitl.builders import command_limits, tick_clock
+from sitl.builders import command_limits, measures_wind, tick_clock
 from sitl.fleet import build_plants
 from sitl.parts import EXTRA_PREFIX, PartWriter, ProgressWriter, event_arrays
 from sitl.runlog import WIND_EXTRAS
@@ -99,7 +99,7 @@ def run_plant_process(s: Scenario, opts: PlantProcessOptions) -> int:
         "speed_m_s": np.zeros((n_ticks + 1, g)), "course_rad": np.zeros((n_ticks + 1, g)),
         "disturbance_a": np.full((n_ticks, g), np.nan), "disturbance_omega": np.full((n_ticks, g), np.nan),
     }
-    measure_wind = s.input_model is not None and s.input_model.measured_wind
+    measure_wind = measures_wind(s)
     extras = {"altitude_m": np.zeros((n_ticks + 1, g)),
               **{name: np.full((n_ticks + 1, g), np.nan) for name in AUX_EXTRAS},
               **{name: np.full((n_ticks + 1, g), np.nan) for name in (WIND_EXTRAS if measure_wind else ())},

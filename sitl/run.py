@@ -19,7 +19,7 @@ from aircraft.kinematic import UnicyclePlant
 from controller.agent import AgentController, Measurement
 from controller.neighbours import sense_uavs
 from controller.observer import InboxRouter, LeaderEstimate
-from sitl.builders import build_controller, disturbance_model
+from sitl.builders import build_controller, disturbance_model, measures_wind
 from sitl.inproc_link import InProcessLink
 from sitl.leader import LeaderTrajectory
 from sitl.runlog import WIND_EXTRAS, RunLog
@@ -62,7 +62,7 @@ def run_scenario(
     slot = -s.offsets_d_m()
     sensing = s.safety.sensing_radius_m
     log = RunLog.allocate(n_ticks, n)
-    measure_wind = s.input_model is not None and s.input_model.measured_wind
+    measure_wind = measures_wind(s)
     if measure_wind:
         log.extras.update({name: np.full((n_ticks + 1, n), np.nan) for name in WIND_EXTRAS})
     st = plant.state()

@@ -156,9 +156,9 @@ def _check_measured_wind(s: Scenario) -> None:
     """``input_model.measured_wind``: on the air-relative input of the JSBSim plant (whose air data give the
     wind), with ``wind_max_m_s`` at least the steady wind."""
     m = s.input_model
-    steady = math.hypot(s.jsbsim.wind_north_m_s, s.jsbsim.wind_east_m_s)
     if not m.measured_wind:
         return
+    steady = math.hypot(s.jsbsim.wind_north_m_s, s.jsbsim.wind_east_m_s)
     if not (m.air_relative and s.plant == "jsbsim"):
         raise ScenarioError("input_model.measured_wind: needs input_model.air_relative = true and plant = \"jsbsim\" "
                             "(the wind comes from the aircraft's air data)")
