@@ -125,7 +125,10 @@ def test_a_measured_wind_run_in_process_commands_inside_the_box() -> None:
 
 @pytest.mark.jsbsim
 def test_a_measured_wind_run_over_mavlink_commands_inside_the_box() -> None:
+    from _mavlink_util import free_bases
+
     from sitl.timing import time_mavlink
 
-    run = time_mavlink(TIGHT, [*MEASURED, f"duration_s={SHORT_S}"], (5, 5), (0, 0))  # free port blocks
+    # the suite's own port blocks (a block the run picked itself could land on one another test has probed)
+    run = time_mavlink(TIGHT, [*MEASURED, f"duration_s={SHORT_S}"], (5, 5), free_bases())
     _check_run(run.summary, run.log.extras)
