@@ -16,11 +16,14 @@ import numpy as np
 
 from bridge.lockstep import TickClock
 from bridge.plant_endpoint import PlantEndpoint, wait_ready
+from sitl.ports import AUTO_PORT_RANGE
 
 ROOT = Path(__file__).resolve().parent.parent
 SCENARIO = ROOT / "scenarios" / "jsbsim_5uav.toml"
-#: Port bases are drawn from here, in steps of PORT_STRIDE (each test takes two ranges of N + 1 ports).
-PORT_RANGE = (25000, 32000)  # below the kernel's ephemeral range (32768-60999)
+#: Port bases are drawn from here, in steps of PORT_STRIDE (each test takes two ranges of N + 1 ports): above the
+#: blocks a run picks itself (base port 0, ``sitl.ports.AUTO_PORT_RANGE``), so that such a run beside a test never
+#: binds the ports the test has just found free, and below the kernel's ephemeral range (32768-60999).
+PORT_RANGE = (AUTO_PORT_RANGE[1], 32700)
 PORT_STRIDE = 20
 N_UAV = 5
 
