@@ -162,8 +162,8 @@ def _check_measured_wind(s: Scenario) -> None:
     if not (m.air_relative and s.plant == "jsbsim"):
         raise ScenarioError("input_model.measured_wind: needs input_model.air_relative = true and plant = \"jsbsim\" "
                             "(the wind comes from the aircraft's air data)")
-    if not m.wind_max_m_s >= steady:
-        raise ScenarioError(f"input_model.wind_max_m_s: must be at least the steady wind {steady:.2f} m/s "
+    if not (m.wind_max_m_s > 0.0 and m.wind_max_m_s >= steady):
+        raise ScenarioError(f"input_model.wind_max_m_s: must be > 0 and at least the steady wind {steady:.2f} m/s "
                             f"([jsbsim]), got {m.wind_max_m_s}")
 
 
