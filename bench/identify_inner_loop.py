@@ -39,7 +39,6 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 from aircraft.identification import binned_mean, per_tick_change, step_lag  # noqa: E402
-from aircraft.jsbsim_config import AUTOPILOT_GAINS  # noqa: E402
 from aircraft.jsbsim_plant import JsbsimPlant  # noqa: E402
 from controller.disturbance_observer import DobParams, DobState, InputModel, observe, remember  # noqa: E402
 from sitl.builders import input_model_params  # noqa: E402
@@ -70,11 +69,9 @@ def fly(s: Scenario, speed_m_s: float, duration_s: float, command, seed_offset: 
     """One aircraft under ``command(k, v, course, u_prev) -> (a, omega)``; per tick: t, v, course, commands,
     residuals."""
     cfg = jsbsim_config(s, 1)
-    if roll_rate_ff:
-        gains = cfg.gains if cfg.gains is not None else AUTOPILOT_GAINS[s.jsbsim.aircraft]
-        cfg = replace(cfg, gains=replace(gains, roll_rate_ff=roll_rate_ff))
+    gains = replace(cfg.gains, roll_rate_ff=roll_rate_ff) if roll_rate_ff else cfg.gains
     cfg = replace(cfg, north_m=(0.0,), east_m=(0.0,), course_rad=(0.0,), speed_m_s=(speed_m_s,),
-                  seed=uav_seed(s, 1) + seed_offset)
+                  seed=uav_seed(s, 1) + seed_offset, gains=gains)
     dt = s.control_dt_s
     n = round(duration_s / dt)
     rec = {name: np.zeros(n) for name in ("t", "v", "course", "a", "w", "da", "dw")}

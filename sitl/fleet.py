@@ -28,11 +28,9 @@ def uav_seed(s: Scenario, uav_id: int) -> int:
 
 def autopilot_gains(s: Scenario) -> AutopilotGains | None:
     """The inner loop's gains: the aircraft's, with ``[jsbsim] autopilot_airspeed_min_m_s`` as its airspeed floor
-    when the scenario gives one (None: the plant takes the aircraft's gains as they are)."""
-    floor = s.jsbsim.autopilot_airspeed_min_m_s
-    if floor is None:
-        return None
-    return replace(AUTOPILOT_GAINS[s.jsbsim.aircraft], airspeed_ref_min_m_s=floor)
+    when the scenario gives one (None for an aircraft without gains: the plant then says so)."""
+    gains, floor = AUTOPILOT_GAINS.get(s.jsbsim.aircraft), s.jsbsim.autopilot_airspeed_min_m_s
+    return gains if gains is None or floor is None else replace(gains, airspeed_ref_min_m_s=floor)
 
 
 def jsbsim_config(s: Scenario, uav_id: int) -> JsbsimPlantConfig:
