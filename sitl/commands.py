@@ -67,6 +67,8 @@ def _table(summary: dict[str, Any]) -> str:
             "" if s.get("max_abs_a_air_cmd") is None else f" (through the air {s['max_abs_a_air_cmd']:.3f})")),
         ("max |omega| / omega_max", f"{_fmt(s['max_abs_omega_cmd'], '.3f')} / {s['omega_max']}"),
         ("speed range", f"{_fmt(s['speed_min_m_s'], '.3f')} .. {_fmt(s['speed_max_m_s'], '.3f', ' m/s')}"),
+        *([] if s.get("wind_max_m_s") is None else
+          [("strongest wind flown in", f"{s['wind_max_m_s']:.2f} m/s (steady plus turbulence)")]),
         ("input / speed violations", f"{_fmt(s['input_violations'], 'd')} / {_fmt(s['speed_violations'], 'd')}"),
         ("formation error (final, last 5 s)",
          f"{_fmt(s['final_formation_error_m'], '.4f', ' m')}, "

@@ -69,7 +69,7 @@ FLOWN_FIELDS = (
     "max_abs_omega_cmd", "input_violations", "speed_min_m_s", "speed_max_m_s", "speed_violations",
     "final_formation_error_m", "mean_formation_error_last_5s_m", "observer_converged_s", "observer_settled_s",
     "qp_solve_us_p50", "qp_solve_us_p99", "qp_infeasible_count", "rows_active_fraction", "rows_active_s",
-    "max_slack", "nonfinite_inputs", "real_time_factor",
+    "max_slack", "nonfinite_inputs", "real_time_factor", "wind_max_m_s",
 )
 
 
@@ -98,6 +98,17 @@ def _air_relative_a(s: Scenario, log: RunLog, k: int) -> np.ndarray | None:
     coupling = model.coupling(log.speed_m_s[:k].ravel(), log.course_rad[:k].ravel(), wind)
     u = np.stack([log.a_cmd[:k].ravel(), log.omega_cmd[:k].ravel()], axis=1)
     return coupling.to_air(u)[:, 0].reshape(log.a_cmd[:k].shape)
+
+
+def _wind_max(log: RunLog, k: int) -> float | None:
+    """The strongest wind [m/s] any aircraft flew in over state rows 0..k (steady plus turbulence, the plant's
+    :data:`~sitl.runlog.WIND_EXTRAS`); None where the plant has no air or recorded none."""
+    if not all(name in log.extras for name in WIND_EXTRAS):
+        return None
+    north, east = (log.extras[name][: k + 1] for name in WIND_EXTRAS)
+    magnitude = np.hypot(north, east)
+    finite = magnitude[np.isfinite(magnitude)]
+    return float(finite.max()) if finite.size else None
 
 
 def summarize(s: Scenario, log: RunLog, method: str | None = None, plant: str | None = None) -> dict[str, Any]:
@@ -164,6 +175,7 @@ def summarize(s: Scenario, log: RunLog, method: str | None = None, plant: str | 
         "rows_active_s": float(np.any(rows_active, axis=1).sum() * s.control_dt_s),
         "max_slack": float(log.slack[:k].max()) if k else 0.0,
         "nonfinite_inputs": int(np.sum(log.nonfinite_input[:k])),
+        "wind_max_m_s": _wind_max(log, k),
         "disturbance_bounds_assumed": {
             "da_max_m_s2": s.disturbance_bounds.da_max_m_s2,
             "dw_max_rad_s": s.disturbance_bounds.dw_max_rad_s,

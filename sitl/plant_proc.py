@@ -9,10 +9,10 @@ mode all UAVs publish tick k together, then the process serves commands until ti
 
 What was flown is written to an ``.npz`` part (:mod:`sitl.parts`; rewritten as it flies): true double-precision
 states and the measured disturbance under their :class:`~sitl.runlog.RunLog` names, the plant extras
-(:data:`EXTRAS`: altitude every tick; roll, airspeed and throttle on the ticks they are read, NaN between; the
-applied commands and a per-tick ``failsafe`` flag), refused-command counts, the refused datagrams / frames /
-commands by reason (``rejected_reasons`` (R,), ``rejected_counts`` (G, R)), and the link events (``event_t_s``,
-``event_uav``, ``event_kind``, ``event_text``).
+(:data:`EXTRAS`: altitude and the wind every tick; roll, airspeed and throttle on the ticks they are read, NaN
+between; the applied commands and a per-tick ``failsafe`` flag), refused-command counts, the refused datagrams /
+frames / commands by reason (``rejected_reasons`` (R,), ``rejected_counts`` (G, R)), and the link events
+(``event_t_s``, ``event_uav``, ``event_kind``, ``event_text``).
 """
 
 from __future__ import annotations
@@ -44,7 +44,7 @@ HEARTBEAT_PERIOD_S = 1.0
 #: Plant extras read with the aux telemetry (every ``mavlink.aux_every_ticks``) and kept in the part.
 AUX_EXTRAS = ("roll_rad", "airspeed_m_s", "throttle")
 #: Every extra a plant part carries: state rows (T + 1, G) first, then tick rows (T, G).
-EXTRAS = ("altitude_m", *AUX_EXTRAS, "a_applied", "omega_applied", "failsafe")
+EXTRAS = ("altitude_m", *AUX_EXTRAS, *WIND_EXTRAS, "a_applied", "omega_applied", "failsafe")
 
 
 @dataclass(frozen=True)
@@ -59,20 +59,17 @@ class PlantProcessOptions:
     report: Callable[[str], None] | None = None  #: where a started-by-hand process says what it does
 
 
-def _samples(plant: JsbsimPlant, time_ms: int, home_alt_m: float, with_aux: bool = True,
-             with_wind: bool = False) -> tuple[VehicleSample, AuxSample | None, float, float]:
-    """Tick sample (with the measured wind if ``with_wind``), aux sample (None unless ``with_aux``: the extras
-    are read only then), ground speed [m/s] and course [rad] of a single-UAV plant."""
+def _samples(plant: JsbsimPlant, time_ms: int, home_alt_m: float,
+             with_aux: bool = True) -> tuple[VehicleSample, AuxSample | None, float, float]:
+    """Tick sample (with the wind the aircraft's air data measure), aux sample (None unless ``with_aux``: the
+    extras are read only then), ground speed [m/s] and course [rad] of a single-UAV plant."""
     st = plant.state()
     v_n = float(st.speed_m_s[0] * np.cos(st.course_rad[0]))
     v_e = float(st.speed_m_s[0] * np.sin(st.course_rad[0]))
     down, v_down = plant.vertical()
-    wind = None
-    if with_wind:
-        w = plant.wind_ned()
-        wind = (float(w[0, 0]), float(w[0, 1]))
+    w = plant.wind_ned()
     sample = VehicleSample(time_ms, float(st.north_m[0]), float(st.east_m[0]), float(down[0]), v_n, v_e,
-                           float(v_down[0]), wind)
+                           float(v_down[0]), (float(w[0, 0]), float(w[0, 1])))
     if not with_aux:
         return sample, None, float(st.speed_m_s[0]), float(st.course_rad[0])
     x = plant.telemetry().extras
@@ -99,10 +96,8 @@ def run_plant_process(s: Scenario, opts: PlantProcessOptions) -> int:
         "speed_m_s": np.zeros((n_ticks + 1, g)), "course_rad": np.zeros((n_ticks + 1, g)),
         "disturbance_a": np.full((n_ticks, g), np.nan), "disturbance_omega": np.full((n_ticks, g), np.nan),
     }
-    measure_wind = measures_wind(s)
     extras = {"altitude_m": np.zeros((n_ticks + 1, g)),
-              **{name: np.full((n_ticks + 1, g), np.nan) for name in AUX_EXTRAS},
-              **{name: np.full((n_ticks + 1, g), np.nan) for name in (WIND_EXTRAS if measure_wind else ())},
+              **{name: np.full((n_ticks + 1, g), np.nan) for name in (*AUX_EXTRAS, *WIND_EXTRAS)},
               "a_applied": np.zeros((n_ticks, g)), "omega_applied": np.zeros((n_ticks, g)),
               "failsafe": np.zeros((n_ticks, g), dtype=bool)}
     done = 0
@@ -128,7 +123,7 @@ def run_plant_process(s: Scenario, opts: PlantProcessOptions) -> int:
                                            float(p.state().speed_m_s[0]), opts.gcs_peers, signing_key=key,
                                            failsafe_after_s=m.failsafe_after_s, home=home,
                                            aux_every_ticks=m.aux_every_ticks, autopilot=p.autopilots[0],
-                                           agent_wind=measure_wind))
+                                           agent_wind=measures_wind(s)))
         if opts.report is not None:
             where = ", ".join(f"UAV {i} on udp {h}:{p}" for i, (h, p) in zip(
                 ids, (ep.socket.address for ep in endpoints), strict=True))
@@ -139,14 +134,13 @@ def run_plant_process(s: Scenario, opts: PlantProcessOptions) -> int:
 
         def open_tick(c: int, k: int) -> None:  # record UAV c's state at tick k and publish it
             with_aux = k % m.aux_every_ticks == 0 or endpoints[c].wants_aux(k)  # a ground station's rates
-            sample, aux, speed, course = _samples(plants[c], clock.time_ms(k), home_alt, with_aux, measure_wind)
+            sample, aux, speed, course = _samples(plants[c], clock.time_ms(k), home_alt, with_aux)
             rec["position_m"][k, c] = (sample.north_m, sample.east_m)
             rec["speed_m_s"][k, c] = speed
             rec["course_rad"][k, c] = course
             extras["altitude_m"][k, c] = -sample.down_m  # the altitude above home, exactly
-            if sample.wind_ned_m_s is not None:
-                for name, value in zip(WIND_EXTRAS, sample.wind_ned_m_s, strict=True):
-                    extras[name][k, c] = value
+            for name, value in zip(WIND_EXTRAS, sample.wind_ned_m_s, strict=True):
+                extras[name][k, c] = value
             if aux is not None:
                 extras["roll_rad"][k, c] = aux.roll_rad
                 extras["airspeed_m_s"][k, c] = aux.airspeed_m_s

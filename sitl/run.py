@@ -62,8 +62,9 @@ def run_scenario(
     slot = -s.offsets_d_m()
     sensing = s.safety.sensing_radius_m
     log = RunLog.allocate(n_ticks, n)
-    measure_wind = measures_wind(s)
-    if measure_wind:
+    measure_wind = measures_wind(s)  # the controller takes the wind; it is recorded wherever the plant has air
+    has_air = plant.wind_ned() is not None
+    if has_air:
         log.extras.update({name: np.full((n_ticks + 1, n), np.nan) for name in WIND_EXTRAS})
     st = plant.state()
     state = ctrl.initial_state(st.position_m(), st.speed_m_s, st.course_rad, 0.0)
@@ -83,7 +84,7 @@ def run_scenario(
             log.record_state(k, pos, st.speed_m_s, st.course_rad)
             log.leader[k] = lead
             log.slot_m[k] = lead[None, :2] + slot
-            wind = plant.wind_ned() if measure_wind else None
+            wind = plant.wind_ned() if has_air else None
             if wind is not None:
                 for column, name in enumerate(WIND_EXTRAS):
                     log.extras[name][k] = wind[:, column]
@@ -100,7 +101,7 @@ def run_scenario(
                 link.publish(k, est, leader_message(lead, t), pos, st.speed_m_s, st.course_rad)
                 inbox, sensed = link.inbox(k), link.sensed(k)
             t_step = clock()
-            meas = Measurement(pos, st.speed_m_s, st.course_rad, sensed, obstacles, wind)
+            meas = Measurement(pos, st.speed_m_s, st.course_rad, sensed, obstacles, wind if measure_wind else None)
             state, out = ctrl.step(state, meas, inbox, t, dt, clock)
             step_s = clock() - t_step
             plant.step(out.u[:, 0], out.u[:, 1], dt)

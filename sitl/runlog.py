@@ -19,8 +19,9 @@ from controller.geometry import wrap_angle
 #: One event of a run: (sim time [s], level, text); level is a Rerun TextLog level such as "INFO" or "WARN".
 Event = tuple[float, str, str]
 
-#: Extras (state rows, (T + 1, N)) of a run whose controller takes the measured wind
-#: (``input_model.measured_wind``): the wind each agent's air data gave at each state [m/s, towards north, east].
+#: Extras (state rows, (T + 1, N)) of a plant with air (JSBSim): the wind each aircraft flew in at each state, the
+#: steady wind plus the turbulence, as its air data measure it [m/s, towards north, east].  A controller that takes
+#: the measured wind (``input_model.measured_wind``) took these.
 WIND_EXTRAS = ("wind_north_m_s", "wind_east_m_s")
 #: Per-tick (T, N) float arrays of the controller side.
 TICK_FLOAT_FIELDS = ("a_cmd", "omega_cmd", "a_nom", "omega_nom", "slack", "disturbance_a", "disturbance_omega",
@@ -68,8 +69,8 @@ class RunLog:
     ``step_time_s`` (wall time of the batched QP and of the whole controller step of all agents).
 
     ``extras``: plant arrays beyond these, by name, each (T+1, N) or (T, N) (JSBSim: ``altitude_m``,
-    ``roll_rad``, ``airspeed_m_s``, ``throttle``, ``failsafe``); ``events``: what happened, by sim time
-    (failsafe, link regained, a process that died).
+    ``roll_rad``, ``airspeed_m_s``, ``throttle``, ``failsafe``, and :data:`WIND_EXTRAS`); ``events``: what
+    happened, by sim time (failsafe, link regained, a process that died).
     """
 
     time_s: np.ndarray

@@ -51,7 +51,7 @@ START_TIMEOUT_S = 60.0
 IMPORTING_S = (0.1, 0.15, 0.2)
 EXIT_BAD_INPUT, EXIT_CHILD_DIED, EXIT_INTERRUPTED = 2, 3, 130
 #: Plant extras a JSBSim recording must show.
-EXTRAS = ("altitude_m", "roll_rad", "airspeed_m_s", "throttle", "failsafe")
+EXTRAS = ("altitude_m", "roll_rad", "airspeed_m_s", "throttle", "failsafe", "wind_north_m_s", "wind_east_m_s")
 
 
 def _start(out: Path, *extra: str) -> subprocess.Popen[str]:
@@ -178,7 +178,7 @@ def test_a_child_killed_mid_run_leaves_a_summary_that_names_it(tmp_path: Path, s
 
 
 def _assert_extras_recorded(rrd: Path) -> None:
-    """altitude, roll, airspeed, throttle and the failsafe flag, read back from the recording."""
+    """altitude, roll, airspeed, throttle, the failsafe flag and the wind, read back from the recording."""
     store = _store(rrd)
     paths = store.schema().entity_paths()
     for name in EXTRAS:

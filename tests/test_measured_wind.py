@@ -104,8 +104,9 @@ def test_the_agent_link_takes_each_tick_fix_with_that_tick_wind() -> None:
 
 
 def _check_run(summary: dict, extras: dict[str, np.ndarray]) -> None:
-    """The commands' air part is inside the box on the recorded wind (so it is the wind the controller took),
-    and that wind is a measured one: finite, and not the steady wind throughout."""
+    """The commands' air part is inside the box on the recorded wind (with the measured wind on, the wind the
+    controller took), and that wind is the one flown in: finite, not the steady wind throughout, and its
+    strongest value is the summary's ``wind_max_m_s``."""
     from sitl.runlog import WIND_EXTRAS
 
     assert summary["completed"] and summary["input_violations"] == 0
@@ -113,13 +114,16 @@ def _check_run(summary: dict, extras: dict[str, np.ndarray]) -> None:
     wind = np.stack([extras[name] for name in WIND_EXTRAS], axis=-1)
     assert np.all(np.isfinite(wind))
     assert np.ptp(wind[..., 1]) > 1.0  # moderate turbulence moves the crosswind by metres per second
+    assert summary["wind_max_m_s"] == pytest.approx(float(np.hypot(wind[..., 0], wind[..., 1]).max()))
+    assert summary["wind_max_m_s"] > math.hypot(*STEADY)  # gusts on the steady wind
 
 
 @pytest.mark.jsbsim
-def test_a_measured_wind_run_in_process_commands_inside_the_box() -> None:
+@pytest.mark.parametrize("sets", [MEASURED, []], ids=["measured-wind", "steady-wind"])
+def test_a_run_in_process_records_the_wind_and_commands_inside_the_box(sets: list[str]) -> None:
     from sitl.timing import time_bare_fleet
 
-    run = time_bare_fleet(TIGHT, [*MEASURED, f"duration_s={SHORT_S}"])
+    run = time_bare_fleet(TIGHT, [*sets, f"duration_s={SHORT_S}"])
     _check_run(run.summary, run.log.extras)
 
 

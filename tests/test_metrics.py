@@ -180,3 +180,21 @@ def test_input_violations_of_an_air_relative_box_count_the_part_through_the_air(
     plain = summarize(dataclasses.replace(s, input_model=dataclasses.replace(s.input_model, air_relative=False,
                                                                              measured_wind=False)), log)
     assert plain["max_abs_a_air_cmd"] is None and plain["input_violations"] > k * n // 4  # ground rates over a_max
+
+
+def test_the_strongest_wind_counts_flown_finite_samples_and_is_null_without_air():
+    """``wind_max_m_s``: the largest |wind| over the flown state rows, NaN (an unread row) left out; null for a
+    log without the wind extras (a plant without air) or with none finite."""
+    from sitl.runlog import WIND_EXTRAS
+
+    s = load_scenario(SCENARIOS / "jsbsim_5uav_tight_weather.toml", ("duration_s=0.1",))
+    n, k = s.n_uav, s.n_ticks
+    log = RunLog.allocate(k, n)
+    log.ticks_done = k - 1  # the last state row is not flown
+    assert summarize(s, log)["wind_max_m_s"] is None
+    north, east = np.full((k + 1, n), np.nan), np.full((k + 1, n), np.nan)
+    log.extras.update(dict(zip(WIND_EXTRAS, (north, east), strict=True)))
+    assert summarize(s, log)["wind_max_m_s"] is None
+    north[0], east[0] = 3.0, 4.0
+    north[k], east[k] = 30.0, 40.0  # beyond the flown rows
+    assert summarize(s, log)["wind_max_m_s"] == pytest.approx(5.0)
