@@ -139,19 +139,22 @@ class InputModel:
         check_finite("omega_max_rad_s", self.omega_max_rad_s)
         check_finite("a_rate_m_s3", self.a_rate_m_s3, zero_ok=True)
         check_finite("omega_rate_rad_s2", self.omega_rate_rad_s2, zero_ok=True)
-        if self.measured_wind and not (self.air_relative and self.wind_max_m_s >= np.hypot(*self.wind_ned_m_s)
-                                       and np.isfinite(self.wind_max_m_s) and self.wind_max_m_s > 0):
-            raise ConfigError(f"measured_wind needs air_relative and a finite wind_max_m_s > 0, at least the steady "
-                              f"wind {float(np.hypot(*self.wind_ned_m_s)):.2f} m/s, got {self.wind_max_m_s}")
+        if self.measured_wind:
+            steady = float(np.hypot(*self.wind_ned_m_s))
+            if not self.air_relative:
+                raise ConfigError("measured_wind needs air_relative = true (the wind enters through the coupling)")
+            if not (np.isfinite(self.wind_max_m_s) and self.wind_max_m_s > 0 and self.wind_max_m_s >= steady):
+                raise ConfigError(f"wind_max_m_s must be a finite number > 0 and at least the steady wind "
+                                  f"{steady:.2f} m/s, got {self.wind_max_m_s}")
         if len(self.a_min_speed_m_s) != len(self.a_min_m_s2) or not self.a_min_m_s2:
             raise ConfigError(f"a_min_m_s2 needs one value per a_min_speed_m_s entry "
-                                 f"({len(self.a_min_speed_m_s)}), got {len(self.a_min_m_s2)}")
+                              f"({len(self.a_min_speed_m_s)}), got {len(self.a_min_m_s2)}")
         if np.any(np.diff(self.a_min_speed_m_s) <= 0):
             raise ConfigError(f"a_min_speed_m_s must be increasing, got {list(self.a_min_speed_m_s)}")
         for k, a in enumerate(self.a_min_m_s2):
             if not (np.isfinite(a) and -self.a_max_m_s2 <= a < 0.0):
                 raise ConfigError(f"a_min_m_s2[{k}] must be in [-a_max_m_s2, 0) = [{-self.a_max_m_s2}, 0), "
-                                     f"got {a}")
+                                  f"got {a}")
 
     def a_min(self, speed_m_s: np.ndarray) -> np.ndarray:
         """a_min(v) (N,) [m/s^2], clamped linear interpolation."""

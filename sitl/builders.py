@@ -71,8 +71,14 @@ def measures_wind(s: Scenario) -> bool:
 
 def input_model_params(s: Scenario) -> InputModel | None:
     """The reachable-input box of method ``dob_hocbf`` (None: the symmetric box)."""
+    return reachable_inputs(s) if s.method == DOB_METHOD else None
+
+
+def reachable_inputs(s: Scenario) -> InputModel | None:
+    """The scenario's ``[input_model]`` with its bounds and steady wind, whatever the method (None: no table);
+    building it runs its checks."""
     m, b = s.input_model, s.bounds
-    if s.method != DOB_METHOD or m is None:
+    if m is None:
         return None
     wind = (s.jsbsim.wind_north_m_s, s.jsbsim.wind_east_m_s)
     return InputModel(a_max_m_s2=b.a_max_m_s2, omega_max_rad_s=b.omega_max_rad_s,

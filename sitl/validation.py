@@ -152,43 +152,22 @@ def _check_sensing_radius(s: Scenario) -> None:
         )
 
 
-def _check_measured_wind(s: Scenario) -> None:
-    """``input_model.measured_wind``: on the air-relative input of the JSBSim plant (whose air data give the
-    wind), with ``wind_max_m_s`` at least the steady wind."""
-    m = s.input_model
-    if not m.measured_wind:
-        return
-    steady = math.hypot(s.jsbsim.wind_north_m_s, s.jsbsim.wind_east_m_s)
-    if not (m.air_relative and s.plant == "jsbsim"):
-        raise ScenarioError("input_model.measured_wind: needs input_model.air_relative = true and plant = \"jsbsim\" "
-                            "(the wind comes from the aircraft's air data)")
-    if not (m.wind_max_m_s > 0.0 and m.wind_max_m_s >= steady):
-        raise ScenarioError(f"input_model.wind_max_m_s: must be > 0 and at least the steady wind {steady:.2f} m/s "
-                            f"([jsbsim]), got {m.wind_max_m_s}")
-
-
 def _validate_input_model(s: Scenario) -> None:
     """[input_model] and [disturbance_observer]: an identified model that fits the scenario, and error bounds
-    the inputs can cover."""
+    the inputs can cover.  The model's own checks are those of ``InputModel`` (with the scenario's a_max_m_s2
+    and steady wind); here, what it cannot know: the speed bounds it must cover and the plant that measures the
+    wind."""
     m, o, b = s.input_model, s.disturbance_observer, s.bounds
     if m is not None:
-        if len(m.a_min_speed_m_s) != len(m.a_min_m_s2) or not m.a_min_m_s2:
-            raise ScenarioError(f"input_model.a_min_m_s2: needs one value per input_model.a_min_speed_m_s entry "
-                                f"({len(m.a_min_speed_m_s)}), got {len(m.a_min_m_s2)}")
+        _check_params("input_model", builders.reachable_inputs, s)
         speeds = m.a_min_speed_m_s
-        if np.any(np.diff(speeds) <= 0):
-            raise ScenarioError(f"input_model.a_min_speed_m_s: must be increasing, got {list(speeds)}")
         if speeds[0] > b.v_min_m_s or speeds[-1] < b.v_max_m_s:
             raise ScenarioError(f"input_model.a_min_speed_m_s: the identified model covers {speeds[0]} .. "
                                 f"{speeds[-1]} m/s, not the speed bounds {b.v_min_m_s} .. {b.v_max_m_s} m/s "
                                 f"(measure it with {IDENTIFY_COMMAND})")
-        for k, a in enumerate(m.a_min_m_s2):
-            if not -b.a_max_m_s2 <= a < 0.0:
-                raise ScenarioError(f"input_model.a_min_m_s2[{k}]: must be in [-bounds.a_max_m_s2, 0) = "
-                                    f"[{-b.a_max_m_s2}, 0), got {a}")
-        _positive(m.a_rate_m_s3, "input_model.a_rate_m_s3", allow_zero=True)
-        _positive(m.omega_rate_rad_s2, "input_model.omega_rate_rad_s2", allow_zero=True)
-        _check_measured_wind(s)
+        if m.measured_wind and s.plant != "jsbsim":
+            raise ScenarioError("input_model.measured_wind: needs plant = \"jsbsim\" (the wind comes from the "
+                                "aircraft's air data)")
     if s.method == DOB_METHOD and o is None:
         raise ScenarioError(f"disturbance_observer: method {DOB_METHOD} needs this table (residual-rate bounds "
                             f"measured with {IDENTIFY_COMMAND})")
