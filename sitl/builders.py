@@ -15,7 +15,7 @@ Every method uses the scenario's observer, offsets and actuator box, so a compar
 
 from __future__ import annotations
 
-from dataclasses import replace
+from dataclasses import asdict, replace
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -81,10 +81,8 @@ def reachable_inputs(s: Scenario) -> InputModel | None:
     if m is None:
         return None
     wind = (s.jsbsim.wind_north_m_s, s.jsbsim.wind_east_m_s)
-    return InputModel(a_max_m_s2=b.a_max_m_s2, omega_max_rad_s=b.omega_max_rad_s,
-                      a_min_speed_m_s=m.a_min_speed_m_s, a_min_m_s2=m.a_min_m_s2, a_rate_m_s3=m.a_rate_m_s3,
-                      omega_rate_rad_s2=m.omega_rate_rad_s2, wind_ned_m_s=wind, air_relative=m.air_relative,
-                      measured_wind=m.measured_wind, wind_max_m_s=m.wind_max_m_s)
+    return InputModel(a_max_m_s2=b.a_max_m_s2, omega_max_rad_s=b.omega_max_rad_s, wind_ned_m_s=wind,
+                      **asdict(m))
 
 
 def assumed_bounds(s: Scenario) -> tuple[float, float]:

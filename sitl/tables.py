@@ -12,6 +12,7 @@ from dataclasses import dataclass
 
 from aircraft.jsbsim_config import TURBULENCE_TYPES, JsbsimPlantConfig
 from bridge.guard import load_key
+from controller.disturbance_observer import InputModel
 from controller.dmpc_params import DmpcParams
 from controller.formation_law import LAWS, LookaheadParams
 from controller.nominal import NominalParams
@@ -67,25 +68,13 @@ class DisturbanceBoundSpec:
     dw_max_rad_s: float
 
 
-@dataclass(frozen=True)
-class InputModelSpec:
-    """What the inner loop can really do, as method ``dob_hocbf`` sees it (``controller.disturbance_observer``):
-    the identified a_min(v) table (``a_min_m_s2`` < 0 at the speeds ``a_min_speed_m_s``, covering the speed
-    bounds) and the command rate limits [m/s^3, rad/s^2] (0 = none)."""
-
-    a_min_speed_m_s: tuple[float, ...]
-    a_min_m_s2: tuple[float, ...]
-    a_rate_m_s3: float = 0.0
-    omega_rate_rad_s2: float = 0.0
-    air_relative: bool = False
-    """True: the box is on the acceleration through the air (a_min at the airspeed) in the plant's steady wind,
-    and the rows see the turn's share of the ground speed's rate (``controller.disturbance_observer``)."""
-    measured_wind: bool = False
-    """True (with ``air_relative``, on JSBSim): that wind is the one each aircraft's air data measures every tick,
-    gusts included, sent with its telemetry (WIND_COV), in place of the steady wind."""
-    wind_max_m_s: float = 0.0
-    """With ``measured_wind``: the largest wind [m/s] the controller takes from a measurement (a larger one is
-    scaled down to it); the plant's command limit is sized on it."""
+#: ``[input_model]``: what the inner loop can really do, as method ``dob_hocbf`` sees it
+#: (``controller.disturbance_observer.InputModel``): the identified a_min(v) table (``a_min_m_s2`` < 0 at the speeds
+#: ``a_min_speed_m_s``, covering the speed bounds), the command rate limits [m/s^3, rad/s^2] (0 = none), the
+#: air-relative input and the measured wind.  a_max and omega_max come from ``[bounds]``, the steady wind from
+#: ``[jsbsim]``.
+InputModelSpec = table_of(InputModel, "InputModelSpec", "What the inner loop can really do (method dob_hocbf).",
+                          drop=("a_max_m_s2", "omega_max_rad_s", "wind_ned_m_s"))
 
 
 @dataclass(frozen=True)
