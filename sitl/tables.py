@@ -12,12 +12,15 @@ from dataclasses import dataclass
 
 from aircraft.jsbsim_config import TURBULENCE_TYPES, JsbsimPlantConfig
 from bridge.guard import load_key
+from controller.agent import SOLVERS
 from controller.disturbance_observer import InputModel
 from controller.dmpc_params import DmpcParams
 from controller.formation_law import LAWS, LookaheadParams
+from controller.hocbf import HocbfParams
 from controller.nominal import NominalParams
 from controller.observer import ObserverParams
 from controller.potential_field import PotentialFieldParams
+from controller.qp import QpParams
 from sitl.schema import table_of
 
 PLANTS = ("kinematic", "jsbsim")
@@ -49,15 +52,12 @@ class SafetySpec:
     sensing_radius_m: float
 
 
-@dataclass(frozen=True)
-class HocbfSpec:
-    k4: float
-    k5: float
-    k6: float
-    slack_penalty: float = 1e4
-    solver: str = "exact"
-    #: k4 of the obstacle rows (not given: k4).
-    k4_obstacle: float | None = None
+#: ``[hocbf]``: the barrier gains of ``controller.hocbf.HocbfParams`` (its distance, speed and disturbance bounds
+#: come from ``[safety]``, ``[bounds]`` and ``[disturbance_bounds]``; ``k4_obstacle`` not given: k4), the QP's
+#: ``slack_penalty`` (``controller.qp.QpParams``) and the ``solver``.
+HocbfSpec = table_of(HocbfParams, "HocbfSpec", "Barrier gains and the QP's settings.",
+                     keep=("k4", "k5", "k6", "k4_obstacle"),
+                     extra=(("slack_penalty", float, QpParams.slack_penalty), ("solver", str, SOLVERS[0])))
 
 
 @dataclass(frozen=True)

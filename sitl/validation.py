@@ -16,6 +16,7 @@ import numpy as np
 
 from aircraft.jsbsim_config import AUTOPILOT_GAINS, AUTOPILOT_KINDS, EnvelopeLimits
 from bridge.guard import SigningError
+from controller.agent import SOLVERS
 from controller.config import ConfigError
 from controller.graph import GraphError
 from controller.hocbf import barrier_geometry, psi_bar_1
@@ -72,7 +73,7 @@ def validate(s: Scenario) -> None:
     """Semantic checks beyond types; raises ScenarioError naming the field."""
     _one_of(s.plant, PLANTS, "plant")
     _one_of(s.method, METHODS, "method")
-    _one_of(s.hocbf.solver, ("exact", "osqp"), "hocbf.solver")
+    _one_of(s.hocbf.solver, SOLVERS, "hocbf.solver")
     _one_of(s.disturbance.model, DISTURBANCES, "disturbance.model")
     if not s.name.strip():
         raise ScenarioError("name: must not be empty")
