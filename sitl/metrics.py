@@ -92,8 +92,9 @@ def _air_relative_a(s: Scenario, log: RunLog, k: int) -> np.ndarray | None:
     model = input_model_params(s)
     if model is None or not model.air_relative:
         return None
-    wind = None
-    if model.measured_wind:  # the wind each command was sent in, as the controller took it
+    wind = None  # the steady wind: what the controller took where no wind was measured (a plant without air)
+    if model.measured_wind and all(name in log.extras for name in WIND_EXTRAS):
+        # the wind each command was sent in, as the controller took it
         wind = model.agent_wind(np.stack([log.extras[name][:k].ravel() for name in WIND_EXTRAS], axis=1))
     coupling = model.coupling(log.speed_m_s[:k].ravel(), log.course_rad[:k].ravel(), wind)
     u = np.stack([log.a_cmd[:k].ravel(), log.omega_cmd[:k].ravel()], axis=1)

@@ -160,15 +160,15 @@ def _validate_input_model(s: Scenario) -> None:
     wind."""
     m, o, b = s.input_model, s.disturbance_observer, s.bounds
     if m is not None:
+        if m.measured_wind and s.plant != "jsbsim":  # first: the model's own wind checks assume an air plant
+            raise ScenarioError("input_model.measured_wind: needs plant = \"jsbsim\" (the wind comes from the "
+                                "aircraft's air data)")
         _check_params("input_model", builders.reachable_inputs, s)
         speeds = m.a_min_speed_m_s
         if speeds[0] > b.v_min_m_s or speeds[-1] < b.v_max_m_s:
             raise ScenarioError(f"input_model.a_min_speed_m_s: the identified model covers {speeds[0]} .. "
                                 f"{speeds[-1]} m/s, not the speed bounds {b.v_min_m_s} .. {b.v_max_m_s} m/s "
                                 f"(measure it with {IDENTIFY_COMMAND})")
-        if m.measured_wind and s.plant != "jsbsim":
-            raise ScenarioError("input_model.measured_wind: needs plant = \"jsbsim\" (the wind comes from the "
-                                "aircraft's air data)")
     if s.method == DOB_METHOD and o is None:
         raise ScenarioError(f"disturbance_observer: method {DOB_METHOD} needs this table (residual-rate bounds "
                             f"measured with {IDENTIFY_COMMAND})")

@@ -198,3 +198,21 @@ def test_the_strongest_wind_counts_flown_finite_samples_and_is_null_without_air(
     north[0], east[0] = 3.0, 4.0
     north[k], east[k] = 30.0, 40.0  # beyond the flown rows
     assert summarize(s, log)["wind_max_m_s"] == pytest.approx(5.0)
+
+
+def test_a_measured_wind_run_without_recorded_wind_is_checked_in_the_steady_wind():
+    """A plant without air records no wind; its controller then took the steady wind, and so does the input
+    check (no KeyError, the same figures as with the measured wind off)."""
+    s = load_scenario(SCENARIOS / "jsbsim_5uav_tight_weather.toml",
+                      ("duration_s=0.1", "input_model.measured_wind=true", "input_model.wind_max_m_s=14.0"))
+    n, k = s.n_uav, s.n_ticks
+    log = RunLog.allocate(k, n)
+    rng = np.random.default_rng(7)
+    log.speed_m_s[:] = rng.uniform(16.0, 24.0, (k + 1, n))
+    log.course_rad[:] = rng.uniform(-np.pi, np.pi, (k + 1, n))
+    log.a_cmd[:], log.omega_cmd[:] = rng.uniform(-2.0, 2.0, (k, n)), rng.uniform(-0.35, 0.35, (k, n))
+    log.ticks_done = k
+    steady = dataclasses.replace(s, input_model=dataclasses.replace(s.input_model, measured_wind=False))
+    got, want = summarize(s, log), summarize(steady, log)
+    assert got["max_abs_a_air_cmd"] == want["max_abs_a_air_cmd"] and got["input_violations"] == want["input_violations"]
+    assert got["wind_max_m_s"] is None
