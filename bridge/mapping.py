@@ -150,7 +150,7 @@ MAVLINK_WIRE_VERSION = 3
 # ---- plain values -------------------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class VehicleSample:
-    """What the plant publishes every tick (LOCAL_POSITION_NED, and WIND_COV where the wind is measured)."""
+    """What the plant publishes every tick (LOCAL_POSITION_NED, and WIND_COV where the agent takes the wind)."""
 
     time_ms: int
     north_m: float
@@ -160,7 +160,7 @@ class VehicleSample:
     v_east_m_s: float
     v_down_m_s: float
     wind_ned_m_s: tuple[float, float] | None = None
-    """The wind the aircraft's air data measure [m/s, towards north and east]; None: not measured."""
+    """The wind the aircraft's air data measure [m/s, towards north and east]; None: a plant without air."""
 
 
 @dataclass(frozen=True)

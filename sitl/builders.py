@@ -65,7 +65,7 @@ def dob_params(s: Scenario) -> DobParams | None:
 
 def measures_wind(s: Scenario) -> bool:
     """Does the controller take each aircraft's measured wind (``input_model.measured_wind``)?  Then the plants
-    send it and the run log keeps it."""
+    send it to the agents (the run log keeps it in every JSBSim run)."""
     return s.input_model is not None and s.input_model.measured_wind
 
 

@@ -85,6 +85,14 @@ def _unflown(s: Scenario, log: RunLog, method: str | None, plant: str | None) ->
     }
 
 
+def _recorded_wind(log: RunLog, rows: int) -> np.ndarray | None:
+    """The wind the plant recorded over state rows 0..rows-1, (rows, N, 2) [m/s, towards north and east]
+    (:data:`~sitl.runlog.WIND_EXTRAS`); None where the plant has no air."""
+    if not all(name in log.extras for name in WIND_EXTRAS):
+        return None
+    return np.stack([log.extras[name][:rows] for name in WIND_EXTRAS], axis=-1)
+
+
 def _air_relative_a(s: Scenario, log: RunLog, k: int) -> np.ndarray | None:
     """Where the input box is on the acceleration through the air (``input_model.air_relative``), the commands'
     air-relative part at the state they were sent from, (k, N) [m/s^2]
@@ -92,10 +100,9 @@ def _air_relative_a(s: Scenario, log: RunLog, k: int) -> np.ndarray | None:
     model = input_model_params(s)
     if model is None or not model.air_relative:
         return None
-    wind = None  # the steady wind: what the controller took where no wind was measured (a plant without air)
-    if model.measured_wind and all(name in log.extras for name in WIND_EXTRAS):
-        # the wind each command was sent in, as the controller took it
-        wind = model.agent_wind(np.stack([log.extras[name][:k].ravel() for name in WIND_EXTRAS], axis=1))
+    # the wind each command was sent in, as the controller took it; the steady wind where none was measured
+    recorded = _recorded_wind(log, k) if model.measured_wind else None
+    wind = None if recorded is None else model.agent_wind(recorded.reshape(-1, 2))
     coupling = model.coupling(log.speed_m_s[:k].ravel(), log.course_rad[:k].ravel(), wind)
     u = np.stack([log.a_cmd[:k].ravel(), log.omega_cmd[:k].ravel()], axis=1)
     return coupling.to_air(u)[:, 0].reshape(log.a_cmd[:k].shape)
@@ -104,10 +111,10 @@ def _air_relative_a(s: Scenario, log: RunLog, k: int) -> np.ndarray | None:
 def _wind_max(log: RunLog, k: int) -> float | None:
     """The strongest wind [m/s] any aircraft flew in over state rows 0..k (steady plus turbulence, the plant's
     :data:`~sitl.runlog.WIND_EXTRAS`); None where the plant has no air or recorded none."""
-    if not all(name in log.extras for name in WIND_EXTRAS):
+    wind = _recorded_wind(log, k + 1)
+    if wind is None:
         return None
-    north, east = (log.extras[name][: k + 1] for name in WIND_EXTRAS)
-    magnitude = np.hypot(north, east)
+    magnitude = np.hypot(wind[..., 0], wind[..., 1])
     finite = magnitude[np.isfinite(magnitude)]
     return float(finite.max()) if finite.size else None
 

@@ -85,7 +85,7 @@ def run_scenario(
             log.leader[k] = lead
             log.slot_m[k] = lead[None, :2] + slot
             wind = plant.wind_ned() if has_air else None
-            if wind is not None:
+            if has_air:
                 for column, name in enumerate(WIND_EXTRAS):
                     log.extras[name][k] = wind[:, column]
             states_recorded = k + 1

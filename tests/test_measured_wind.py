@@ -115,7 +115,10 @@ def _check_run(summary: dict, extras: dict[str, np.ndarray]) -> None:
     assert np.all(np.isfinite(wind))
     assert np.ptp(wind[..., 1]) > 1.0  # moderate turbulence moves the crosswind by metres per second
     assert summary["wind_max_m_s"] == pytest.approx(float(np.hypot(wind[..., 0], wind[..., 1]).max()))
-    assert summary["wind_max_m_s"] > math.hypot(*STEADY)  # gusts on the steady wind
+    from sitl.scenario import load_scenario
+
+    j = load_scenario(TIGHT).jsbsim
+    assert summary["wind_max_m_s"] > math.hypot(j.wind_north_m_s, j.wind_east_m_s)  # gusts on the steady wind
 
 
 @pytest.mark.jsbsim
