@@ -27,7 +27,7 @@ class UnicyclePlant(Plant):
         if substeps < 1:
             raise PlantError(f"substeps must be >= 1, got {substeps}")
         x[:, 3] = wrap_angle(x[:, 3])
-        self._x = x
+        self._x = x.T.copy()  # (4, N): each state row contiguous for the integration's operations
         self._t = float(t0_s)
         self._dist = disturbance if disturbance is not None else NoDisturbance()
         self._substeps = int(substeps)
@@ -35,22 +35,24 @@ class UnicyclePlant(Plant):
 
     @property
     def n_uav(self) -> int:
-        return int(self._x.shape[0])
+        return int(self._x.shape[1])
 
     @property
     def time_s(self) -> float:
         return self._t
 
     def state(self) -> PlanarState:
-        return PlanarState.from_array(self._x)
+        x = self._x
+        return PlanarState(x[0].copy(), x[1].copy(), x[2].copy(), x[3].copy())
 
     def _rhs(self, t: float, x: np.ndarray, a: np.ndarray, w: np.ndarray) -> np.ndarray:
-        da, dw = self._dist(t, x)
+        """The state's rate for the state rows x (4, N)."""
+        da, dw = self._dist(t, x.T)
         out = np.empty_like(x)
-        out[:, 0] = x[:, 2] * np.cos(x[:, 3])
-        out[:, 1] = x[:, 2] * np.sin(x[:, 3])
-        out[:, 2] = a + da
-        out[:, 3] = w + dw
+        out[0] = x[2] * np.cos(x[3])
+        out[1] = x[2] * np.sin(x[3])
+        out[2] = a + da
+        out[3] = w + dw
         return out
 
     def step(self, a_cmd_m_s2: np.ndarray, omega_cmd_rad_s: np.ndarray, dt_s: float) -> None:
@@ -62,7 +64,7 @@ class UnicyclePlant(Plant):
             raise PlantError("commands must be finite")
         h = dt_s / self._substeps
         x, t = self._x, self._t
-        self._last_delta = self._dist(t, x)
+        self._last_delta = self._dist(t, x.T)
         for _ in range(self._substeps):
             k1 = self._rhs(t, x, a, w)
             k2 = self._rhs(t + 0.5 * h, x + 0.5 * h * k1, a, w)
@@ -70,7 +72,7 @@ class UnicyclePlant(Plant):
             k4 = self._rhs(t + h, x + h * k3, a, w)
             x = x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
             t += h
-        x[:, 3] = wrap_angle(x[:, 3])
+        x[3] = wrap_angle(x[3])
         self._x, self._t = x, t
 
     def telemetry(self) -> PlantTelemetry:

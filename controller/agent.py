@@ -281,7 +281,7 @@ class FormationController:
         sol = self._qp.solve(u_ref, rows)
         qp_time = (clock() - t0) if clock is not None else 0.0
         u_sol = sol.u if coupling is None else coupling.to_ground(sol.u)
-        u = np.where(np.all(np.isfinite(u_sol), axis=1)[:, None], u_sol, 0.0)
+        u = np.where((np.isfinite(u_sol[:, 0]) & np.isfinite(u_sol[:, 1]))[:, None], u_sol, 0.0)
         phi_next = np.where(nom_ok, nom.phi_next, state.phi)
         out = StepOutput(
             u=u,

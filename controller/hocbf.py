@@ -138,15 +138,16 @@ def barrier_geometry(
 ) -> BarrierGeometry:
     """Geometry of agents i (p_i (N, 2), v_i (N,), theta_i (N,)) against bodies o (p_o (N, K, 2), v_o (N, K),
     theta_o (N, K)); ``safe_distance_m`` broadcasts to (N, K)."""
-    dp = p_i[:, None, :] - p_o
-    r = np.maximum(np.hypot(dp[..., 0], dp[..., 1]), MIN_RANGE_M)
-    phi = np.arctan2(dp[..., 1], dp[..., 0])
+    dx = p_i[:, None, 0] - p_o[..., 0]  # north and east components, each contiguous
+    dy = p_i[:, None, 1] - p_o[..., 1]
+    r = np.maximum(np.hypot(dx, dy), MIN_RANGE_M)
+    phi = np.arctan2(dy, dx)
     th_i = theta_i[:, None]
     d_i = wrap_angle(th_i - phi)
     d_o = wrap_angle(theta_o - phi - np.pi)
     dvx = v_i[:, None] * np.cos(th_i) - v_o * np.cos(theta_o)
     dvy = v_i[:, None] * np.sin(th_i) - v_o * np.sin(theta_o)
-    phi_dot = (dp[..., 0] * dvy - dp[..., 1] * dvx) / (r * r)
+    phi_dot = (dx * dvy - dy * dvx) / (r * r)
     return BarrierGeometry(h=r - safe_distance_m, d_i=d_i, d_o=d_o, phi_dot=phi_dot)
 
 
@@ -164,7 +165,12 @@ def rounded_abs(d: np.ndarray, band_rad: float = KINK_BAND_RAD) -> tuple[np.ndar
 def psi_bar_1(geo: BarrierGeometry, v_i: np.ndarray, v_o: np.ndarray, k4: float | np.ndarray,
               band_rad: float = KINK_BAND_RAD) -> np.ndarray:
     """The sufficient first-order barrier v_i (1 - H(D_i)) + v_o (1 - H(D_o)) + k4 h, shape (N, K)."""
-    h_i, _ = rounded_abs(geo.d_i, band_rad)
+    return _psi_bar_1(geo, v_i, v_o, k4, band_rad, rounded_abs(geo.d_i, band_rad)[0])
+
+
+def _psi_bar_1(geo: BarrierGeometry, v_i: np.ndarray, v_o: np.ndarray, k4: float | np.ndarray, band_rad: float,
+               h_i: np.ndarray) -> np.ndarray:
+    """:func:`psi_bar_1` with H(D_i) (N, K) already taken."""
     h_o, _ = rounded_abs(geo.d_o, band_rad)
     return v_i[:, None] * (1.0 - h_i) + v_o * (1.0 - h_o) + k4 * geo.h
 
@@ -195,7 +201,7 @@ def barrier_rows(
         - params.da_max_m_s2 * np.abs(1.0 - abs_d)
         - params.dw_max_rad_s * vi * np.abs(slope)
         + k4 * vi * np.cos(geo.d_i)
-        + k5_share * params.k5 * psi_bar_1(geo, v_i, v_o, k4, params.kink_band_rad)
+        + k5_share * params.k5 * _psi_bar_1(geo, v_i, v_o, k4, params.kink_band_rad, abs_d)
     )
     return e, c
 

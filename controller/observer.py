@@ -149,27 +149,41 @@ def initial_estimate(position_m: np.ndarray, speed_m_s: np.ndarray, course_rad: 
 
 
 @functools.lru_cache(maxsize=32)
-def _channel_gains(p: ObserverParams) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Gains of the (speed, course) super-twisting channels as arrays (2,): b1, b2, layer, layer or 1.
+def _channel_gains(p: ObserverParams) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Gains of the (speed, course) super-twisting channels as columns (2, 1): b1, b2, layer, layer or 1, and the
+    square root of that.
 
     Inside the boundary layer |s| < layer the root term |s|^(1/2) sgn(s) becomes the line s / layer^(1/2),
     which meets the root at the layer's edge, and sgn(s) becomes s / layer; a layer of 0 keeps the raw terms.
     """
-    layer = np.array([p.layer_v_m_s, p.layer_theta_rad])
-    return (np.array([p.b_v1, p.b_theta1]), np.array([p.b_v2, p.b_theta2]), layer,
-            np.where(layer > 0, layer, 1.0))
+    layer = np.array([[p.layer_v_m_s], [p.layer_theta_rad]])
+    safe_layer = np.where(layer > 0, layer, 1.0)
+    return (np.array([[p.b_v1], [p.b_theta1]]), np.array([[p.b_v2], [p.b_theta2]]), layer, safe_layer,
+            np.sqrt(safe_layer))
 
 
 def _predict_position(msgs: LeaderEstimate, t_s: np.ndarray) -> np.ndarray:
-    """Messages' positions carried forward to times t_s (S,) at their speed and course rates: (S, N, K, 2)."""
+    """Messages' positions carried forward to times t_s (S,) at their speed and course rates: (2, S, N, K),
+    north then east first, so that each component is contiguous for the weighted sums over K."""
     tau = t_s[:, None, None] - msgs.stamp_s[None]
     v_mid = msgs.speed_m_s + 0.5 * msgs.accel_m_s2 * tau
     th_mid = msgs.course_rad + 0.5 * msgs.course_rate_rad_s * tau
     step = v_mid * tau
-    pos = np.empty((*tau.shape, 2))
-    pos[..., 0] = msgs.position_m[..., 0] + step * np.cos(th_mid)
-    pos[..., 1] = msgs.position_m[..., 1] + step * np.sin(th_mid)
+    pos = np.empty((2, *tau.shape))
+    np.add(msgs.position_m[..., 0], step * np.cos(th_mid), out=pos[0])
+    np.add(msgs.position_m[..., 1], step * np.sin(th_mid), out=pos[1])
     return pos
+
+
+def _weighted_sum(w: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """sum_k w[n, k] values[..., n, k] for weights (N, K) and values (..., N, K): (..., N).
+
+    Summed term by term in k, in index order; the trajectories' bits depend on that order (``einsum`` over a
+    contiguous K axis pairs the terms otherwise)."""
+    out = w[:, 0] * values[..., 0]
+    for k in range(1, w.shape[1]):
+        out += w[:, k] * values[..., k]
+    return out
 
 
 def _predict_speed_course(msgs: LeaderEstimate, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -205,38 +219,43 @@ def observer_step(est: LeaderEstimate, inbox: Inbox, t_s: float, dt_s: float,
     t_sub = t_s + h * np.arange(n_sub + 1)  # the substeps' edges
     pos_j = _predict_position(m, t_sub[1:])  # the positions at each substep's end (the implicit step's) ...
     v_j, th_j = _predict_speed_course(m, t_sub[:-1])  # ... speed and course at its start
-    # weighted means of the neighbours' predicted positions (S, N, 2) and weighted speed sums (S, N)
-    mean_pos = np.einsum("nk,snkd->snd", w, pos_j) / np.where(heard, w_sum, 1.0)[None, :, None]
+    # weighted means of the neighbours' predicted positions (2, S, N) and weighted speed sums (S, N)
+    mean_pos = _weighted_sum(w, pos_j) / np.where(heard, w_sum, 1.0)
     sum_v = np.einsum("nk,snk->sn", w, v_j)
-    x = est.position_m.copy()
-    # the two super-twisting channels side by side: column 0 speed, column 1 course
-    y = np.stack([est.speed_m_s, est.course_rad], axis=1)
-    r = np.stack([est.accel_m_s2, est.course_rate_rad_s], axis=1)
-    b1, b2, layer, safe_layer = _channel_gains(p)
+    # channel first, so that every operation below runs over the N agents in one inner loop: rows 0/1 of x are
+    # north/east, of y and r the two super-twisting channels (speed, course)
+    x = est.position_m.T.copy()
+    y = np.stack([est.speed_m_s, est.course_rad])
+    r = np.stack([est.accel_m_s2, est.course_rate_rad_s])
+    b1, b2, layer, safe_layer, sqrt_layer = _channel_gains(p)
     if any_stale and np.isfinite(p.gain_age_s):  # lower gain for stale data (ObserverParams.gain_age_s)
         mean_age = np.einsum("nk,nk->n", w, np.where(stale, age, 0.0)) / np.where(heard, w_sum, 1.0)
-        g = (1.0 / (1.0 + mean_age / p.gain_age_s))[:, None]
-        b1, b2 = b1[None, :] * g, b2[None, :] * g * g
+        g = 1.0 / (1.0 + mean_age / p.gain_age_s)
+        b1, b2 = b1 * g, b2 * g * g
+    hb2 = h * b2
     step_max = h * p.alpha_m_s
     sig = np.empty_like(y)
     drift = np.empty_like(x)
     all_heard = bool(heard.all())
+    all_layers = bool((layer > 0).all())
     for s in range(n_sub):
-        sig[:, 0] = w_sum * y[:, 0] - sum_v[s]
-        sig[:, 1] = np.einsum("nk,nk->n", w, wrap_angle(y[:, 1:2] - th_j[s]))
+        sig[0] = w_sum * y[0] - sum_v[s]
+        sig[1] = np.einsum("nk,nk->n", w, wrap_angle(y[1][:, None] - th_j[s]))
         # position: implicit Euler of X' = v0 dir(th0) - alpha sgn(w_sum (X - X_bar)), X_bar the weighted mean
         # of the neighbours at the end of the substep: exact, no chattering, no boundary layer needed
-        drift[:, 0] = np.cos(y[:, 1])
-        drift[:, 1] = np.sin(y[:, 1])
-        drift *= h * y[:, 0:1]
+        np.cos(y[1], out=drift[0])
+        np.sin(y[1], out=drift[1])
+        drift *= h * y[0]
         x = x + drift
-        corr = np.clip(x - mean_pos[s], -step_max, step_max)
-        x -= corr if all_heard else np.where(heard[:, None], corr, 0.0)
-        inside = np.abs(sig) < layer
-        root = np.where(inside, sig / np.sqrt(safe_layer), np.sqrt(np.abs(sig)) * np.sign(sig))
-        sat = np.where(layer > 0, np.clip(sig / safe_layer, -1.0, 1.0), np.sign(sig))
+        corr = np.clip(x - mean_pos[:, s], -step_max, step_max)
+        x -= corr if all_heard else np.where(heard, corr, 0.0)
+        abs_sig = np.abs(sig)
+        sign_sig = np.sign(sig)
+        root = np.where(abs_sig < layer, sig / sqrt_layer, np.sqrt(abs_sig) * sign_sig)
+        sat = np.clip(sig / safe_layer, -1.0, 1.0) if all_layers else np.where(
+            layer > 0, np.clip(sig / safe_layer, -1.0, 1.0), sign_sig)
         y = y + h * (r - b1 * root)
-        r = r - h * b2 * sat
-        y[:, 1] = wrap_angle(y[:, 1])
-    return LeaderEstimate(x, y[:, 0].copy(), r[:, 0].copy(), y[:, 1].copy(), r[:, 1].copy(),
+        r = r - hb2 * sat
+        y[1] = wrap_angle(y[1])
+    return LeaderEstimate(x.T.copy(), y[0].copy(), r[0].copy(), y[1].copy(), r[1].copy(),
                           np.full(est.n, t_s + dt_s))
