@@ -101,7 +101,8 @@ class SwarmHub(Closing):
         """Sequence gaps of the other hubs' senders (0 on a clean link)."""
         self._arrived: dict[int, dict[int, SwarmPacket]] = {s: {} for s in self.all_ids}
         self._lost = {(s, r): model.lost(s, r, n_ticks) for r in self.local_ids for s in self.all_ids if s != r}
-        self._latest: dict[tuple[int, int], SwarmPacket] = {}
+        #: receiver -> sender -> the newest packet visible to it so far
+        self._latest: dict[int, dict[int, SwarmPacket]] = {r: {} for r in self.local_ids}
         self._seen_tick = -1
         self._recent: list[list[SwarmPacket]] = []
 
@@ -207,13 +208,13 @@ class SwarmHub(Closing):
                     if lost[min(t, lost.shape[0] - 1)]:
                         self.counters.lost_by_model += 1
                         continue
-                    self._latest[(s, r)] = p
+                    self._latest[r][s] = p
         if j > self._seen_tick:
             for s in self.all_ids:  # keep only what a later tick can still admit
                 for old in [t for t in self._arrived[s] if t <= j]:
                     del self._arrived[s][old]
             self._seen_tick = j
-        return {r: {s: p for (s, rr), p in self._latest.items() if rr == r} for r in self.local_ids}
+        return {r: dict(self._latest[r]) for r in self.local_ids}
 
     def close(self) -> None:
         if self.socket is not None:
