@@ -14,9 +14,9 @@ from __future__ import annotations
 import numpy as np
 
 from bridge.swarm import NetworkModel
-from controller.neighbours import SensedUavs
+from controller.neighbours import GRID_MIN_UAVS, SensedUavs
 from controller.observer import Inbox, InboxRouter, LeaderEstimate
-from controller.staleness import sense_stale, stack_sensed
+from controller.staleness import predict_states, sense_stale, sense_stale_batch, stack_sensed
 from sitl.builders import staleness_params
 from sitl.scenario import Scenario
 
@@ -76,12 +76,14 @@ class InProcessLink:
         return Inbox(weight=self.router.weight, msgs=msgs)
 
     def sensed(self, k: int) -> SensedUavs:
-        rows = []
-        senders = np.arange(1, self.n + 1)
-        for r in range(self.n):
-            src = self._source_tick(k, senders, np.full(self.n, r))
-            src[r] = k  # the agent's own state is exact and current
-            st = self.state[src, np.arange(self.n)]
-            age = (k - src) * self.dt
-            rows.append(sense_stale(r, st[:, :2], st[:, 2], st[:, 3], age, self.radius, self.params))
-        return stack_sensed(rows)
+        """What each agent senses at tick k: its own state exact, the others' from the newest packets it heard."""
+        n = self.n
+        src = self._source_tick(k, np.arange(1, n + 1)[None, :], np.arange(n)[:, None])  # (receiver, sender)
+        src[np.arange(n), np.arange(n)] = k  # the agent's own state is exact and current
+        views = self.state[src, np.arange(n)[None, :]]  # (N, N, 4)
+        ages = (k - src) * self.dt
+        if 1 < n < GRID_MIN_UAVS:  # all agents at once, as an agent process does
+            pos, err = predict_states(views[:, :, :2], views[:, :, 2], views[:, :, 3], ages, self.params)
+            return sense_stale_batch(views, pos, err, np.arange(n), self.radius)
+        return stack_sensed([sense_stale(r, views[r, :, :2], views[r, :, 2], views[r, :, 3], ages[r], self.radius,
+                                         self.params) for r in range(n)], width=max(n - 1, 1))
