@@ -179,8 +179,12 @@ def _weighted_sum(w: np.ndarray, values: np.ndarray) -> np.ndarray:
     """sum_k w[n, k] values[..., n, k] for weights (N, K) and values (..., N, K): (..., N).
 
     Summed term by term in k, in index order; the trajectories' bits depend on that order (``einsum`` over a
-    contiguous K axis pairs the terms otherwise)."""
+    contiguous K axis pairs the terms otherwise).  Like einsum's, the sum starts from +0.0 (so a sum of -0.0
+    terms is +0.0) and is 0 for K = 0."""
+    if w.shape[1] == 0:
+        return np.zeros(values.shape[:-1])
     out = w[:, 0] * values[..., 0]
+    out += 0.0
     for k in range(1, w.shape[1]):
         out += w[:, k] * values[..., k]
     return out

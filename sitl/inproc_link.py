@@ -78,12 +78,18 @@ class InProcessLink:
     def sensed(self, k: int) -> SensedUavs:
         """What each agent senses at tick k: its own state exact, the others' from the newest packets it heard."""
         n = self.n
-        src = self._source_tick(k, np.arange(1, n + 1)[None, :], np.arange(n)[:, None])  # (receiver, sender)
-        src[np.arange(n), np.arange(n)] = k  # the agent's own state is exact and current
-        views = self.state[src, np.arange(n)[None, :]]  # (N, N, 4)
-        ages = (k - src) * self.dt
-        if 1 < n < GRID_MIN_UAVS:  # all agents at once, as an agent process does
+        if 1 < n < GRID_MIN_UAVS:  # all agents' views at once, sensed in one batch, as an agent process does
+            src = self._source_tick(k, np.arange(1, n + 1)[None, :], np.arange(n)[:, None])  # (receiver, sender)
+            src[np.arange(n), np.arange(n)] = k  # the agent's own state is exact and current
+            views = self.state[src, np.arange(n)[None, :]]  # (N, N, 4)
+            ages = (k - src) * self.dt
             pos, err = predict_states(views[:, :, :2], views[:, :, 2], views[:, :, 3], ages, self.params)
             return sense_stale_batch(views, pos, err, np.arange(n), self.radius)
-        return stack_sensed([sense_stale(r, views[r, :, :2], views[r, :, 2], views[r, :, 3], ages[r], self.radius,
-                                         self.params) for r in range(n)], width=max(n - 1, 1))
+        rows = []
+        senders = np.arange(1, n + 1)
+        for r in range(n):
+            src = self._source_tick(k, senders, np.full(n, r))
+            src[r] = k
+            st = self.state[src, np.arange(n)]
+            rows.append(sense_stale(r, st[:, :2], st[:, 2], st[:, 3], (k - src) * self.dt, self.radius, self.params))
+        return stack_sensed(rows)
