@@ -115,3 +115,20 @@ def test_inside_the_layer_the_channels_are_linear():
     assert nxt.accel_m_s2[0] == pytest.approx(-h * 1.1 * s_v / 0.2, abs=1e-14)
     assert nxt.course_rad[0] == pytest.approx(0.53 - h * 1.3 * s_t / np.sqrt(0.1), abs=1e-14)
     assert nxt.course_rate_rad_s[0] == pytest.approx(-h * 0.9 * s_t / 0.1, abs=1e-14)
+
+
+@pytest.mark.parametrize("k", [0, 1, 3, 9])
+def test_the_mean_over_neighbours_is_einsums_sum_bit_for_bit(k: int) -> None:
+    """The observer's weighted sum over the K neighbours keeps einsum's order and its +0.0 start (the
+    trajectories' digests depend on it): the same bytes as ``einsum("nk,snkd->snd")`` on positions laid out
+    (S, N, K, 2), signed zeros and empty inboxes included."""
+    from controller.observer import _weighted_sum
+
+    rng = np.random.default_rng(k)
+    w = rng.uniform(0.0, 2.0, (7, k)) * (rng.random((7, k)) < 0.7)
+    pos = rng.normal(0.0, 100.0, (3, 7, k, 2))
+    pos[rng.random(pos.shape) < 0.2] = -0.0
+    want = np.einsum("nk,snkd->snd", w, pos)
+    got = _weighted_sum(w, np.ascontiguousarray(np.moveaxis(pos, -1, 0)))
+    assert got.shape == (2, 3, 7)
+    assert np.moveaxis(want, -1, 0).tobytes() == got.tobytes()
