@@ -86,10 +86,11 @@ class InProcessLink:
             pos, err = predict_states(views[:, :, :2], views[:, :, 2], views[:, :, 3], ages, self.params)
             return sense_stale_batch(views, pos, err, np.arange(n), self.radius)
         rows = []
-        senders = np.arange(1, n + 1)
-        for r in range(n):
-            src = self._source_tick(k, senders, np.full(n, r))
-            src[r] = k
-            st = self.state[src, np.arange(n)]
-            rows.append(sense_stale(r, st[:, :2], st[:, 2], st[:, 3], (k - src) * self.dt, self.radius, self.params))
+        senders = np.arange(1, self.n + 1)
+        for r in range(self.n):
+            src = self._source_tick(k, senders, np.full(self.n, r))
+            src[r] = k  # the agent's own state is exact and current
+            st = self.state[src, np.arange(self.n)]
+            age = (k - src) * self.dt
+            rows.append(sense_stale(r, st[:, :2], st[:, 2], st[:, 3], age, self.radius, self.params))
         return stack_sensed(rows)
