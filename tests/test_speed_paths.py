@@ -4,7 +4,7 @@
   matching ``telemetry()`` fields;
 - a hub's local swarm delivery (``as_received``) == encoding and decoding the DEBUG_FLOAT_ARRAY frame;
 - the batched sensing of an agent process == ``sense_uavs`` (fresh reports) and ``sense_stale`` (reports of
-  any age) on each agent's own view;
+  any age) on each agent's own view, and so is the in-process link's;
 - ``FormationController.act`` then ``advance`` (the agent process's order) == ``step``.
 """
 
@@ -27,9 +27,10 @@ from bridge.wire import COMP_AGENT, decode, new_codec
 from controller.agent import FormationController, Measurement
 from controller.neighbours import GRID_MIN_PAIRS, Obstacles, SensedUavs, sense_uavs
 from controller.observer import Inbox, InboxRouter, LeaderEstimate
-from controller.staleness import StalenessParams, sense_stale
+from controller.staleness import StalenessParams, sense_stale, stack_sensed
 from sitl.agent_proc import _Ears
-from sitl.builders import controller_params
+from sitl.builders import controller_params, staleness_params
+from sitl.inproc_link import InProcessLink
 from sitl.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -149,6 +150,40 @@ def test_batched_sensing_is_per_agent_sensing(stale: bool) -> None:
                 assert np.all(pad == (-1 if name == "ids" else 0)), (trial, name)
         inflated += int(np.sum(got.margin_m > 0))
     assert (inflated > 100) == stale  # the stale case did exercise the inflation
+
+
+
+def test_the_in_process_link_senses_as_each_agent_would_on_its_own_view() -> None:
+    """With delay and loss, the in-process link's batched sensing of tick k is ``sense_stale`` on each agent's own
+    view (its own state exact, every other UAV's from the newest packet it heard), in n - 1 slots."""
+    s = load_scenario(ROOT / "scenarios" / "paper_5uav.toml",
+                      ["duration_s=2.0", "swarm_link.delay_ticks=2", "swarm_link.loss_prob=0.4"])
+    n, router = s.n_uav, InboxRouter(s.comm_graph())
+    link = InProcessLink(s, router)
+    rng = np.random.default_rng(5)
+    names = ("position_m", "speed_m_s", "course_rad", "valid", "ids", "margin_m")
+    states, sensed, inflated = [], 0, 0
+    for k in range(12):
+        st = np.column_stack([rng.uniform(-15.0, 15.0, (n, 2)), rng.uniform(1.0, 3.0, n), rng.uniform(-3.0, 3.0, n)])
+        states.append(st)
+        t = np.full(n, k * s.control_dt_s)
+        est = LeaderEstimate(st[:, :2] + 1.0, st[:, 2], np.zeros(n), st[:, 3], np.zeros(n), t)
+        leader = LeaderEstimate(np.zeros((1, 2)), np.ones(1), np.zeros(1), np.zeros(1), np.zeros(1), t[:1])
+        link.publish(k, est, leader, st[:, :2], st[:, 2], st[:, 3])
+        got = link.sensed(k)
+        rows = []
+        for r in range(n):
+            src = np.array([link.last_ok[j + 1, r, max(k - link.delay, 0)] for j in range(n)])
+            src[r] = k
+            view = np.array([states[src[j]][j] for j in range(n)])
+            rows.append(sense_stale(r, view[:, :2], view[:, 2], view[:, 3], (k - src) * s.control_dt_s,
+                                    s.safety.sensing_radius_m, staleness_params(s)))
+        want = stack_sensed(rows, width=n - 1)
+        for name in names:
+            assert np.array_equal(getattr(got, name), getattr(want, name)), (k, name)
+        sensed += int(got.valid.sum())
+        inflated += int(np.sum(got.margin_m > 0))
+    assert link.lost_count > 0 and sensed > 20 and inflated > 10  # losses, neighbours and stale reports were there
 
 
 @pytest.mark.parametrize("seed", range(4))
