@@ -9,8 +9,10 @@ Run from the repository root:
 Each grouping ``PxA`` runs ``sitl run``'s MAVLink path with ``P`` plants and ``A`` agents per process (one UDP
 endpoint per UAV either way) and prints two real-time factors: ``total`` (sim time / supervisor wall time,
 process start-up and JSBSim initialisation included) and ``loop`` (sim time / wall time of the plants' tick loop),
-with the run's safety figures (min separation against D_s, obstacle clearance).  Target: total >= 1x.
-``--bare`` adds JSBSim + autopilot + controller in one loop with no MAVLink, for reference.
+with the run's safety figures (min separation against D_s, obstacle clearance), and each repeat measures the
+JSBSim-only limit (every flight model stepped alone).  Targets: total >= 1x (issue 8); the scale target, total
+>= 12x or >= 30% of the JSBSim-only limit (issue 17).  ``--bare`` adds JSBSim + autopilot + controller in one loop
+with no MAVLink, for reference.
 """
 
 from __future__ import annotations
@@ -23,11 +25,14 @@ import numpy as np
 from rtf_args import parse_groupings, rtf_parser
 
 from sitl.scenario import load_scenario
-from sitl.timing import median_rtf, time_bare_fleet, time_mavlink
+from sitl.timing import median_rtf, time_bare_fleet, time_jsbsim_only, time_mavlink
 
 ROOT = Path(__file__).resolve().parent.parent
 
 TARGET_RTF = 1.0
+#: The scale target: this real-time factor, or this share of the JSBSim-only limit (either is enough).
+SCALE_TARGET_RTF = 12.0
+SCALE_TARGET_SHARE = 0.3
 #: Port bases of this bench (away from the scenario's and bench/sitl_rtf.py's).
 BENCH_PLANT_PORT = 16100
 BENCH_SWARM_PORT = 16200
@@ -69,7 +74,10 @@ def main() -> int:
           f"load average {os.getloadavg()[0]:.2f} at start")
     runs: dict[tuple[int, int], list[tuple[float, float]]] = {g: [] for g in groupings}
     bare_rtf: list[float] = []
+    limit_rtf: list[float] = []
     for r in range(args.repeats):
+        limit_rtf.append(time_jsbsim_only(scenario, sets))
+        print(f"run {r}: JSBSim only      {limit_rtf[-1]:6.2f}x")
         if args.bare:
             rtf, summary = run_bare(scenario, sets)
             bare_rtf.append(rtf)
@@ -79,16 +87,20 @@ def main() -> int:
             runs[g].append((total, loop))
             print(f"run {r}: mavlink {g[0]}x{g[1]:<3d} total {total:6.2f}x, loop {loop:6.2f}x  "
                   f"({_safety(summary, s.safety.d_s_m)})")
+    limit = float(np.median(limit_rtf))
     print(f"\nmedian over {args.repeats} run(s); target: {s.n_uav} UAVs over MAVLink lockstep >= {TARGET_RTF:.0f}x "
-          "real time (total)")
+          f"real time (total); scale target: >= {SCALE_TARGET_RTF:.0f}x or >= {SCALE_TARGET_SHARE:.0%} of the "
+          "JSBSim-only limit")
+    print(f"  JSBSim only (the limit)   {limit:6.2f}x real time")
     if bare_rtf:
         print(f"  bare loop                 {float(np.median(bare_rtf)):6.2f}x real time")
     for g, values in runs.items():
         total, loop = median_rtf(values)
         n_proc = -(-s.n_uav // g[0]) + -(-s.n_uav // g[1])
         ok = "meets" if total >= TARGET_RTF else "MISSES"
-        print(f"  mavlink lockstep {g[0]}x{g[1]:<3d} ({n_proc} processes) {total:6.2f}x total, {loop:6.2f}x loop "
-              f"-> {ok} the target")
+        scale_ok = "meets" if total >= SCALE_TARGET_RTF or total >= SCALE_TARGET_SHARE * limit else "MISSES"
+        print(f"  mavlink lockstep {g[0]}x{g[1]:<3d} ({n_proc} processes) {total:6.2f}x total ({total / limit:.0%} of "
+              f"the limit), {loop:6.2f}x loop -> {ok} the target, {scale_ok} the scale target")
     print(f"load average {os.getloadavg()[0]:.2f} at end")
     return 0
 

@@ -10,7 +10,8 @@ Run from the repository root (one run measures both, alternating, so a busy mach
 *bare*: JSBSim + autopilot + controller in one loop, no MAVLink (``sitl.run.run_scenario`` on a ``FleetPlant``).
 *mavlink*: ``sitl run`` with separate plant and agent processes in lockstep.  Two figures per MAVLink run:
 ``total`` (sim time / supervisor wall time, process start-up and JSBSim init included) and ``loop`` (sim time /
-wall time of the plants' tick loop).  Targets (issue 5): mavlink >= 10x real time, and >= 60% of the bare speed.
+wall time of the plants' tick loop).  Targets: mavlink >= 10x real time and >= 60% of the bare speed (issue 5);
+the scale targets, mavlink >= 40x real time and >= 30% of the JSBSim-only limit (issue 17).
 """
 
 from __future__ import annotations
@@ -29,6 +30,9 @@ ROOT = Path(__file__).resolve().parent.parent
 
 TARGET_RTF = 10.0
 TARGET_FRACTION = 0.6
+#: The scale targets of the MAVLink run: real-time factor, and share of the JSBSim-only limit (both must hold).
+SCALE_TARGET_RTF = 40.0
+SCALE_TARGET_SHARE = 0.3
 #: Port bases of the bench (away from the scenario's defaults, so a bench can run beside a `make run`).
 BENCH_PLANT_PORT = 16600
 BENCH_SWARM_PORT = 16700
@@ -79,7 +83,8 @@ def main() -> int:
     b = float(np.median(bare_rtf))
     limit, plants = float(np.median(limit_rtf)), float(np.median(plant_rtf))
     print(f"\nmedian over {args.repeats} run(s); targets: mavlink >= {TARGET_RTF:.0f}x and >= "
-          f"{TARGET_FRACTION:.0%} of bare; each figure also as a share of the JSBSim-only limit")
+          f"{TARGET_FRACTION:.0%} of bare; scale targets: mavlink >= {SCALE_TARGET_RTF:.0f}x and >= "
+          f"{SCALE_TARGET_SHARE:.0%} of the JSBSim-only limit; each figure also as a share of that limit")
     print(f"  JSBSim only (the limit)   {limit:6.1f}x real time")
     print(f"  plants only               {plants:6.1f}x real time ({plants / limit:.0%} of the limit)")
     print(f"  bare loop                 {b:6.1f}x real time ({b / limit:.0%} of the limit)")
@@ -87,8 +92,10 @@ def main() -> int:
     for label, runs in mav.items():
         total, loop = median_rtf(runs)
         ok = "meets" if total >= TARGET_RTF and total >= TARGET_FRACTION * b else "MISSES"
+        scale_ok = "meets" if total >= SCALE_TARGET_RTF and total >= SCALE_TARGET_SHARE * limit else "MISSES"
         print(f"  mavlink lockstep {label:<{width}s} {total:6.1f}x total ({total / b:.0%} of bare, {total / limit:.0%} "
-              f"of the limit), {loop:6.1f}x loop ({loop / b:.0%}) -> {ok} the targets (total)")
+              f"of the limit), {loop:6.1f}x loop ({loop / b:.0%}) -> {ok} the targets, {scale_ok} the scale "
+              "targets (total)")
     print(f"load average {os.getloadavg()[0]:.2f} at end")
     return 0
 
