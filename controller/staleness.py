@@ -30,7 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from controller.config import check_fields
-from controller.neighbours import SensedUavs, sense_uavs
+from controller.neighbours import GRID_MIN_UAVS, SensedUavs, sense_uavs
 
 
 @dataclass(frozen=True)
@@ -110,6 +110,12 @@ def stack_sensed(rows: list[SensedUavs], width: int | None = None) -> SensedUavs
             margin[i, :w] = r.margin_m[0]
     return SensedUavs(pos, spd, crs, valid, ids, margin_m=margin)
 
+
+
+def senses_in_batch(n: int) -> bool:
+    """Whether a swarm of ``n`` UAVs is sensed with :func:`sense_stale_batch` (the all-pairs branch of
+    ``sense_uavs``, from 2 UAVs up to ``GRID_MIN_UAVS``); otherwise agent by agent with :func:`sense_stale`."""
+    return 1 < n < GRID_MIN_UAVS
 
 
 def sense_stale_batch(views: np.ndarray, predicted_m: np.ndarray, error_m: np.ndarray, own: np.ndarray,

@@ -42,9 +42,9 @@ from bridge.mapping import MotionCommand, PlanarFix, SwarmPacket
 from bridge.swarm import NetworkModel, SwarmHub
 from bridge.wire import Address, mavlink
 from controller.agent import AgentState, Measurement, StepOutput
-from controller.neighbours import GRID_MIN_UAVS, SensedUavs
+from controller.neighbours import SensedUavs
 from controller.observer import Inbox, InboxRouter, LeaderEstimate
-from controller.staleness import predict_states, sense_stale, sense_stale_batch, stack_sensed
+from controller.staleness import predict_states, sense_stale, sense_stale_batch, senses_in_batch, stack_sensed
 from sitl.builders import build_group_controller, staleness_params, tick_clock
 from sitl.leader import LeaderTrajectory
 from sitl.parts import PartWriter, event_arrays
@@ -153,7 +153,7 @@ class _Ears:
                 age[sender - 1] = (k - self.clock.tick_of_us(p.time_us)) * self.clock.dt_s
                 coop[r, sender - 1] = p.cooperative
         cooperative = None if coop.all() else coop
-        if not 1 < n < GRID_MIN_UAVS:
+        if not senses_in_batch(n):
             return Heard(views, ages, cooperative=cooperative)
         return Heard(views, ages, *predict_states(views[:, :, :2], views[:, :, 2], views[:, :, 3], ages,
                                                   self.staleness), cooperative=cooperative)

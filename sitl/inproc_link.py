@@ -14,9 +14,9 @@ from __future__ import annotations
 import numpy as np
 
 from bridge.swarm import NetworkModel
-from controller.neighbours import GRID_MIN_UAVS, SensedUavs
+from controller.neighbours import SensedUavs
 from controller.observer import Inbox, InboxRouter, LeaderEstimate
-from controller.staleness import predict_states, sense_stale, sense_stale_batch, stack_sensed
+from controller.staleness import predict_states, sense_stale, sense_stale_batch, senses_in_batch, stack_sensed
 from sitl.builders import staleness_params
 from sitl.scenario import Scenario
 
@@ -78,7 +78,7 @@ class InProcessLink:
     def sensed(self, k: int) -> SensedUavs:
         """What each agent senses at tick k: its own state exact, the others' from the newest packets it heard."""
         n = self.n
-        if 1 < n < GRID_MIN_UAVS:  # all agents' views at once, sensed in one batch, as an agent process does
+        if senses_in_batch(n):  # all agents' views at once, sensed in one batch, as an agent process does
             src = self._source_tick(k, np.arange(1, n + 1)[None, :], np.arange(n)[:, None])  # (receiver, sender)
             src[np.arange(n), np.arange(n)] = k  # the agent's own state is exact and current
             views = self.state[src, np.arange(n)[None, :]]  # (N, N, 4)
